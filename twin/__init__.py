@@ -1,0 +1,4 @@
+"""fino-twin's simulation: a PyBullet Baxter that executes, and fails, the FINO-Net tabletop actions.
+
+This package never imports torch: it produces episodes and knows nothing of networks.
+"""

@@ -1,0 +1,165 @@
+"""Baxter in the world: its joints by name, position control, the coupled gripper, the head camera frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet
+
+from twin.assets import baxter_urdf
+from twin.world import World
+
+ARM_JOINTS = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
+SIDES = ("right", "left")
+FINGER_STROKE_M = 0.020833  # each finger's prismatic travel (URDF limit)
+
+
+def arm_joint_names(side: str) -> list[str]:
+    check_side(side)
+    return [f"{side}_{j}" for j in ARM_JOINTS]
+
+
+def finger_joint_names(side: str) -> tuple[str, str]:
+    """(leader, follower): the URDF's `<mimic>` makes the follower move by -1 x the leader."""
+    check_side(side)
+    s = side[0]
+    return f"{s}_gripper_l_finger_joint", f"{s}_gripper_r_finger_joint"
+
+
+def gripper_frame(side: str) -> str:
+    """The URDF's end-point frame between the finger tips (z points out of the gripper)."""
+    check_side(side)
+    return f"{side}_gripper"
+
+
+def check_side(side: str) -> None:
+    if side not in SIDES:
+        raise ValueError(f"unknown arm side {side!r}; valid: {SIDES}")
+
+
+# Rest configurations (rad, in ARM_JOINTS order). `ready` holds the gripper over the table,
+# pointing down, clear of the head camera's view; `tucked` folds the idle arm out of the way.
+READY_RIGHT = (0.35, -0.55, 0.0, 1.45, 0.0, 0.65, 0.35)
+TUCKED_LEFT = (-1.0, -0.6, -1.2, 1.9, 0.7, 1.0, -0.5)
+
+
+@dataclass
+class BaxterConfig:
+    base_position: tuple[float, float, float] = (0.0, 0.0, 0.93)
+    """Torso frame in the world: Baxter on its pedestal, torso 0.93 m above the floor."""
+    arm_force_scale: float = 1.0
+    """Scales the URDF effort limits used as position-control force caps."""
+    position_gain: float = 0.3
+    """PyBullet position-control gain (Kp in its velocity-level formulation)."""
+    gripper_force_n: float = 40.0
+    """Force cap of each finger under position control, N."""
+    finger_friction: float = 1.5
+    """Lateral friction of the finger links (rubber-like tips)."""
+    ready: dict[str, tuple[float, ...]] = field(
+        default_factory=lambda: {"right": READY_RIGHT, "left": TUCKED_LEFT})
+    """Initial arm configurations."""
+
+
+class Baxter:
+    """Baxter's body in a `World`: joint look-up by name, arm and gripper commands, states."""
+
+    name = "baxter"
+
+    def __init__(self, world: World, config: BaxterConfig | None = None) -> None:
+        self.world = world
+        self.config = config or BaxterConfig()
+        self.urdf = baxter_urdf()
+        self.id = world.load_urdf(
+            self.name, self.urdf, self.config.base_position, useFixedBase=True,
+            flags=pybullet.URDF_USE_MATERIAL_COLORS_FROM_MTL | pybullet.URDF_USE_INERTIA_FROM_FILE)
+        c = world.client
+        self.arm_ids = {s: [world.joint(self.name, j) for j in arm_joint_names(s)] for s in SIDES}
+        self.finger_ids = {s: [world.joint(self.name, j) for j in finger_joint_names(s)] for s in SIDES}
+        self.velocity_limits = {s: np.array([c.getJointInfo(self.id, j)[11] for j in self.arm_ids[s]]) for s in SIDES}
+        self.effort_limits = {s: np.array([c.getJointInfo(self.id, j)[10] for j in self.arm_ids[s]]) for s in SIDES}
+        self.lower = {s: np.array([c.getJointInfo(self.id, j)[8] for j in self.arm_ids[s]]) for s in SIDES}
+        self.upper = {s: np.array([c.getJointInfo(self.id, j)[9] for j in self.arm_ids[s]]) for s in SIDES}
+        for side in SIDES:
+            for j in self.finger_ids[side]:
+                c.changeDynamics(self.id, j, lateralFriction=self.config.finger_friction)
+        self._grip_target = {s: FINGER_STROKE_M for s in SIDES}
+        self.reset()
+
+    # --- configuration ---------------------------------------------------------------------
+    def reset(self) -> None:
+        """Teleport both arms to their rest configurations, gripper open, and hold them there."""
+        for side in SIDES:
+            q = np.asarray(self.config.ready[side], dtype=float)
+            for j, value in zip(self.arm_ids[side], q):
+                self.world.client.resetJointState(self.id, j, value, 0.0)
+            self.command_arm(side, q)
+            self.set_gripper(side, 1.0, teleport=True)
+
+    def arm_state(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions (rad) and velocities (rad/s) of an arm, in ARM_JOINTS order."""
+        states = self.world.client.getJointStates(self.id, self.arm_ids[side])
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def command_arm(self, side: str, q: np.ndarray, dq: np.ndarray | None = None) -> None:
+        """Position control towards `q` (with feed-forward velocity `dq`), force-capped by the URDF efforts."""
+        q = np.asarray(q, dtype=float)
+        dq = np.zeros_like(q) if dq is None else np.asarray(dq, dtype=float)
+        self.world.client.setJointMotorControlArray(
+            self.id, self.arm_ids[side], pybullet.POSITION_CONTROL,
+            targetPositions=q.tolist(), targetVelocities=dq.tolist(),
+            forces=(self.effort_limits[side] * self.config.arm_force_scale).tolist(),
+            positionGains=[self.config.position_gain] * len(q))
+
+    # --- gripper ------------------------------------------------------------------------
+    def set_gripper(self, side: str, opening: float, teleport: bool = False) -> None:
+        """Open (1.0) or close (0.0) the electric gripper; both fingers move together.
+
+        PyBullet ignores the URDF's `<mimic>`, so the coupling is done here: the follower finger
+        always gets the mirrored target and the same force cap.
+        """
+        if not 0.0 <= opening <= 1.0:
+            raise ValueError(f"gripper opening must be in [0, 1], got {opening}")
+        stroke = opening * FINGER_STROKE_M
+        self._grip_target[side] = stroke
+        leader, follower = self.finger_ids[side]
+        if teleport:
+            self.world.client.resetJointState(self.id, leader, stroke)
+            self.world.client.resetJointState(self.id, follower, -stroke)
+        self.world.client.setJointMotorControlArray(
+            self.id, [leader, follower], pybullet.POSITION_CONTROL,
+            targetPositions=[stroke, -stroke], forces=[self.config.gripper_force_n] * 2)
+
+    def gripper_opening(self, side: str) -> float:
+        """Measured opening in [0, 1] (mean of both fingers)."""
+        leader, follower = self.finger_ids[side]
+        a, b = (s[0] for s in self.world.client.getJointStates(self.id, [leader, follower]))
+        return float(np.clip((a - b) / (2 * FINGER_STROKE_M), 0.0, 1.0))
+
+    def finger_links(self, side: str) -> list[int]:
+        """Link indices of the fingers and finger tips (for contact queries)."""
+        s = side[0]
+        names = [f"{s}_gripper_{f}_finger{t}" for f in "lr" for t in ("", "_tip")]
+        return [self.world.link(self.name, n) for n in names]
+
+    def arm_links(self, side: str) -> list[int]:
+        """Every link from the shoulder to the finger tips of one arm."""
+        first = self.arm_ids[side][0]
+        return [j for j in range(self.world.client.getNumJoints(self.id))
+                if j >= first and self._belongs_to(side, j)]
+
+    def _belongs_to(self, side: str, link: int) -> bool:
+        name = self.world.client.getJointInfo(self.id, link)[12].decode()
+        return name.startswith(side) or name.startswith(f"{side[0]}_gripper")
+
+    # --- frames -------------------------------------------------------------------------
+    def gripper_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        return self.world.link_pose(self.name, gripper_frame(side))
+
+    def head_camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of the URDF's `head_camera_link` (where the sensors mount the RGB-D camera)."""
+        return self.world.link_pose(self.name, "head_camera_link")
+
+    def joint_speed(self) -> float:
+        """Sum of |joint velocity| over both arms, rad/s (drives the motor ego-noise)."""
+        return float(sum(np.abs(self.arm_state(s)[1]).sum() for s in SIDES))
