@@ -1,0 +1,358 @@
+"""FINO-Net: multimodal failure detection and classification (Inceoglu et al.), in PyTorch.
+
+A self-contained model file: the config dataclass, the ConvLSTM (torch has none) and the network.
+
+Vision branch, on T frames of C channels (R, G, B, D early-fused by stacking):
+    3 blocks of  conv3x3-BN-ReLU, conv3x3-BN-ReLU, maxpool 2, ConvLSTM 3x3  (filters 64/128/128),
+    then the last ConvLSTM step, flattened (paper: 128x24x24) or global-average-pooled (compact).
+Audio branch, on MFCCs (time-major):
+    conv (audio_kernel x n_mfcc) - BN - ReLU, conv (audio_kernel x 1) - BN - ReLU, max over time.
+Late fusion: concatenate, FC, ReLU, dropout, FC to the classes.
+
+`frame_stem` is the part of the vision branch that has no time dependence (block 1's convs and pool),
+so an online monitor computes it once per arriving frame and later runs `forward_from_stem` on cached stems.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+from torch import Tensor, nn
+
+# Number of vision channels per modality variant (frames carry channels in the order R, G, B, D).
+VISION_CHANNELS = {"rgb": 3, "depth": 1, "rgbd": 4, "audio": 0, "rgbda": 4}
+MODALITIES = tuple(VISION_CHANNELS)
+PRESETS = ("paper", "compact")
+
+
+@dataclass
+class FinoNetConfig:
+    """Architecture of one FINO-Net. The defaults are the paper's (see `preset`)."""
+
+    modalities: str
+    """"rgb" | "depth" | "rgbd" | "audio" | "rgbda": which inputs the network takes."""
+    num_classes: int
+    """Number of logits: 2 for detection, 6 for classification, 5 for the cascaded failure type."""
+    image_size: int = 224
+    """Side of the square frame crop fed to the vision branch, in pixels."""
+    filters: tuple[int, int, int] = (64, 128, 128)
+    """Channels of the convs and the ConvLSTM in each of the 3 vision blocks."""
+    padded: bool = False
+    """Pad the 3x3 convs ("same"); the paper leaves them unpadded. ConvLSTMs are always padded."""
+    pooled: bool = False
+    """False: flatten the last ConvLSTM step (paper, 128x24x24); True: global average pool it."""
+    n_frames: int = 8
+    """Frames per sequence (4 from the approach, 4 from the retreat)."""
+    n_mfcc: int = 20
+    """MFCC coefficients per audio window."""
+    audio_windows: int = 512
+    """MFCC windows after pad/clip (32 ms hop -> 16.4 s)."""
+    audio_filters: int = 64
+    """Channels of both audio convs; also the length of the audio feature vector."""
+    audio_kernel: int = 32
+    """Time extent (in windows) of both audio convs; the first conv spans all n_mfcc coefficients."""
+    fc: int = 1024
+    """Width of the fusion FC layer of every variant that sees frames."""
+    audio_fc: int = 64
+    """Width of the FC layer of the audio-only variant (the paper: a single FC of 64)."""
+    dropout: float = 0.4
+    """Dropout after the fusion FC layer."""
+    block_dropout: float = 0.4
+    """Dropout after every conv and ConvLSTM except block 1's first conv and block 3's ConvLSTM (the paper's
+    "central dropout"), and after both audio convs."""
+
+    def __post_init__(self) -> None:
+        self.filters = tuple(int(f) for f in self.filters)  # a config read back from JSON holds a list
+        if self.modalities not in VISION_CHANNELS:
+            raise ValueError(f"FinoNetConfig.modalities must be one of {MODALITIES}, got {self.modalities!r}")
+        if self.num_classes < 2:
+            raise ValueError(f"FinoNetConfig.num_classes must be >= 2, got {self.num_classes}")
+        if len(self.filters) != 3 or min(self.filters) < 1:
+            raise ValueError(f"FinoNetConfig.filters must be 3 positive ints, got {self.filters}")
+        for name in ("n_frames", "n_mfcc", "audio_filters", "audio_kernel", "fc", "audio_fc"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"FinoNetConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("dropout", "block_dropout"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"FinoNetConfig.{name} must be in [0, 1), got {getattr(self, name)}")
+        if self.uses_vision and min(self.block_sizes) < 1:
+            raise ValueError(
+                f"FinoNetConfig.image_size {self.image_size} is too small for 3 {'padded' if self.padded else 'unpadded'} "
+                f"blocks: spatial sizes per block would be {self.block_sizes}"
+            )
+        if self.uses_audio and self.audio_windows < 2 * self.audio_kernel - 1:
+            raise ValueError(
+                f"FinoNetConfig.audio_windows must be >= 2 * audio_kernel - 1 = {2 * self.audio_kernel - 1} "
+                f"(two unpadded convs), got {self.audio_windows}"
+            )
+
+    @property
+    def uses_vision(self) -> bool:
+        return VISION_CHANNELS[self.modalities] > 0
+
+    @property
+    def uses_audio(self) -> bool:
+        return self.modalities in ("audio", "rgbda")
+
+    @property
+    def vision_channels(self) -> int:
+        """Channels of the frames tensor: 3 (rgb), 1 (depth), 4 (rgbd, rgbda), 0 (audio)."""
+        return VISION_CHANNELS[self.modalities]
+
+    @property
+    def vision_slice(self) -> slice:
+        """Which of the 4 preprocessed R, G, B, D channels this variant takes."""
+        return {"rgb": slice(0, 3), "depth": slice(3, 4)}.get(self.modalities, slice(0, 4))
+
+    @property
+    def block_sizes(self) -> tuple[int, int, int]:
+        """Spatial side after each vision block (convs shrink by 2 when unpadded; pool halves, floored;
+        the ConvLSTM keeps the size). Paper: 224 -> 110 -> 53 -> 24."""
+        sizes, side = [], self.image_size
+        for _ in range(3):
+            side = (side - (0 if self.padded else 4)) // 2
+            sizes.append(side)
+        return tuple(sizes)
+
+    @property
+    def stem_shape(self) -> tuple[int, int, int]:
+        """(C, H, W) of one frame's stem (block 1's convs + pool)."""
+        return (self.filters[0], self.block_sizes[0], self.block_sizes[0])
+
+    @property
+    def vision_features(self) -> int:
+        """Length of the vision feature vector: 128*24*24 = 73728 for the paper, filters[2] when pooled."""
+        if not self.uses_vision:
+            return 0
+        return self.filters[2] if self.pooled else self.filters[2] * self.block_sizes[2] ** 2
+
+    @property
+    def audio_features(self) -> int:
+        return self.audio_filters if self.uses_audio else 0
+
+
+def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
+    """The paper's configuration (GPU scale, ~100 GMAC per decision) or the compact CPU default.
+
+    compact: 64x64 crop, filters (16, 32, 32), padded convs, pooled features, audio filters 32 with kernel 16,
+    FC 128, block dropout 0.1 (0.4 everywhere starves a network this small). Chosen with
+    benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
+    CPU thread.
+    """
+    paper = FinoNetConfig(modalities=modalities, num_classes=num_classes)
+    if name == "paper":
+        return paper
+    if name == "compact":
+        return replace(
+            paper, image_size=64, filters=(16, 32, 32), padded=True, pooled=True,
+            audio_filters=32, audio_kernel=16, fc=128, block_dropout=0.1,
+        )
+    raise ValueError(f"unknown FinoNet preset {name!r}; choose one of {PRESETS}")
+
+
+def _dropout(p: float) -> nn.Module:
+    return nn.Dropout(p) if p > 0 else nn.Identity()
+
+
+def _channels_last(x: Tensor) -> Tensor:
+    # CPU convs run ~1.7x and max pooling ~10x faster on channels-last (NHWC) tensors than on NCHW ones.
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+def _conv_bn_relu(c_in: int, c_out: int, padded: bool) -> list[nn.Module]:
+    # bias is redundant before BatchNorm
+    return [nn.Conv2d(c_in, c_out, 3, padding=int(padded), bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+
+
+class ConvLSTM(nn.Module):
+    """One ConvLSTM layer (Shi et al. 2015) with "same"-padded k x k gate convolutions and zero initial state.
+
+    The gate pre-activations are conv_x(x_t) + conv_h(h_{t-1}); the input part is one batched conv over all T
+    steps (cheaper than T small ones), only the recurrent part runs step by step.
+    """
+
+    def __init__(self, in_channels: int, hidden_channels: int, kernel_size: int = 3):
+        super().__init__()
+        self.hidden_channels = hidden_channels
+        self.input_conv = nn.Conv2d(in_channels, 4 * hidden_channels, kernel_size, padding=kernel_size // 2)
+        self.hidden_conv = nn.Conv2d(hidden_channels, 4 * hidden_channels, kernel_size, padding=kernel_size // 2, bias=False)
+
+    def forward(self, x: Tensor) -> Tensor:
+        # x: (B, T, C_in, H, W) -> hidden states of every step (B, T, C_hid, H, W)
+        B, T = x.shape[:2]
+        # The batched input conv runs fastest channels-last; the per-step recurrence on NCHW-contiguous tensors,
+        # where each gate's chunk is one contiguous block (elementwise ops on strided chunks are ~10x slower).
+        gates_x = self.input_conv(_channels_last(x.flatten(0, 1))).contiguous().unflatten(0, (B, T))  # (B, T, 4*C_hid, H, W)
+        h = c = None
+        outputs = []
+        for t in range(T):
+            gates = gates_x[:, t] if h is None else gates_x[:, t] + self.hidden_conv(h)  # h_0 = 0: skip the conv
+            i, f, o, g = gates.chunk(4, dim=1)  # each (B, C_hid, H, W)
+            i, f, o, g = torch.sigmoid(i), torch.sigmoid(f), torch.sigmoid(o), torch.tanh(g)
+            c = i * g if c is None else f * c + i * g  # c_0 = 0
+            h = o * torch.tanh(c)
+            outputs.append(h)
+        return torch.stack(outputs, dim=1)
+
+
+class VisionBlock(nn.Module):
+    """conv-BN-ReLU, conv-BN-ReLU, maxpool 2 (per frame), then a ConvLSTM over the sequence."""
+
+    def __init__(self, c_in: int, c_out: int, padded: bool, first_drop: float, lstm_drop: float, drop: float):
+        super().__init__()
+        self.convs = nn.Sequential(  # (N, c_in, H, W) -> (N, c_out, H', W')
+            *_conv_bn_relu(c_in, c_out, padded), _dropout(first_drop),
+            *_conv_bn_relu(c_out, c_out, padded), _dropout(drop),
+            nn.MaxPool2d(2),
+        )
+        self.lstm = ConvLSTM(c_out, c_out)
+        self.lstm_dropout = _dropout(lstm_drop)
+
+    def recur(self, x: Tensor) -> Tensor:
+        # (B, T, c_out, H', W') -> (B, T, c_out, H', W')
+        return self.lstm_dropout(self.lstm(x))
+
+
+def _expect(name: str, x: Tensor | None, shape: tuple, what: str) -> Tensor:
+    """Raise a clear ValueError unless x is a float32 tensor of `shape` (None = any size) with finite values."""
+    if not isinstance(x, Tensor):
+        raise ValueError(f"{what} needs {name}, got {type(x).__name__}")
+    want = "(" + ", ".join("B" if s is None else str(s) for s in shape) + ")"
+    if x.dim() != len(shape) or any(s is not None and d != s for d, s in zip(x.shape, shape)):
+        raise ValueError(f"{name} must be {want}, got {tuple(x.shape)}")
+    if x.dtype != torch.float32:
+        raise ValueError(f"{name} must be float32, got {x.dtype}")
+    # Value checks need concrete data: skip them while exporting/tracing and on meta tensors (shape-only runs).
+    tracing = torch.jit.is_tracing() or torch.compiler.is_compiling() or torch.onnx.is_in_onnx_export()
+    if not tracing and x.device.type != "meta" and not bool(torch.isfinite(x).all()):
+        raise ValueError(f"{name} contains NaN or inf values")
+    return x
+
+
+class FinoNet(nn.Module):
+    """FINO-Net for one modality variant; outputs logits (B, num_classes)."""
+
+    def __init__(self, config: FinoNetConfig):
+        super().__init__()
+        self.config = cfg = config
+        f1, f2, f3 = cfg.filters
+        drop = cfg.block_dropout
+        if cfg.uses_vision:
+            self.blocks = nn.ModuleList([
+                # the paper: no dropout after block 1's first conv, none after block 3's ConvLSTM
+                VisionBlock(cfg.vision_channels, f1, cfg.padded, first_drop=0.0, lstm_drop=drop, drop=drop),
+                VisionBlock(f1, f2, cfg.padded, first_drop=drop, lstm_drop=drop, drop=drop),
+                VisionBlock(f2, f3, cfg.padded, first_drop=drop, lstm_drop=0.0, drop=drop),
+            ])
+        if cfg.uses_audio:
+            k, a = cfg.audio_kernel, cfg.audio_filters
+            # A conv of k x n_mfcc over the (time, coefficient) image is a 1-D conv over time with the
+            # coefficients as channels; the second conv (k x 1) is likewise a 1-D conv.
+            self.audio = nn.Sequential(  # (B, n_mfcc, W) -> (B, a, W - 2(k-1))
+                nn.Conv1d(cfg.n_mfcc, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True), _dropout(drop),
+                nn.Conv1d(a, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True), _dropout(drop),
+            )
+        hidden = cfg.fc if cfg.uses_vision else cfg.audio_fc
+        self.head = nn.Sequential(
+            nn.Linear(cfg.vision_features + cfg.audio_features, hidden), nn.ReLU(inplace=True),
+            _dropout(cfg.dropout), nn.Linear(hidden, cfg.num_classes),
+        )
+
+    # -- public API ---------------------------------------------------------------------------------------------
+    def forward(self, frames: Tensor | None, mfcc: Tensor | None) -> Tensor:
+        """frames (B, T, C, S, S) float32 (channels R, G, B, D of this variant), mfcc (B, W, n_mfcc) float32
+        -> logits (B, num_classes). Pass None for a modality the variant does not use."""
+        cfg = self.config
+        stem = None
+        if cfg.uses_vision:
+            C, S = cfg.vision_channels, cfg.image_size
+            frames = _expect("frames", frames, (None, cfg.n_frames, C, S, S), f"FinoNet-{cfg.modalities}")
+            B, T = frames.shape[:2]
+            stem = self._stem(frames.flatten(0, 1)).unflatten(0, (B, T))
+        else:
+            self._refuse("frames", frames)
+        return self._from_stem(stem, mfcc)
+
+    def frame_stem(self, x: Tensor) -> Tensor:
+        """(N, C, S, S) independent frames -> (N, *config.stem_shape): block 1's convs and pool."""
+        cfg = self.config
+        if not cfg.uses_vision:
+            raise ValueError(f"FinoNet-{cfg.modalities} has no vision branch, hence no frame_stem")
+        S = cfg.image_size
+        x = _expect("frames", x, (None, cfg.vision_channels, S, S), "frame_stem")
+        return self._stem(x)
+
+    def forward_from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
+        """stem (B, T, *config.stem_shape) from `frame_stem`, mfcc (B, W, n_mfcc) -> logits (B, num_classes)."""
+        cfg = self.config
+        if cfg.uses_vision:
+            _expect("stem", stem, (None, cfg.n_frames, *cfg.stem_shape), f"FinoNet-{cfg.modalities}")
+        else:
+            self._refuse("stem", stem)
+        return self._from_stem(stem, mfcc)
+
+    # -- internals ----------------------------------------------------------------------------------------------
+    def _refuse(self, name: str, x: Tensor | None) -> None:
+        if x is not None:
+            raise ValueError(f"FinoNet-{self.config.modalities} takes no {name}; pass None")
+
+    def _stem(self, x: Tensor) -> Tensor:
+        return self.blocks[0].convs(_channels_last(x))
+
+    def _from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
+        cfg = self.config
+        features = []
+        if cfg.uses_vision:
+            features.append(self._vision(stem))
+        if cfg.uses_audio:
+            mfcc = _expect("mfcc", mfcc, (None, cfg.audio_windows, cfg.n_mfcc), f"FinoNet-{cfg.modalities}")
+            if stem is not None and mfcc.shape[0] != stem.shape[0]:
+                raise ValueError(f"frames and mfcc disagree on the batch size: {stem.shape[0]} vs {mfcc.shape[0]}")
+            features.append(self._audio(mfcc))
+        else:
+            self._refuse("mfcc", mfcc)
+        return self.head(torch.cat(features, dim=1) if len(features) > 1 else features[0])
+
+    def _vision(self, stem: Tensor) -> Tensor:
+        # stem (B, T, f1, s1, s1) -> (B, vision_features)
+        B, T = stem.shape[:2]
+        x = self.blocks[0].recur(stem)
+        for block in self.blocks[1:]:
+            x = block.recur(block.convs(_channels_last(x.flatten(0, 1))).unflatten(0, (B, T)))  # (B, T, f_i, s_i, s_i)
+        last = x[:, -1]  # the ConvLSTM's last step (B, f3, s3, s3)
+        return last.mean(dim=(2, 3)) if self.config.pooled else last.flatten(1)
+
+    def _audio(self, mfcc: Tensor) -> Tensor:
+        # mfcc (B, W, n_mfcc) -> (B, audio_filters): max over time of the second conv
+        return self.audio(mfcc.transpose(1, 2)).amax(dim=2)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def estimate_macs(config: FinoNetConfig) -> dict[str, int]:
+    """Multiply-accumulates of one frame_stem (one frame) and of one full forward (batch 1), counted by
+    torch's FlopCounterMode on meta tensors (no memory, no compute)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with torch.device("meta"):
+        model = FinoNet(config).eval()
+        frames = torch.zeros(1, config.n_frames, config.vision_channels, config.image_size, config.image_size)
+        mfcc = torch.zeros(1, config.audio_windows, config.n_mfcc)
+    out = {}
+    with torch.no_grad():
+        if config.uses_vision:
+            with FlopCounterMode(display=False) as counter:
+                model.frame_stem(frames[:, 0])
+            out["frame_stem"] = counter.get_total_flops() // 2
+        with FlopCounterMode(display=False) as counter:
+            model(frames if config.uses_vision else None, mfcc if config.uses_audio else None)
+        out["forward"] = counter.get_total_flops() // 2
+    return out
+
+
+__all__ = [
+    "MODALITIES", "PRESETS", "ConvLSTM", "FinoNet", "FinoNetConfig", "count_parameters", "estimate_macs", "preset",
+]
