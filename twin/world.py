@@ -60,15 +60,15 @@ class World:
         return self.steps * self.config.timestep_s
 
     def step(self, n: int = 1) -> None:
-        """Advance the physics `n` ticks; callbacks (gripper coupling, sensors) run each tick."""
+        """Advance the physics `n` ticks; after each one the `on_step` callbacks (sensors) run."""
         for _ in range(n):
-            for callback in self._step_callbacks:
-                callback(self)
             self.client.stepSimulation()
             self.steps += 1
+            for callback in self._step_callbacks:
+                callback(self)
 
     def on_step(self, callback) -> None:
-        """Register `callback(world)` to run before every physics tick."""
+        """Register `callback(world)` to run after every physics tick (it sees the new state and `time_s`)."""
         self._step_callbacks.append(callback)
 
     def remove_on_step(self, callback) -> None:
