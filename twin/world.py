@@ -51,6 +51,7 @@ class World:
         self.bodies: dict[str, int] = {}
         self._joints: dict[tuple[str, str], int] = {}
         self._links: dict[tuple[str, str], int] = {}
+        self._frames: dict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]] = {}
         self._step_callbacks: list = []
 
     # --- clock -------------------------------------------------------------------------
@@ -114,6 +115,14 @@ class World:
         names = sorted(lk for b, lk in self._links if b == body)
         raise KeyError(f"body {body!r} has no link {link!r}; links: {[base] + names}")
 
+    def add_frame(self, body: str, name: str, link: int, position, orientation=(0, 0, 0, 1)) -> None:
+        """Name a frame rigidly attached to `link` of `body` (-1: the base link frame) at a fixed offset.
+
+        Used for the URDF links that PyBullet merged into their parents (URDF_MERGE_FIXED_LINKS makes a
+        multibody with 3x fewer links, and so a faster step), so they can still be looked up by name.
+        """
+        self._frames[(body, name)] = (link, np.asarray(position, float), np.asarray(orientation, float))
+
     def body_name(self, body_id: int) -> str | None:
         for name, bid in self.bodies.items():
             if bid == body_id:
@@ -127,10 +136,20 @@ class World:
         return np.array(pos), np.array(orn)
 
     def link_pose(self, body: str, link: str) -> tuple[np.ndarray, np.ndarray]:
-        """World pose of a link frame (the URDF frame, not the inertial frame)."""
-        index = self.link(body, link)
+        """World pose of a link frame (the URDF frame, not the inertial frame), or of a named frame."""
+        if (body, link) in self._frames:
+            parent, offset_pos, offset_orn = self._frames[(body, link)]
+            pos, orn = self._link_frame(body, parent)
+            return tuple(np.array(x) for x in self.client.multiplyTransforms(pos, orn, offset_pos, offset_orn))
+        return self._link_frame(body, self.link(body, link))
+
+    def _link_frame(self, body: str, index: int) -> tuple[np.ndarray, np.ndarray]:
         if index == -1:
-            return self.pose(body)
+            # The base's URDF frame: undo the base inertial offset that getBasePositionAndOrientation includes.
+            pos, orn = self.client.getBasePositionAndOrientation(self.body(body))
+            local_pos, local_orn = self.client.getDynamicsInfo(self.body(body), -1)[3:5]
+            inv_pos, inv_orn = self.client.invertTransform(local_pos, local_orn)
+            return tuple(np.array(x) for x in self.client.multiplyTransforms(pos, orn, inv_pos, inv_orn))
         state = self.client.getLinkState(self.body(body), index, computeForwardKinematics=True)
         return np.array(state[4]), np.array(state[5])
 
