@@ -11,7 +11,7 @@ import os
 import tempfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -60,12 +60,17 @@ def save_checkpoint(
         "seed": int(seed),
         "extra": _plain(dict(extra or {}), "extra"),
     }
+    write_atomic(path, lambda tmp: torch.save(payload, tmp))
+
+
+def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Call write(tmp) on a temporary file beside `path`, then rename it over `path` (all or nothing)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
     try:
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a checkpoint is shared like any other output
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
+        write(Path(tmp))
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; the output is shared like any other
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -168,4 +173,4 @@ def _plain(value: Any, where: str) -> Any:
     )
 
 
-__all__ = ["Checkpoint", "TASKS", "load_checkpoint", "save_checkpoint"]
+__all__ = ["Checkpoint", "TASKS", "load_checkpoint", "save_checkpoint", "write_atomic"]

@@ -1,0 +1,205 @@
+"""FINO-Net model: shape arithmetic, every variant x task, the ConvLSTM's equations, stem equivalence,
+dropout only in training, and clear errors on bad input."""
+
+from dataclasses import replace
+
+import pytest
+import torch
+from torch import nn
+
+from monitor.model import MODALITIES, PRESETS, ConvLSTM, FinoNet, FinoNetConfig, preset
+
+torch.set_num_threads(1)
+TASK_CLASSES = {"detect": 2, "classify": 6, "cascade": 5}
+
+
+def inputs(cfg: FinoNetConfig, batch: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    S = cfg.image_size
+    frames = torch.rand(batch, cfg.n_frames, cfg.vision_channels, S, S, generator=g) if cfg.uses_vision else None
+    mfcc = torch.randn(batch, cfg.audio_windows, cfg.n_mfcc, generator=g) if cfg.uses_audio else None
+    return frames, mfcc
+
+
+def test_paper_shape_arithmetic():
+    # 224 -(2 unpadded convs)-> 220 -(pool)-> 110 -> 106 -> 53 -> 49 -> 24; ConvLSTMs keep the size
+    cfg = preset("paper", "rgbda", 2)
+    assert cfg.block_sizes == (110, 53, 24)
+    assert cfg.stem_shape == (64, 110, 110)
+    assert cfg.vision_features == 128 * 24 * 24 == 73728
+    assert cfg.audio_features == 64
+    assert preset("paper", "audio", 2).vision_features == 0
+    compact = preset("compact", "rgbd", 2)
+    assert compact.block_sizes == (32, 16, 8) and compact.vision_features == 32  # padded, pooled
+
+
+@pytest.mark.parametrize("task", TASK_CLASSES)
+@pytest.mark.parametrize("modalities", MODALITIES)
+@pytest.mark.parametrize("name", PRESETS)
+def test_every_variant_and_task(name, modalities, task):
+    cfg = preset(name, modalities, TASK_CLASSES[task])
+    if name == "paper":
+        # ~100 GMAC per sequence: check the shapes on meta tensors (no memory, no compute)
+        with torch.device("meta"):
+            model = FinoNet(cfg).eval()
+            frames, mfcc = inputs(cfg, 1)
+    else:
+        model = FinoNet(cfg).eval()
+        frames, mfcc = inputs(cfg, 2)
+    assert model.head[0].in_features == cfg.vision_features + cfg.audio_features
+    # the A-only model ends in one FC of 64 (the paper); every other one in the fusion FC
+    assert model.head[0].out_features == (64 if modalities == "audio" else cfg.fc)
+    assert hasattr(model, "blocks") == cfg.uses_vision and hasattr(model, "audio") == cfg.uses_audio
+    with torch.no_grad():
+        logits = model(frames, mfcc)
+    assert logits.shape == (1 if name == "paper" else 2, TASK_CLASSES[task])
+    if name == "compact":
+        assert torch.isfinite(logits).all()
+
+
+def test_paper_runs_for_real_once():
+    # One real run at 224x224 (the only one in the suite), batch 1, on 2 frames instead of 8 to keep it cheap:
+    # T does not enter the spatial arithmetic; the flattened 128x24x24 step must fit the head exactly.
+    cfg = replace(preset("paper", "rgbda", 6), n_frames=2)
+    model = FinoNet(cfg).eval()
+    seen = {}
+    model.head.register_forward_hook(lambda m, args, out: seen.update(features=args[0].shape))
+    frames, mfcc = inputs(cfg, 1)
+    with torch.no_grad():
+        stem = model.frame_stem(frames[:, 0])
+        logits = model.forward_from_stem(torch.stack([stem, model.frame_stem(frames[:, 1])], dim=1), mfcc)
+    assert stem.shape == (1, 64, 110, 110)
+    assert seen["features"] == (1, 73728 + 64)
+    assert logits.shape == (1, 6) and torch.isfinite(logits).all()
+
+
+def test_paper_dropout_placement():
+    # dropout 0.4 after every conv and ConvLSTM except block 1's first conv and block 3's ConvLSTM
+    with torch.device("meta"):
+        model = FinoNet(preset("paper", "rgbda", 2))
+    b1, b2, b3 = model.blocks
+    def rates(block):
+        c = block.convs
+        return [getattr(c[3], "p", 0.0), getattr(c[7], "p", 0.0), getattr(block.lstm_dropout, "p", 0.0)]
+    assert rates(b1) == [0.0, 0.4, 0.4] and rates(b2) == [0.4, 0.4, 0.4] and rates(b3) == [0.4, 0.4, 0.0]
+    assert [m.p for m in model.audio if isinstance(m, nn.Dropout)] == [0.4, 0.4]
+    assert [m.p for m in model.head if isinstance(m, nn.Dropout)] == [0.4]
+
+
+def test_convlstm_is_an_lstm_per_pixel():
+    # With 1x1 kernels on 1x1 maps a ConvLSTM is exactly torch's LSTM: map the weights over and compare.
+    torch.manual_seed(0)
+    cell = ConvLSTM(3, 5, kernel_size=1)
+    lstm = nn.LSTM(3, 5, batch_first=True)
+    i, f, o, g = (w for w in cell.input_conv.weight[:, :, 0, 0].detach().chunk(4))
+    hi, hf, ho, hg = (w for w in cell.hidden_conv.weight[:, :, 0, 0].detach().chunk(4))
+    bi, bf, bo, bg = cell.input_conv.bias.detach().chunk(4)
+    with torch.no_grad():  # torch orders the gates i, f, g, o
+        lstm.weight_ih_l0.copy_(torch.cat([i, f, g, o]))
+        lstm.weight_hh_l0.copy_(torch.cat([hi, hf, hg, ho]))
+        lstm.bias_ih_l0.copy_(torch.cat([bi, bf, bg, bo]))
+        lstm.bias_hh_l0.zero_()
+    x = torch.randn(2, 6, 3)
+    ours = cell(x[:, :, :, None, None])[:, :, :, 0, 0]
+    theirs, _ = lstm(x)
+    torch.testing.assert_close(ours, theirs, atol=1e-6, rtol=1e-5)
+    # with 3x3 kernels the state spreads: a change in one pixel at t=0 reaches its neighbour later
+    cell3 = ConvLSTM(1, 2)
+    x = torch.zeros(1, 3, 1, 7, 7)
+    bumped = x.clone()
+    bumped[0, 0, 0, 3, 3] = 1.0
+    diff = (cell3(bumped) - cell3(x)).abs()[0, :, 0]  # (T, H, W)
+    assert diff[0, 2, 2] > 0  # one pixel away: reached by the input conv at once
+    assert diff[0, 0, 0] == 0 and diff[1, 0, 0] == 0 and diff[2, 0, 0] > 0  # three away: one more per step
+
+
+@pytest.mark.parametrize("modalities", ["rgb", "rgbda"])
+def test_forward_equals_forward_from_stem(modalities):
+    cfg = preset("compact", modalities, 6)
+    model = FinoNet(cfg).eval()
+    frames, mfcc = inputs(cfg, 3)
+    with torch.no_grad():
+        stem = model.frame_stem(frames.flatten(0, 1)).unflatten(0, (3, cfg.n_frames))
+        # a stem computed frame by frame (as the streaming monitor does) is the same
+        one_by_one = torch.stack([model.frame_stem(frames[:, t]) for t in range(cfg.n_frames)], dim=1)
+        torch.testing.assert_close(one_by_one, stem, atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(model.forward_from_stem(stem, mfcc), model(frames, mfcc), atol=1e-6, rtol=1e-5)
+    assert stem.shape == (3, cfg.n_frames, *cfg.stem_shape)
+
+
+def test_dropout_only_in_training():
+    cfg = preset("compact", "rgbda", 6)
+    torch.manual_seed(0)
+    model = FinoNet(cfg)
+    frames, mfcc = inputs(cfg, 4)
+    with torch.no_grad():
+        model.train()
+        assert not torch.equal(model(frames, mfcc), model(frames, mfcc))  # dropout draws differ
+        model.eval()
+        assert torch.equal(model(frames, mfcc), model(frames, mfcc))
+    # without dropout, training mode is deterministic too: the randomness above was the dropout
+    torch.manual_seed(0)
+    no_drop = FinoNet(replace(cfg, dropout=0.0, block_dropout=0.0)).train()
+    with torch.no_grad():
+        assert torch.equal(no_drop(frames, mfcc), no_drop(frames, mfcc))
+
+
+def test_training_step_reaches_every_branch():
+    cfg = preset("compact", "rgbda", 2)
+    model = FinoNet(cfg).train()
+    frames, mfcc = inputs(cfg, 2)
+    nn.functional.cross_entropy(model(frames, mfcc), torch.tensor([0, 1])).backward()
+    no_grad = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert no_grad == []
+
+
+def test_bad_inputs_are_named():
+    cfg = preset("compact", "rgbda", 6)
+    model = FinoNet(cfg).eval()
+    frames, mfcc = inputs(cfg, 1)
+    bad = [
+        ((torch.rand(1, 8, 4, 32, 32), mfcc), r"frames must be \(B, 8, 4, 64, 64\), got \(1, 8, 4, 32, 32\)"),
+        ((frames[:, :, :3], mfcc), r"frames must be \(B, 8, 4, 64, 64\), got \(1, 8, 3, 64, 64\)"),
+        ((frames[:, :5], mfcc), r"frames must be \(B, 8, 4, 64, 64\), got \(1, 5, 4, 64, 64\)"),
+        ((frames, mfcc[:, :100]), r"mfcc must be \(B, 512, 20\), got \(1, 100, 20\)"),
+        ((frames.double(), mfcc), r"frames must be float32, got torch.float64"),
+        ((None, mfcc), r"FinoNet-rgbda needs frames, got NoneType"),
+        ((frames, None), r"FinoNet-rgbda needs mfcc, got NoneType"),
+        ((frames, torch.cat([mfcc, mfcc])), r"batch size: 1 vs 2"),
+    ]
+    for args, message in bad:
+        with pytest.raises(ValueError, match=message):
+            model(*args)
+    nan_depth = frames.clone()
+    nan_depth[0, 3, 3, 10, 10] = float("nan")
+    with pytest.raises(ValueError, match="frames contains NaN or inf"):
+        model(nan_depth, mfcc)
+    with pytest.raises(ValueError, match="mfcc contains NaN or inf"):
+        model(frames, torch.full_like(mfcc, float("inf")))
+    with pytest.raises(ValueError, match=r"stem must be \(B, 8, 16, 32, 32\), got \(1, 8, 16, 31, 31\)"):
+        model.forward_from_stem(torch.zeros(1, 8, 16, 31, 31), mfcc)
+    with pytest.raises(ValueError, match=r"frames must be \(B, 4, 64, 64\), got \(1, 8, 4, 64, 64\)"):
+        model.frame_stem(frames)
+
+    audio = FinoNet(preset("compact", "audio", 2)).eval()
+    with pytest.raises(ValueError, match="FinoNet-audio takes no frames; pass None"):
+        audio(frames, mfcc)
+    with pytest.raises(ValueError, match="FinoNet-audio has no vision branch"):
+        audio.frame_stem(frames[:, 0])
+    depth = FinoNet(preset("compact", "depth", 2)).eval()
+    with pytest.raises(ValueError, match="FinoNet-depth takes no mfcc; pass None"):
+        depth(frames[:, :, 3:], mfcc)
+
+
+def test_bad_configs_are_named():
+    with pytest.raises(ValueError, match=r"unknown FinoNet preset 'huge'; choose one of \('paper', 'compact'\)"):
+        preset("huge", "rgbd", 2)
+    with pytest.raises(ValueError, match="modalities must be one of"):
+        FinoNetConfig(modalities="rgb-d", num_classes=2)
+    with pytest.raises(ValueError, match="image_size 12 is too small"):
+        FinoNetConfig(modalities="rgbd", num_classes=2, image_size=12)
+    with pytest.raises(ValueError, match=r"audio_windows must be >= 2 \* audio_kernel - 1 = 63"):
+        FinoNetConfig(modalities="audio", num_classes=2, audio_windows=40)
+    with pytest.raises(ValueError, match="num_classes must be >= 2"):
+        FinoNetConfig(modalities="audio", num_classes=1)
+    assert FinoNetConfig(modalities="rgb", num_classes=2, filters=[8, 8, 8]).filters == (8, 8, 8)  # JSON lists
