@@ -117,8 +117,8 @@ class ArmKinematics:
     # --- forward kinematics --------------------------------------------------------------
     def placement(self, q: np.ndarray) -> pin.SE3:
         """World placement of the gripper frame at joint configuration `q` (7,)."""
-        pin.framesForwardKinematics(self.model, self.data, self._check_q(q, "q"))
-        return self.base * self.data.oMf[self.frame_id]
+        pin.forwardKinematics(self.model, self.data, self._check_q(q, "q"))
+        return self.base * pin.updateFramePlacement(self.model, self.data, self.frame_id)
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World position (m) and quaternion (x, y, z, w) of the gripper frame at `q`."""
@@ -132,29 +132,31 @@ class ArmKinematics:
 
     def pose_error(self, q: np.ndarray, position, quaternion_xyzw=None, free_yaw: bool = False) -> tuple[float, float]:
         """(position error m, orientation error rad) of the gripper frame at `q` against a target."""
-        target = self._target(position, quaternion_xyzw)
+        target = self.target_placement(position, quaternion_xyzw)
         placement = self.placement(q)
         err = self._error(placement.rotation, placement.translation, target, quaternion_xyzw is not None, free_yaw)
         return float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
 
     # --- inverse kinematics --------------------------------------------------------------
     def ik(self, position, quaternion_xyzw, q0: np.ndarray, rng: np.random.Generator | None = None,
-           free_yaw: bool = False) -> np.ndarray:
+           free_yaw: bool = False, restarts: int | None = None) -> np.ndarray:
         """Joint configuration (7,) placing the gripper frame at a world pose.
 
         `quaternion_xyzw=None` solves for the position only. `free_yaw=True` leaves the rotation
         about the gripper's z axis free (only the direction of z must match the target's z), e.g.
         for a top-down grasp of a symmetric object. Starts from `q0` (the current configuration,
-        clipped into the limits), then `config.restarts` random starts drawn from `rng` (default:
-        seeded by `config.seed`). Raises `IKError` when no start comes within
+        clipped into the limits), then `restarts` (default `config.restarts`) random starts drawn from
+        `rng` (default: seeded by `config.seed`); `restarts=0` keeps the solution on the warm start's
+        branch (for waypoints along a path). Raises `IKError` when no start comes within
         `config.accept_position_m` / `config.accept_orientation_rad`.
         """
         cfg = self.config
-        target = self._target(position, quaternion_xyzw)
+        target = self.target_placement(position, quaternion_xyzw)
         q_start = np.clip(self._check_q(q0, "q0"), self.lower, self.upper)
         best_q, best_err = q_start, (np.inf, np.inf)
         rng = rng if rng is not None else np.random.default_rng(cfg.seed)
-        for attempt in range(cfg.restarts + 1):
+        restarts = cfg.restarts if restarts is None else restarts
+        for attempt in range(restarts + 1):
             if attempt > 0:
                 q_start = rng.uniform(self.lower, self.upper)
             q, err = self._solve(q_start, target, quaternion_xyzw is not None, free_yaw)
@@ -166,7 +168,7 @@ class ArmKinematics:
         raise IKError(
             f"IK for {gripper_frame(self.side)} found no solution within {cfg.accept_position_m * 1e3:.2f} mm / "
             f"{np.rad2deg(cfg.accept_orientation_rad):.2f} deg of position {np.round(target.translation, 4).tolist()}"
-            f" after {cfg.restarts + 1} starts: the best stayed {pos_err * 1e3:.2f} mm and "
+            f" after {restarts + 1} starts: the best stayed {pos_err * 1e3:.2f} mm and "
             f"{np.rad2deg(rot_err):.2f} deg off", pos_err, rot_err, best_q)
 
     def _solve(self, q: np.ndarray, target: pin.SE3, use_orientation: bool, free_yaw: bool):
@@ -244,7 +246,8 @@ class ArmKinematics:
         return q
 
     @staticmethod
-    def _target(position, quaternion_xyzw) -> pin.SE3:
+    def target_placement(position, quaternion_xyzw) -> pin.SE3:
+        """World placement of a target pose (identity rotation when `quaternion_xyzw` is None); checks the input."""
         position = np.asarray(position, dtype=float)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
             raise ValueError(f"target position must be 3 finite numbers (m), got {position!r}")
