@@ -1,0 +1,830 @@
+"""The tabletop scene: a seeded sampler of pure-data scene specs, and their construction in a `World`.
+
+Task setting (the paper's): Baxter at a table with cups, boxes, blocks and open containers,
+one of which may hold granular content; the objects of the action (primaries, a target) plus
+secondary objects standing near them.
+
+Randomisations: every size, pose, mass, friction, restitution, colour and material is drawn
+from the ranges of `SceneConfig` by `sample_scene(action, config, seed)`; the same seed gives
+the same `SceneSpec`, and `build_scene(world, spec)` the same bodies at the same poses.
+
+Layout rules (all footprints are bounding circles on the table):
+- every object lies inside the workspace rectangle (the right arm's reach, gripper down);
+- any two objects keep `clearance_m` between their footprints (so fingers fit beside them);
+- the nominal path of an action is a set of segments on the table (`nominal_path`):
+  push: from the pre-push point behind the object to the goal; pick_place, pour,
+  put_in_container, stack_tower: from each moved object to where it goes. Grasps and releases
+  are vertical, so these segments are what the moved object (and the gripper) sweep;
+- secondary objects keep `path_clearance_m` plus the moved object's footprint from every
+  path segment (off the nominal motion), and lie within `secondary_gap_m` of a primary.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+import pybullet
+
+from twin import shapes
+from twin.world import PhysicsError, World
+
+ACTIONS = ("push", "pick_place", "pour", "put_in_container", "stack_tower")
+KINDS = ("block", "box", "cup", "container")
+ROLES = ("primary", "target", "secondary")
+MATERIALS = ("wood", "plastic", "ceramic", "glass", "metal", "cardboard", "rubber", "grain")
+
+# Measured in PyBullet (tests/twin/test_scene.py re-measures it): the gap between the right
+# electric gripper's finger-tip collision cylinders is 46.2 mm at opening 1.0 and 4.5 mm at 0.0.
+GRIPPER_GAP_OPEN_M = 0.0462
+GRIPPER_GAP_CLOSED_M = 0.0045
+
+
+class SceneError(ValueError):
+    """A scene that cannot be sampled from its config; the message names the `SceneConfig` field at fault."""
+
+
+Range = tuple[float, float]
+RGB = tuple[float, float, float]
+
+
+@dataclass
+class SceneConfig:
+    """Ranges every scene is drawn from (uniform within each range; units in the names)."""
+
+    # --- table -----------------------------------------------------------------------
+    table_top_z_m: Range = (0.626, 0.626)
+    """Height of the table top above the floor (the world geometry assumes 0.626)."""
+    table_depth_m: Range = (0.75, 0.85)
+    """Table extent along x (away from the robot)."""
+    table_width_m: Range = (1.10, 1.30)
+    """Table extent along y."""
+    table_front_x_m: Range = (0.44, 0.46)
+    """x of the table edge nearest the robot (Baxter's pedestal reaches x ~ 0.42)."""
+    table_center_y_m: Range = (-0.25, -0.15)
+    """y of the table centre (the workspace is on the robot's right)."""
+    table_thickness_m: float = 0.04
+    """Thickness of the table top slab."""
+    table_colors: tuple[RGB, ...] = ((0.62, 0.45, 0.30), (0.75, 0.60, 0.42), (0.85, 0.85, 0.82), (0.45, 0.45, 0.48))
+    """Palette of table colours (wood tones, white, grey)."""
+    table_friction: Range = (0.4, 0.7)
+    """Lateral friction of the table top."""
+
+    # --- workspace -------------------------------------------------------------------
+    workspace_x_m: Range = (0.50, 0.80)
+    """x extent of the region where objects stand (the right arm's reach with the gripper down)."""
+    workspace_y_m: Range = (-0.50, 0.10)
+    """y extent of the region where objects stand."""
+
+    # --- object sizes ----------------------------------------------------------------
+    max_grasp_width_m: float = 0.038
+    """Widest object the gripper is asked to grasp: the finger gap opens 46.2 mm, minus 4 mm a side for misalignment."""
+    block_side_m: Range = (0.025, 0.035)
+    """Side of a cube block (graspable: <= max_grasp_width_m)."""
+    base_block_side_m: Range = (0.040, 0.050)
+    """Side of the base block of a tower (not grasped, so it may be wider)."""
+    box_width_m: Range = (0.028, 0.035)
+    """Narrow side of a box, along its local x axis: the side the gripper closes across."""
+    box_length_m: Range = (0.045, 0.070)
+    """Long side of a box, along its local y axis."""
+    box_height_m: Range = (0.030, 0.055)
+    """Height of a box."""
+    cup_radius_m: Range = (0.030, 0.040)
+    """Outer radius (polygon apothem) of a secondary cup."""
+    cup_height_m: Range = (0.070, 0.100)
+    """Height of a secondary cup."""
+    source_cup_radius_m: Range = (0.0160, 0.0175)
+    """Outer radius of the pouring cup; its widest extent (2 x circumradius) must be <= max_grasp_width_m."""
+    source_cup_height_m: Range = (0.075, 0.090)
+    """Height of the pouring cup."""
+    container_radius_m: Range = (0.050, 0.065)
+    """Outer radius of an open container (bowl): pour target, put-in-container target."""
+    container_height_m: Range = (0.040, 0.060)
+    """Height of an open container."""
+    wall_m: Range = (0.004, 0.005)
+    """Wall and bottom thickness of cups and containers (>= 4 mm so particles do not tunnel)."""
+    cup_walls: int = 12
+    """Number of wall boxes around a cup or container (a multiple of 4)."""
+    yaw_rad: Range = (-math.pi / 4, math.pi / 4)
+    """Yaw of blocks and boxes on the table (cups and containers are symmetric)."""
+
+    # --- masses and surfaces -----------------------------------------------------------
+    block_mass_kg: Range = (0.02, 0.05)
+    """Mass of a block (the base block too)."""
+    box_mass_kg: Range = (0.03, 0.08)
+    """Mass of a box."""
+    cup_mass_kg: Range = (0.05, 0.12)
+    """Mass of an empty cup (the pouring cup too)."""
+    container_mass_kg: Range = (0.10, 0.25)
+    """Mass of an empty container."""
+    lateral_friction: Range = (0.5, 0.9)
+    """Lateral (Coulomb) friction of objects."""
+    rolling_friction: Range = (0.0, 0.0005)
+    """Rolling friction of objects."""
+    spinning_friction: Range = (0.0, 0.001)
+    """Spinning (torsional) friction of objects."""
+    restitution: Range = (0.0, 0.2)
+    """Restitution of objects."""
+    object_colors: tuple[RGB, ...] = (
+        (0.80, 0.15, 0.15), (0.15, 0.55, 0.20), (0.15, 0.30, 0.80), (0.90, 0.75, 0.10),
+        (0.55, 0.20, 0.65), (0.95, 0.50, 0.10), (0.10, 0.65, 0.70), (0.90, 0.90, 0.90), (0.20, 0.20, 0.22))
+    """Palette of object colours; each object gets one, jittered by `color_jitter`."""
+    color_jitter: float = 0.05
+    """Uniform per-channel jitter added to a palette colour."""
+    materials: dict[str, tuple[str, ...]] = field(default_factory=lambda: {
+        "block": ("wood", "plastic", "rubber"),
+        "box": ("cardboard", "wood", "plastic"),
+        "cup": ("ceramic", "glass", "plastic", "metal"),
+        "container": ("plastic", "metal", "ceramic", "glass"),
+    })
+    """Materials (for sound) each kind of object is drawn from."""
+
+    # --- layout ----------------------------------------------------------------------
+    clearance_m: float = 0.02
+    """Minimum gap between any two objects' footprints."""
+    secondary_count: tuple[int, int] = (0, 3)
+    """Number of secondary objects, inclusive range."""
+    secondary_kinds: tuple[str, ...] = ("cup", "box", "block")
+    """Kinds a secondary object is drawn from."""
+    secondary_gap_m: Range = (0.03, 0.12)
+    """Gap between a secondary object's footprint and the nearest primary's (min, max)."""
+    path_clearance_m: float = 0.04
+    """Gap between a secondary's footprint and the moved object's swept corridor."""
+    push_kinds: tuple[str, ...] = ("box", "block")
+    """Kinds the pushed object is drawn from."""
+    push_distance_m: Range = (0.08, 0.15)
+    """Distance from the pushed object to the goal centre."""
+    push_approach_m: float = 0.05
+    """Room behind the pushed object's footprint for the gripper to come down (pre-push point)."""
+    push_yaw_jitter_rad: float = 0.15
+    """The pushed face's normal is the push heading plus up to this much."""
+    goal_radius_m: float = 0.03
+    """Tolerance radius of the push goal and the place target."""
+    place_kinds: tuple[str, ...] = ("block", "box")
+    """Kinds the picked-and-placed object is drawn from."""
+    place_distance_m: Range = (0.12, 0.25)
+    """Distance from the picked object to its target pose."""
+    transfer_distance_m: Range = (0.12, 0.22)
+    """Distance from a moved object (cup to pour, object to put in, block to stack) to its target."""
+    stack_count: tuple[int, int] = (1, 2)
+    """Blocks to stack on the base block, inclusive range."""
+    release_margin_m: float = 0.01
+    """Put-in-container: the object's footprint stays this far inside the container's inner wall."""
+
+    # --- granular content ------------------------------------------------------------
+    particle_count: tuple[int, int] = (20, 24)
+    """Particles in the pouring cup, inclusive range (each costs ~6 ms per simulated second piled up)."""
+    particle_radius_m: Range = (0.004, 0.004)
+    """Particle radius (8 mm spheres: chickpea-sized)."""
+    particle_mass_kg: Range = (0.0004, 0.0008)
+    """Mass of one particle."""
+    particle_friction: Range = (0.3, 0.5)
+    """Lateral friction of particles."""
+    particle_rolling_friction: Range = (0.0005, 0.002)
+    """Rolling friction of particles (without it spheres roll off the table forever)."""
+    particle_restitution: Range = (0.05, 0.15)
+    """Restitution of particles."""
+    particle_colors: tuple[RGB, ...] = ((0.86, 0.74, 0.50), (0.95, 0.93, 0.85), (0.65, 0.25, 0.15), (0.35, 0.55, 0.20))
+    """Palette of grain colours (chickpea, rice, lentil, pea)."""
+    target_fill_max: float = 0.5
+    """The nominal content fills at most this fraction of what the pour target holds."""
+
+    # --- sampling ----------------------------------------------------------------------
+    tries_per_object: int = 200
+    """Placement attempts for one object before the scene is redrawn."""
+    scene_tries: int = 20
+    """Scene redraws before `SceneError`."""
+
+
+# ============================================================================= spec (pure data)
+@dataclass
+class TableSpec:
+    size: tuple[float, float, float]
+    """Top slab extents (x, y, thickness), m."""
+    x: float
+    """World x of the table centre."""
+    y: float
+    """World y of the table centre."""
+    top_z: float
+    """World z of the table's upper face."""
+    color: tuple[float, float, float, float]
+    lateral_friction: float
+    restitution: float = 0.0
+    material: str = "wood"
+
+
+@dataclass
+class ObjectSpec:
+    name: str
+    kind: str
+    """block | box | cup | container."""
+    role: str
+    """primary (moved by the action) | target (where it goes) | secondary (bystander)."""
+    size: tuple[float, float, float]
+    """Bounding-box extents in the object's frame (x, y, z), m; for a box x is the narrow (grasp) side."""
+    wall: float
+    """Wall and bottom thickness of a cup or container; 0 for solid objects."""
+    x: float
+    y: float
+    z: float
+    """World position of the bounding-box centre (= centre of mass = the body's base frame)."""
+    yaw: float
+    """Rotation about world z, rad."""
+    mass: float
+    lateral_friction: float
+    rolling_friction: float
+    spinning_friction: float
+    restitution: float
+    color: tuple[float, float, float, float]
+    material: str
+    n_walls: int = 0
+    """Wall boxes of a cup or container; 0 for solid objects."""
+
+    @property
+    def hollow(self) -> bool:
+        return self.kind in ("cup", "container")
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of the circle that covers the object on the table."""
+        if self.hollow:
+            return shapes.polygon_circumradius(0.5 * self.size[0], self.n_walls)
+        return 0.5 * math.hypot(self.size[0], self.size[1])
+
+    @property
+    def grasp_width(self) -> float:
+        """Width between the fingers when grasped across its narrow side (cups: across the corners)."""
+        return 2.0 * self.footprint_radius if self.hollow else min(self.size[0], self.size[1])
+
+    @property
+    def inner_radius(self) -> float:
+        """Inner apothem of a cup or container (0 for solids)."""
+        return 0.5 * self.size[0] - self.wall if self.hollow else 0.0
+
+    @property
+    def inner_depth(self) -> float:
+        """Depth from the rim to the inner bottom of a cup or container (0 for solids)."""
+        return self.size[2] - self.wall if self.hollow else 0.0
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        return (self.x, self.y, self.z)
+
+
+@dataclass
+class GoalSpec:
+    """Where the primary should end up (push: a region; pick_place: a pose), world frame."""
+
+    x: float
+    y: float
+    z: float
+    """Height of the object's centre when it stands there."""
+    yaw: float
+    radius: float
+    """Tolerance on the object's final (x, y), m."""
+    start_x: float | None = None
+    """Push only: the pre-push point behind the object, where the gripper comes down."""
+    start_y: float | None = None
+
+
+@dataclass
+class ParticleSpec:
+    """Granular content: identical spheres stacked in `container` at build time."""
+
+    container: str
+    count: int
+    radius: float
+    mass: float
+    lateral_friction: float
+    rolling_friction: float
+    spinning_friction: float
+    restitution: float
+    color: tuple[float, float, float, float]
+    material: str = "grain"
+
+
+@dataclass
+class SceneSpec:
+    """Everything needed to rebuild a scene exactly; JSON-serialisable through `to_dict`."""
+
+    action: str
+    seed: int | None
+    table: TableSpec
+    objects: list[ObjectSpec]
+    """Primaries (in the order the action handles them), then the target, then the secondaries."""
+    goal: GoalSpec | None = None
+    """push / pick_place: the goal region or target pose of the primary; None for the others."""
+    particles: ParticleSpec | None = None
+    """pour: the content of the source cup; None for the others."""
+
+    def by_role(self, role: str) -> list[ObjectSpec]:
+        return [o for o in self.objects if o.role == role]
+
+    def object(self, name: str) -> ObjectSpec:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise KeyError(f"no object named {name!r} in the scene; objects: {[o.name for o in self.objects]}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "SceneSpec":
+        try:
+            return cls(
+                action=data["action"], seed=data["seed"], table=_from_dict(TableSpec, data["table"]),
+                objects=[_from_dict(ObjectSpec, o) for o in data["objects"]],
+                goal=_from_dict(GoalSpec, data["goal"]) if data.get("goal") else None,
+                particles=_from_dict(ParticleSpec, data["particles"]) if data.get("particles") else None)
+        except (KeyError, TypeError) as error:
+            raise ValueError(f"scene spec dict is malformed: {error}") from error
+
+
+def _from_dict(cls, data: dict):
+    names = {f.name for f in fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no field(s) {sorted(unknown)}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+def nominal_path(spec: SceneSpec) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """The segments (start xy, end xy, half width) the moved objects sweep on the table.
+
+    The half width is the moved object's footprint radius; secondaries stay
+    `path_clearance_m` beyond it.
+    """
+    primaries = spec.by_role("primary")
+    if spec.action in ("push", "pick_place"):
+        obj, goal = primaries[0], spec.goal
+        start = (goal.start_x, goal.start_y) if spec.action == "push" else (obj.x, obj.y)
+        return [(np.array(start), np.array((goal.x, goal.y)), obj.footprint_radius)]
+    target = spec.by_role("target")[0]
+    return [(np.array((o.x, o.y)), np.array((target.x, target.y)), o.footprint_radius) for o in primaries]
+
+
+# ============================================================================= sampler
+def sample_scene(action: str, config: SceneConfig | None = None,
+                 rng_or_seed: int | np.random.Generator | None = 0) -> SceneSpec:
+    """Draw the scene of one `action` from `config`; the same seed gives the same spec.
+
+    Raises `SceneError` (naming the `SceneConfig` field) when the objects cannot be placed
+    within `scene_tries` redraws, and `ValueError` for an unknown action.
+    """
+    if action not in ACTIONS:
+        raise ValueError(f"unknown action {action!r}; valid: {ACTIONS}")
+    config = config or SceneConfig()
+    _validate(config)
+    if isinstance(rng_or_seed, np.random.Generator):
+        rng, seed = rng_or_seed, None
+    else:
+        rng, seed = np.random.default_rng(rng_or_seed), rng_or_seed
+    rejections: dict[str, int] = {}
+    last: SceneError | None = None
+    for _ in range(config.scene_tries):
+        try:
+            return _Sampler(action, config, rng, seed, rejections).sample()
+        except _Retry as retry:
+            last = retry.error
+    worst = max(rejections, key=rejections.get) if rejections else "workspace_x_m"
+    raise SceneError(
+        f"SceneConfig.{worst} leaves no room for the {action} scene after {config.scene_tries} redraws "
+        f"({last}); rejections by field: {rejections}")
+
+
+class _Retry(Exception):
+    def __init__(self, error: str) -> None:
+        self.error = error
+
+
+def _validate(config: SceneConfig) -> None:
+    """Ranges are ordered and positive, graspable sizes fit the gripper, the workspace fits the table."""
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value):
+            if value[0] > value[1]:
+                raise SceneError(f"SceneConfig.{f.name} = {value}: lower bound above upper bound")
+            if f.name.endswith(("_m", "_kg")) and f.name not in ("table_center_y_m", "workspace_y_m", "workspace_x_m") \
+                    and value[0] <= 0:
+                raise SceneError(f"SceneConfig.{f.name} = {value} must be positive")
+    graspable = {"block_side_m": config.block_side_m[1], "box_width_m": config.box_width_m[1],
+                 "source_cup_radius_m": 2 * shapes.polygon_circumradius(config.source_cup_radius_m[1], config.cup_walls)}
+    for name, width in graspable.items():
+        if width > config.max_grasp_width_m:
+            raise SceneError(
+                f"SceneConfig.{name} allows objects {width * 1000:.1f} mm wide, above max_grasp_width_m "
+                f"({config.max_grasp_width_m * 1000:.1f} mm; the gripper opens {GRIPPER_GAP_OPEN_M * 1000:.1f} mm)")
+    if config.max_grasp_width_m >= GRIPPER_GAP_OPEN_M:
+        raise SceneError(f"SceneConfig.max_grasp_width_m = {config.max_grasp_width_m} is not below the "
+                         f"gripper's open finger gap {GRIPPER_GAP_OPEN_M} m")
+    if config.cup_walls < 8 or config.cup_walls % 4:
+        raise SceneError(f"SceneConfig.cup_walls = {config.cup_walls} must be a multiple of 4, >= 8")
+    if config.wall_m[0] < 0.004:
+        raise SceneError(f"SceneConfig.wall_m = {config.wall_m}: walls under 4 mm let particles tunnel")
+    lo, hi = config.secondary_count
+    if not 0 <= lo <= hi:
+        raise SceneError(f"SceneConfig.secondary_count = {config.secondary_count} must satisfy 0 <= min <= max")
+    if not 1 <= config.stack_count[0] <= config.stack_count[1]:
+        raise SceneError(f"SceneConfig.stack_count = {config.stack_count} must satisfy 1 <= min <= max")
+    if not 1 <= config.particle_count[0] <= config.particle_count[1]:
+        raise SceneError(f"SceneConfig.particle_count = {config.particle_count} must satisfy 1 <= min <= max")
+    for name in ("secondary_kinds", "push_kinds", "place_kinds"):
+        bad = [k for k in getattr(config, name) if k not in KINDS]
+        if bad or not getattr(config, name):
+            raise SceneError(f"SceneConfig.{name} = {getattr(config, name)}: kinds must be non-empty, from {KINDS}")
+    for kind in KINDS:
+        bad = [m for m in config.materials.get(kind, ()) if m not in MATERIALS]
+        if kind not in config.materials or not config.materials[kind] or bad:
+            raise SceneError(f"SceneConfig.materials[{kind!r}] must be a non-empty tuple from {MATERIALS}")
+    # The workspace must lie on the smallest table the ranges allow.
+    front = config.table_front_x_m[1]
+    back = config.table_front_x_m[0] + config.table_depth_m[0]
+    if config.workspace_x_m[0] < front or config.workspace_x_m[1] > back:
+        raise SceneError(f"SceneConfig.workspace_x_m = {config.workspace_x_m} is not on the table "
+                         f"(table_front_x_m / table_depth_m allow x in [{front:.3f}, {back:.3f}])")
+    half_w = 0.5 * config.table_width_m[0]
+    y_lo = config.table_center_y_m[1] - half_w
+    y_hi = config.table_center_y_m[0] + half_w
+    if config.workspace_y_m[0] < y_lo or config.workspace_y_m[1] > y_hi:
+        raise SceneError(f"SceneConfig.workspace_y_m = {config.workspace_y_m} is not on the table "
+                         f"(table_center_y_m / table_width_m allow y in [{y_lo:.3f}, {y_hi:.3f}])")
+
+
+class _Sampler:
+    """One attempt at a scene; raises `_Retry` when an object finds no place."""
+
+    def __init__(self, action: str, config: SceneConfig, rng: np.random.Generator, seed, rejections: dict) -> None:
+        self.action, self.c, self.rng, self.seed, self.rejections = action, config, rng, seed, rejections
+        self.objects: list[ObjectSpec] = []
+        self.occupied: list[tuple[float, float, float]] = []  # (x, y, footprint radius) incl. goal areas
+        self.counts: dict[str, int] = {}
+
+    # --- draws -----------------------------------------------------------------------
+    def u(self, bounds) -> float:
+        return float(self.rng.uniform(bounds[0], bounds[1]))
+
+    def color(self, palette) -> tuple[float, float, float, float]:
+        base = np.asarray(palette[int(self.rng.integers(len(palette)))], dtype=float)
+        jitter = self.rng.uniform(-self.c.color_jitter, self.c.color_jitter, 3)
+        return (*np.clip(base + jitter, 0.0, 1.0).round(6).tolist(), 1.0)
+
+    def make(self, kind: str, role: str, name: str | None = None, source_cup: bool = False, base: bool = False) -> ObjectSpec:
+        """Draw an object's size and surface (its pose comes later)."""
+        c = self.c
+        wall, n_walls = 0.0, 0
+        if kind == "block":
+            side = self.u(c.base_block_side_m if base else c.block_side_m)
+            size = (side, side, side)
+            mass = self.u(c.block_mass_kg)
+        elif kind == "box":
+            size = (self.u(c.box_width_m), self.u(c.box_length_m), self.u(c.box_height_m))
+            mass = self.u(c.box_mass_kg)
+        else:
+            if kind == "cup":
+                radius_range, height_range = ((c.source_cup_radius_m, c.source_cup_height_m) if source_cup
+                                              else (c.cup_radius_m, c.cup_height_m))
+                mass = self.u(c.cup_mass_kg)
+            else:
+                radius_range, height_range, mass = c.container_radius_m, c.container_height_m, self.u(c.container_mass_kg)
+            radius, height = self.u(radius_range), self.u(height_range)
+            size, wall, n_walls = (2 * radius, 2 * radius, height), self.u(c.wall_m), c.cup_walls
+        if name is None:
+            index = self.counts.get(kind, 0)
+            self.counts[kind] = index + 1
+            name = f"{role}_{kind}_{index}"
+        materials = c.materials[kind]
+        return ObjectSpec(
+            name=name, kind=kind, role=role, size=tuple(round(s, 6) for s in size), wall=round(wall, 6),
+            x=0.0, y=0.0, z=0.0, yaw=0.0, mass=round(mass, 6),
+            lateral_friction=self.u(c.lateral_friction), rolling_friction=self.u(c.rolling_friction),
+            spinning_friction=self.u(c.spinning_friction), restitution=self.u(c.restitution),
+            color=self.color(c.object_colors), material=materials[int(self.rng.integers(len(materials)))],
+            n_walls=n_walls)
+
+    # --- placement ---------------------------------------------------------------------
+    def reject(self, field_name: str) -> bool:
+        self.rejections[field_name] = self.rejections.get(field_name, 0) + 1
+        return False
+
+    def inside(self, x: float, y: float, r: float) -> bool:
+        c = self.c
+        if not (c.workspace_x_m[0] + r <= x <= c.workspace_x_m[1] - r):
+            return self.reject("workspace_x_m")
+        if not (c.workspace_y_m[0] + r <= y <= c.workspace_y_m[1] - r):
+            return self.reject("workspace_y_m")
+        return True
+
+    def free(self, x: float, y: float, r: float) -> bool:
+        for ox, oy, orad in self.occupied:
+            if math.hypot(x - ox, y - oy) < r + orad + self.c.clearance_m:
+                return self.reject("clearance_m")
+        return True
+
+    def fits_workspace(self, r: float, what: str) -> None:
+        for name, (lo, hi) in (("workspace_x_m", self.c.workspace_x_m), ("workspace_y_m", self.c.workspace_y_m)):
+            if hi - lo < 2 * r:
+                raise SceneError(f"SceneConfig.{name} = {(lo, hi)} is too small for {what} "
+                                 f"{2 * r * 1000:.0f} mm across")
+
+    def place(self, obj: ObjectSpec, x: float, y: float, yaw: float) -> ObjectSpec:
+        obj.x, obj.y, obj.yaw = round(x, 6), round(y, 6), round(yaw, 6)
+        obj.z = round(self.table.top_z + 0.5 * obj.size[2], 6)
+        self.objects.append(obj)
+        self.occupied.append((obj.x, obj.y, obj.footprint_radius))
+        return obj
+
+    def anywhere(self, obj: ObjectSpec, check=lambda x, y: True) -> tuple[float, float]:
+        """A free spot in the workspace for `obj` that also passes `check(x, y)`."""
+        r = obj.footprint_radius
+        self.fits_workspace(r, f"a {obj.kind}")
+        c = self.c
+        for _ in range(c.tries_per_object):
+            x, y = self.u((c.workspace_x_m[0] + r, c.workspace_x_m[1] - r)), self.u((c.workspace_y_m[0] + r, c.workspace_y_m[1] - r))
+            if self.free(x, y, r) and check(x, y):
+                return x, y
+        raise _Retry(f"no free spot for {obj.name}")
+
+    def near(self, anchor: tuple[float, float], distance: tuple[float, float], r: float, what: str,
+             check=lambda x, y: True) -> tuple[float, float]:
+        """A free spot at a distance in `distance` from `anchor`, inside the workspace."""
+        for _ in range(self.c.tries_per_object):
+            d, a = self.u(distance), self.u((-math.pi, math.pi))
+            x, y = anchor[0] + d * math.cos(a), anchor[1] + d * math.sin(a)
+            if self.inside(x, y, r) and self.free(x, y, r) and check(x, y):
+                return x, y
+        raise _Retry(f"no free spot for {what}")
+
+    # --- the scene ---------------------------------------------------------------------
+    def sample(self) -> SceneSpec:
+        c = self.c
+        depth, width = self.u(c.table_depth_m), self.u(c.table_width_m)
+        top = self.u(c.table_top_z_m)
+        self.table = TableSpec(
+            size=(round(depth, 6), round(width, 6), c.table_thickness_m),
+            x=round(self.u(c.table_front_x_m) + 0.5 * depth, 6), y=round(self.u(c.table_center_y_m), 6),
+            top_z=round(top, 6), color=self.color(c.table_colors), lateral_friction=self.u(c.table_friction))
+        goal, particles = getattr(self, f"_{self.action}")()
+        spec = SceneSpec(self.action, self.seed, self.table, self.objects, goal, particles)
+        self._secondaries(spec)
+        return spec
+
+    def yaw(self) -> float:
+        return self.u(self.c.yaw_rad)
+
+    def _push(self):
+        c = self.c
+        obj = self.make(c.push_kinds[int(self.rng.integers(len(c.push_kinds)))], "primary", "object")
+        r = obj.footprint_radius
+        self.fits_workspace(r, f"the pushed {obj.kind}")
+        for _ in range(c.tries_per_object):
+            x, y = self.anywhere(obj)
+            heading, d = self.u((-math.pi, math.pi)), self.u(c.push_distance_m)
+            direction = np.array((math.cos(heading), math.sin(heading)))
+            goal = np.array((x, y)) + d * direction
+            start = np.array((x, y)) - (r + c.push_approach_m) * direction
+            if self.inside(*goal, r) and self.inside(*start, 0.0) and self.free(*goal, r):
+                yaw = heading + self.u((-c.push_yaw_jitter_rad, c.push_yaw_jitter_rad))
+                self.place(obj, x, y, yaw)
+                self.occupied.append((float(goal[0]), float(goal[1]), r))
+                return GoalSpec(x=round(float(goal[0]), 6), y=round(float(goal[1]), 6), z=obj.z, yaw=round(yaw, 6),
+                                radius=c.goal_radius_m, start_x=round(float(start[0]), 6),
+                                start_y=round(float(start[1]), 6)), None
+        raise _Retry("no room to push")
+
+    def _pick_place(self):
+        c = self.c
+        obj = self.make(c.place_kinds[int(self.rng.integers(len(c.place_kinds)))], "primary", "object")
+        x, y = self.anywhere(obj)
+        self.place(obj, x, y, self.yaw())
+        r = obj.footprint_radius
+        gx, gy = self.near((x, y), c.place_distance_m, r, "the place target")
+        self.occupied.append((gx, gy, r))
+        return GoalSpec(x=round(gx, 6), y=round(gy, 6), z=obj.z, yaw=round(self.yaw(), 6), radius=c.goal_radius_m), None
+
+    def _transfer(self, moved: list[ObjectSpec], target: ObjectSpec) -> None:
+        """Place `target` anywhere, then each moved object at `transfer_distance_m` from it."""
+        x, y = self.anywhere(target)
+        self.place(target, x, y, 0.0 if target.hollow else self.yaw())
+        for obj in moved:
+            ox, oy = self.near((x, y), self.c.transfer_distance_m, obj.footprint_radius, obj.name,
+                               check=lambda px, py, o=obj: self.off_paths(px, py, o.footprint_radius, moved=True))
+            self.place(obj, ox, oy, 0.0 if obj.hollow else self.yaw())
+        # primaries first, in the order the action handles them
+        self.objects.sort(key=lambda o: ROLES.index(o.role))
+
+    def off_paths(self, x: float, y: float, r: float, moved: bool = False) -> bool:
+        """Clear of every path segment drawn so far (for moved objects: of the other moved objects' paths)."""
+        target = next((o for o in self.objects if o.role == "target"), None)
+        if target is None:
+            return True
+        clearance = self.c.clearance_m if moved else self.c.path_clearance_m
+        for obj in self.objects:
+            if obj.role != "primary":
+                continue
+            d = _segment_distance(np.array((x, y)), np.array((obj.x, obj.y)), np.array((target.x, target.y)))
+            if d < r + obj.footprint_radius + clearance:
+                return self.reject("path_clearance_m")
+        return True
+
+    def _pour(self):
+        c = self.c
+        source = self.make("cup", "primary", "source_cup", source_cup=True)
+        target = self.make("container", "target", "target_container")
+        radius = self.u(c.particle_radius_m)
+        count = int(self.rng.integers(c.particle_count[0], c.particle_count[1] + 1))
+        holds = len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, radius))
+        if count > holds:
+            raise SceneError(f"SceneConfig.particle_count = {c.particle_count}: {count} particles of radius "
+                             f"{radius} m do not fit the pouring cup (it holds {holds}; see source_cup_radius_m, "
+                             f"source_cup_height_m, particle_radius_m)")
+        capacity = len(shapes.pack_spheres_in_cylinder(target.inner_radius, target.inner_depth, radius))
+        if count > c.target_fill_max * capacity:
+            raise SceneError(f"SceneConfig.container_radius_m / container_height_m: the pour target holds {capacity} "
+                             f"particles, under {count} / target_fill_max ({c.target_fill_max})")
+        self._transfer([source], target)
+        particles = ParticleSpec(
+            container=source.name, count=count, radius=round(radius, 6), mass=round(self.u(c.particle_mass_kg), 7),
+            lateral_friction=self.u(c.particle_friction), rolling_friction=self.u(c.particle_rolling_friction),
+            spinning_friction=self.u(c.particle_rolling_friction), restitution=self.u(c.particle_restitution),
+            color=self.color(c.particle_colors))
+        return None, particles
+
+    def _put_in_container(self):
+        c = self.c
+        obj = self.make("block", "primary", "object")
+        container = self.make("container", "target", "container")
+        if obj.footprint_radius + c.release_margin_m > container.inner_radius:
+            raise SceneError(f"SceneConfig.container_radius_m = {c.container_radius_m}: a container of inner radius "
+                             f"{container.inner_radius:.3f} m cannot take a block {obj.size[0]:.3f} m wide "
+                             f"(release_margin_m {c.release_margin_m})")
+        self._transfer([obj], container)
+        return None, None
+
+    def _stack_tower(self):
+        c = self.c
+        base = self.make("block", "target", "base_block", base=True)
+        n = int(self.rng.integers(c.stack_count[0], c.stack_count[1] + 1))
+        blocks = [self.make("block", "primary", f"block_{i + 1}") for i in range(n)]
+        self._transfer(blocks, base)
+        return None, None
+
+    def _secondaries(self, spec: SceneSpec) -> None:
+        c = self.c
+        count = int(self.rng.integers(c.secondary_count[0], c.secondary_count[1] + 1))
+        anchors = [o for o in spec.objects if o.role != "secondary"]
+        path = nominal_path(spec)
+        for i in range(count):
+            kind = c.secondary_kinds[int(self.rng.integers(len(c.secondary_kinds)))]
+            obj = self.make(kind, "secondary", f"secondary_{i}_{kind}")
+            r = obj.footprint_radius
+
+            def check(x, y):
+                for start, end, half in path:
+                    if _segment_distance(np.array((x, y)), start, end) < r + half + c.path_clearance_m:
+                        return self.reject("path_clearance_m")
+                gap = min(math.hypot(x - a.x, y - a.y) - r - a.footprint_radius for a in anchors)
+                if gap < c.secondary_gap_m[0] or gap > c.secondary_gap_m[1]:
+                    return self.reject("secondary_gap_m")
+                return True
+
+            anchor = anchors[int(self.rng.integers(len(anchors)))]
+            lo, hi = c.secondary_gap_m
+            distance = (anchor.footprint_radius + r + lo, anchor.footprint_radius + r + hi)
+            x, y = self.near((anchor.x, anchor.y), distance, r, obj.name, check)
+            self.place(obj, x, y, 0.0 if obj.hollow else self.yaw())
+        spec.objects = self.objects
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    t = 0.0 if not ab.any() else float(np.clip(np.dot(p - a, ab) / np.dot(ab, ab), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+# ============================================================================= building
+class Scene:
+    """The bodies of a built `SceneSpec`: ids by name and role, materials, settling, containment."""
+
+    def __init__(self, spec: SceneSpec, ids: dict[str, int], particles: list[int]) -> None:
+        self.spec = spec
+        self.ids = ids
+        """Body id of the table and of every object, by name."""
+        self.particles = particles
+        """Body ids of the granular content (not registered by name in the world)."""
+        self.table = "table"
+        self.primary = [o.name for o in spec.by_role("primary")]
+        targets = spec.by_role("target")
+        self.target = targets[0].name if targets else None
+        """The target object's name (pour, put_in_container, stack_tower); push and pick_place use `spec.goal`."""
+        self.secondary = [o.name for o in spec.by_role("secondary")]
+        self._materials = {ids["table"]: spec.table.material}
+        self._materials.update({ids[o.name]: o.material for o in spec.objects})
+        if spec.particles is not None:
+            self._materials.update({pid: spec.particles.material for pid in particles})
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.ids)
+
+    def material_of(self, body_id: int) -> str:
+        try:
+            return self._materials[body_id]
+        except KeyError:
+            raise KeyError(f"body id {body_id} is not part of the scene (the robot's materials are the robot's)") from None
+
+    def particle_positions(self, world: World) -> np.ndarray:
+        """(N, 3) world positions of the particles."""
+        get = world.client.getBasePositionAndOrientation
+        return np.array([get(pid)[0] for pid in self.particles], dtype=float).reshape(-1, 3)
+
+    def particles_inside(self, world: World, container: str, positions: np.ndarray | None = None) -> np.ndarray:
+        """Boolean per particle: its centre lies within `container`'s inner walls, below the rim."""
+        obj = self.spec.object(container)
+        if not obj.hollow:
+            raise ValueError(f"{container!r} is a {obj.kind}, not a cup or container")
+        pos, orn = world.pose(container)
+        rotation = np.array(world.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        points = self.particle_positions(world) if positions is None else positions
+        local = (points - pos) @ rotation  # world -> container frame
+        radial = np.hypot(local[:, 0], local[:, 1])
+        return (radial <= obj.inner_radius) & (local[:, 2] >= -0.5 * obj.size[2]) & (local[:, 2] <= 0.5 * obj.size[2])
+
+    def check_health(self, world: World) -> None:
+        """`PhysicsError` if a scene body or a particle is NaN or has left the world."""
+        world.check_health(self.names)
+        points = self.particle_positions(world)
+        if not np.all(np.isfinite(points)):
+            raise PhysicsError(f"a particle has a non-finite position at t={world.time_s:.3f}s")
+        if np.any(np.abs(points) > world.config.bounds_m):
+            raise PhysicsError(f"a particle left the world at t={world.time_s:.3f}s")
+
+    def max_speed(self, world: World) -> float:
+        """Largest linear speed (m/s) of any object or particle."""
+        get = world.client.getBaseVelocity
+        bodies = [self.ids[n] for n in self.primary + self.secondary + ([self.target] if self.target else [])]
+        speeds = [np.linalg.norm(get(b)[0]) for b in bodies + self.particles]
+        return float(max(speeds, default=0.0))
+
+    def settle(self, world: World, seconds: float = 1.0, speed_m_s: float = 0.005, chunk_s: float = 0.05) -> float:
+        """Step until every object and particle moves slower than `speed_m_s` (or `seconds` pass).
+
+        Checks health after every chunk; returns the simulated seconds spent.
+        """
+        steps = max(1, round(chunk_s / world.config.timestep_s))
+        start = world.time_s
+        while world.time_s - start < seconds:
+            world.step(steps)
+            self.check_health(world)
+            if self.max_speed(world) < speed_m_s:
+                break
+        return world.time_s - start
+
+
+def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
+    """Create the table, objects and particles of `spec` in `world`, then let them settle.
+
+    Bodies are named in the world (`world.body(name)`): `table` and each object's name.
+    Particles are created in one batch call and stacked inside their container.
+    """
+    client = world.client
+    table = spec.table
+    parts = shapes.table_parts(table.size, table.top_z)
+    table_id = shapes.create_compound(client, parts, 0.0, (table.x, table.y, table.top_z - 0.5 * table.size[2]), 0.0, table.color)
+    client.changeDynamics(table_id, -1, lateralFriction=table.lateral_friction, restitution=table.restitution)
+    ids = {"table": world.add_body("table", table_id)}
+    for obj in spec.objects:
+        parts = (shapes.hollow_cylinder_parts(0.5 * obj.size[0], obj.size[2], obj.wall, obj.n_walls) if obj.hollow
+                 else shapes.solid_box_parts(obj.size))
+        body = shapes.create_compound(client, parts, obj.mass, obj.position, obj.yaw, obj.color)
+        client.changeDynamics(body, -1, lateralFriction=obj.lateral_friction, rollingFriction=obj.rolling_friction,
+                              spinningFriction=obj.spinning_friction, restitution=obj.restitution)
+        ids[obj.name] = world.add_body(obj.name, body)
+    particles = _build_particles(world, spec) if spec.particles is not None else []
+    scene = Scene(spec, ids, particles)
+    if settle_s > 0:
+        scene.settle(world, settle_s)
+    return scene
+
+
+def _build_particles(world: World, spec: SceneSpec) -> list[int]:
+    p = spec.particles
+    cup = spec.object(p.container)
+    local = shapes.pack_spheres_in_cylinder(cup.inner_radius, cup.inner_depth, p.radius)[: p.count]
+    if len(local) < p.count:
+        raise SceneError(f"{p.count} particles do not fit {cup.name} (it holds {len(local)})")
+    c, s = math.cos(cup.yaw), math.sin(cup.yaw)
+    bottom = cup.z - 0.5 * cup.size[2] + cup.wall
+    points = np.column_stack((cup.x + c * local[:, 0] - s * local[:, 1], cup.y + s * local[:, 0] + c * local[:, 1],
+                              bottom + local[:, 2]))
+    client = world.client
+    sphere = client.createCollisionShape(pybullet.GEOM_SPHERE, radius=p.radius)
+    visual = client.createVisualShape(pybullet.GEOM_SPHERE, radius=p.radius, rgbaColor=list(p.color))
+    ids = client.createMultiBody(baseMass=p.mass, baseCollisionShapeIndex=sphere, baseVisualShapeIndex=visual,
+                                 basePosition=[0.0, 0.0, 0.0], batchPositions=points.tolist(), useMaximalCoordinates=True)
+    ids = list(ids) if isinstance(ids, (list, tuple)) else [ids]
+    for pid in ids:
+        client.changeDynamics(pid, -1, lateralFriction=p.lateral_friction, rollingFriction=p.rolling_friction,
+                              spinningFriction=p.spinning_friction, restitution=p.restitution)
+    return ids

@@ -1,0 +1,130 @@
+"""Rigid bodies built from boxes: solid blocks, hollow cups and bowls, the table.
+
+Every body is one PyBullet base with a compound box shape (`createCollisionShapeArray`), so a
+cup is a single rigid body (cheap to simulate, one contact island) rather than a chain of
+fixed links. Bodies use maximal coordinates: measured here, granular content inside a
+reduced-coordinate (btMultiBody) cup costs about twice as much to simulate.
+
+Frames: a body's base frame (what `World.pose` returns) is the centre of its bounding box,
+and its centre of mass sits there too (PyBullet reports the inertial frame as the base pose,
+so the two must coincide). For a thin-walled cup the true centre of mass lies at ~0.45 of its
+height, close enough.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+
+
+@dataclass(frozen=True)
+class BoxPart:
+    """One box of a compound body, in the body's frame."""
+
+    half_extents: tuple[float, float, float]
+    position: tuple[float, float, float]
+    yaw: float = 0.0
+
+
+def solid_box_parts(size: tuple[float, float, float]) -> list[BoxPart]:
+    return [BoxPart(tuple(0.5 * s for s in size), (0.0, 0.0, 0.0))]
+
+
+def hollow_cylinder_parts(outer_radius: float, height: float, wall: float, n_walls: int) -> list[BoxPart]:
+    """An open cup: a regular `n_walls`-gon of wall boxes standing on a polygonal bottom.
+
+    The walls run the full height (their outer faces form a polygon whose apothem is
+    `outer_radius`); the bottom, `wall` thick, is `n_walls / 4` squares rotated to the same
+    polygon, with its apothem in the middle of the wall, so it covers the inside without
+    sticking out. The body frame is the centre of the bounding box.
+    """
+    if n_walls < 8 or n_walls % 4:
+        raise ValueError(f"n_walls must be a multiple of 4 and >= 8, got {n_walls}")
+    if not 0 < wall < outer_radius:
+        raise ValueError(f"wall thickness {wall} must be in (0, outer_radius={outer_radius})")
+    z0 = -0.5 * height
+    side = 2.0 * outer_radius * math.tan(math.pi / n_walls)  # outer polygon edge length
+    parts = []
+    for k in range(n_walls):
+        angle = 2.0 * math.pi * k / n_walls
+        r = outer_radius - 0.5 * wall
+        parts.append(BoxPart((0.5 * wall, 0.5 * side, 0.5 * height), (r * math.cos(angle), r * math.sin(angle), 0.0), angle))
+    half = outer_radius - 0.5 * wall
+    for k in range(n_walls // 4):
+        parts.append(BoxPart((half, half, 0.5 * wall), (0.0, 0.0, z0 + 0.5 * wall), 2.0 * math.pi * k / n_walls))
+    return parts
+
+
+def polygon_circumradius(apothem: float, n_walls: int) -> float:
+    """Distance from the centre to a corner of a regular polygon (a cup's widest extent)."""
+    return apothem / math.cos(math.pi / n_walls)
+
+
+def table_parts(size: tuple[float, float, float], height: float, leg_side: float = 0.05) -> list[BoxPart]:
+    """A table top `size` (x, y, thickness) whose upper face is `height` above the feet, on four legs.
+
+    Frame: the centre of the top slab.
+    """
+    sx, sy, t = size
+    leg_h = height - t
+    parts = [BoxPart((0.5 * sx, 0.5 * sy, 0.5 * t), (0.0, 0.0, 0.0))]
+    for ix in (-1, 1):
+        for iy in (-1, 1):
+            position = (ix * (0.5 * sx - leg_side), iy * (0.5 * sy - leg_side), -0.5 * t - 0.5 * leg_h)
+            parts.append(BoxPart((0.5 * leg_side, 0.5 * leg_side, 0.5 * leg_h), position))
+    return parts
+
+
+def create_compound(client, parts: list[BoxPart], mass: float, position, yaw: float,
+                    color: tuple[float, float, float, float]) -> int:
+    """One rigid body (maximal coordinates) made of `parts`; returns its body id."""
+    kwargs = dict(
+        shapeTypes=[pybullet.GEOM_BOX] * len(parts),
+        halfExtents=[list(p.half_extents) for p in parts],
+    )
+    frames = [list(p.position) for p in parts]
+    orientations = [list(pybullet.getQuaternionFromEuler((0.0, 0.0, p.yaw))) for p in parts]
+    collision = client.createCollisionShapeArray(
+        **kwargs, collisionFramePositions=frames, collisionFrameOrientations=orientations)
+    visual = client.createVisualShapeArray(
+        **kwargs, visualFramePositions=frames, visualFrameOrientations=orientations)
+    body = client.createMultiBody(
+        baseMass=mass, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual,
+        basePosition=list(position), baseOrientation=pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
+        useMaximalCoordinates=True)
+    client.changeVisualShape(body, -1, rgbaColor=list(color))
+    return body
+
+
+def pack_spheres_in_cylinder(inner_radius: float, depth: float, radius: float, gap: float = 0.0005) -> np.ndarray:
+    """Centres of spheres stacked in a cylinder (its bottom at z=0), layer by layer, bottom first.
+
+    Each layer is concentric rings of touching spheres (the outer ring first); successive
+    layers are rotated by half a sphere so they nest. Only spheres wholly below `depth` are
+    returned, so `len(result)` is what the cylinder holds in this arrangement.
+    """
+    step = 2.0 * radius + gap
+    rings = []  # (ring radius, count) per ring of one layer
+    ring_r = inner_radius - radius - gap
+    while ring_r >= 0.0:
+        if ring_r < 0.5 * step:
+            rings.append((0.0, 1))
+            break
+        count = int(math.pi / math.asin(min(1.0, 0.5 * step / ring_r)))
+        rings.append((ring_r, count))
+        ring_r -= step
+    centres = []
+    z = radius + gap
+    layer = 0
+    while z + radius <= depth:
+        for ring_r, count in rings:
+            offset = (layer % 2) * math.pi / max(count, 1)
+            for k in range(count):
+                a = offset + 2.0 * math.pi * k / count
+                centres.append((ring_r * math.cos(a), ring_r * math.sin(a), z))
+        z += step
+        layer += 1
+    return np.array(centres, dtype=float).reshape(-1, 3)
