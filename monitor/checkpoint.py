@@ -139,7 +139,8 @@ def _check_state_matches(model: FinoNet, state: dict, config: FinoNetConfig, pat
     have = {k: tuple(v.shape) for k, v in state.items()}
     problems = [f"{k} missing" for k in want if k not in have]
     problems += [f"{k} unexpected" for k in have if k not in want]
-    problems += [f"{k} {have[k]} in the file vs {want[k]} for the config" for k in want if k in have and have[k] != want[k]]
+    problems += [f"{k} {have[k]} in the file vs {want[k]} for the config"
+                 for k in want if k in have and have[k] != want[k]]
     if problems:
         shown = "; ".join(problems[:3]) + (f"; and {len(problems) - 3} more" if len(problems) > 3 else "")
         raise ValueError(

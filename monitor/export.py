@@ -95,7 +95,9 @@ def check_onnx(ckpt_path: str | os.PathLike, onnx_path: str | os.PathLike, atol:
     (logits,) = session.run(["logits"], {name: t.numpy() for name, t in inputs.items()})
     diff = float(np.abs(logits - reference).max())
     if not diff <= atol:  # also catches NaN
-        raise ValueError(f"{onnx_path} disagrees with checkpoint {ckpt_path}: max |logit diff| {diff:.3g} > atol {atol}")
+        raise ValueError(
+            f"{onnx_path} disagrees with checkpoint {ckpt_path}: max |logit diff| {diff:.3g} > atol {atol}"
+        )
     return diff
 
 

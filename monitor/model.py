@@ -78,8 +78,8 @@ class FinoNetConfig:
                 raise ValueError(f"FinoNetConfig.{name} must be in [0, 1), got {getattr(self, name)}")
         if self.uses_vision and min(self.block_sizes) < 1:
             raise ValueError(
-                f"FinoNetConfig.image_size {self.image_size} is too small for 3 {'padded' if self.padded else 'unpadded'} "
-                f"blocks: spatial sizes per block would be {self.block_sizes}"
+                f"FinoNetConfig.image_size {self.image_size} is too small for 3 "
+                f"{'padded' if self.padded else 'unpadded'} blocks: spatial sizes per block would be {self.block_sizes}"
             )
         if self.uses_audio and self.audio_windows < 2 * self.audio_kernel - 1:
             raise ValueError(
@@ -176,14 +176,17 @@ class ConvLSTM(nn.Module):
         super().__init__()
         self.hidden_channels = hidden_channels
         self.input_conv = nn.Conv2d(in_channels, 4 * hidden_channels, kernel_size, padding=kernel_size // 2)
-        self.hidden_conv = nn.Conv2d(hidden_channels, 4 * hidden_channels, kernel_size, padding=kernel_size // 2, bias=False)
+        self.hidden_conv = nn.Conv2d(
+            hidden_channels, 4 * hidden_channels, kernel_size, padding=kernel_size // 2, bias=False
+        )
 
     def forward(self, x: Tensor) -> Tensor:
         # x: (B, T, C_in, H, W) -> hidden states of every step (B, T, C_hid, H, W)
         B, T = x.shape[:2]
         # The batched input conv runs fastest channels-last; the per-step recurrence on NCHW-contiguous tensors,
         # where each gate's chunk is one contiguous block (elementwise ops on strided chunks are ~10x slower).
-        gates_x = self.input_conv(_channels_last(x.flatten(0, 1))).contiguous().unflatten(0, (B, T))  # (B, T, 4*C_hid, H, W)
+        gates_x = self.input_conv(_channels_last(x.flatten(0, 1))).contiguous()
+        gates_x = gates_x.unflatten(0, (B, T))  # (B, T, 4*C_hid, H, W)
         h = c = None
         outputs = []
         for t in range(T):

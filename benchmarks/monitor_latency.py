@@ -1,0 +1,94 @@
+"""FINO-Net decision latency on one CPU thread, for the compact and the paper configurations.
+
+Measures (median over repeats, batch 1, eval mode, no grad):
+  frame_stem_ms      the per-frame update: frame_stem of one new frame (what the streaming monitor runs per frame)
+  decision_ms        an on-demand decision: forward_from_stem on 8 cached stems + the MFCCs
+  forward_ms         the same decision from raw frames (8 frame stems + the rest)
+and the parameter count and MACs (torch FlopCounterMode). Goals (issue 4, compact): frame_stem <= 10 ms,
+decision <= 30 ms. Prints one JSON object.
+
+    python benchmarks/monitor_latency.py [--presets compact paper] [--modalities rgbda] [--repeats 25] [--seed 0]
+
+(from the repository root, with the project installed or PYTHONPATH=.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import random
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from monitor.model import MODALITIES, PRESETS, FinoNet, count_parameters, estimate_macs, preset
+
+GOALS_MS = {"frame_stem_ms": 10.0, "decision_ms": 30.0}
+
+
+def median_ms(fn, repeats: int, warmup: int) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return round(1000 * statistics.median(times), 3)
+
+
+def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: int) -> dict:
+    torch.manual_seed(seed)
+    cfg = preset(name, modalities, num_classes)
+    model = FinoNet(cfg).eval()
+    S, T = cfg.image_size, cfg.n_frames
+    frames = torch.rand(1, T, cfg.vision_channels, S, S) if cfg.uses_vision else None
+    mfcc = torch.randn(1, cfg.audio_windows, cfg.n_mfcc) if cfg.uses_audio else None
+    macs = estimate_macs(cfg)
+    warmup = 2 if name == "compact" else 1
+    result = {"config": {"image_size": S, "filters": list(cfg.filters), "padded": cfg.padded, "pooled": cfg.pooled,
+                         "audio_filters": cfg.audio_filters, "audio_kernel": cfg.audio_kernel, "fc": cfg.fc},
+              "parameters": count_parameters(model), "repeats": repeats}
+    with torch.no_grad():
+        if cfg.uses_vision:
+            stems = model.frame_stem(frames[0]).unsqueeze(0)  # (1, T, *stem_shape), as a monitor caches them
+            result["frame_stem_ms"] = median_ms(lambda: model.frame_stem(frames[:, 0]), repeats, warmup)
+            result["decision_ms"] = median_ms(lambda: model.forward_from_stem(stems, mfcc), repeats, warmup)
+            result["macs_frame_stem"] = macs["frame_stem"]
+            result["macs_decision"] = macs["forward"] - T * macs["frame_stem"]
+        result["forward_ms"] = median_ms(lambda: model(frames, mfcc), repeats, warmup)
+        result["macs_forward"] = macs["forward"]
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--presets", nargs="+", choices=PRESETS, default=["compact", "paper"])
+    parser.add_argument("--modalities", choices=MODALITIES, default="rgbda")
+    parser.add_argument("--num-classes", type=int, default=6)
+    parser.add_argument("--repeats", type=int, default=25, help="timed repeats for compact (paper: a fifth, >= 3)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(1)
+    report = {
+        "benchmark": "monitor_latency", "threads": torch.get_num_threads(), "torch": torch.__version__,
+        "machine": platform.machine(), "modalities": args.modalities, "num_classes": args.num_classes,
+        "goals_ms": GOALS_MS,
+    }
+    for name in args.presets:
+        repeats = args.repeats if name == "compact" else max(3, args.repeats // 5)
+        report[name] = measure(name, args.modalities, args.num_classes, repeats, args.seed)
+    if "compact" in report and "frame_stem_ms" in report["compact"]:
+        report["compact_meets_goals"] = all(report["compact"][k] <= goal for k, goal in GOALS_MS.items())
+    print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()
