@@ -28,6 +28,7 @@ import numpy as np
 import pybullet
 
 from twin import shapes
+from twin.domain import Domain, apply_table_appearance
 from twin.world import PhysicsError, World
 
 ACTIONS = ("push", "pick_place", "pour", "put_in_container", "stack_tower")
@@ -212,6 +213,17 @@ class TableSpec:
     lateral_friction: float
     restitution: float = 0.0
     material: str = "wood"
+    texture: str = "plain"
+    """Table-top pattern (`twin.domain.TEXTURES`), drawn by the domain randomisation."""
+    texture_contrast: float = 0.0
+    texture_tiles: int = 8
+    texture_seed: int = 0
+
+    def appearance(self) -> Domain:
+        """The table part of a `Domain`, for `twin.domain.apply_table_appearance`."""
+        return Domain(table_rgb=tuple(self.color[:3]), table_texture=self.texture,
+                      table_texture_contrast=self.texture_contrast, table_texture_tiles=self.texture_tiles,
+                      table_texture_seed=self.texture_seed)
 
 
 @dataclass
@@ -367,8 +379,13 @@ def nominal_path(spec: SceneSpec) -> list[tuple[np.ndarray, np.ndarray, float]]:
 
 # ============================================================================= sampler
 def sample_scene(action: str, config: SceneConfig | None = None,
-                 rng_or_seed: int | np.random.Generator | None = 0) -> SceneSpec:
+                 rng_or_seed: int | np.random.Generator | None = 0, domain: Domain | None = None) -> SceneSpec:
     """Draw the scene of one `action` from `config`; the same seed gives the same spec.
+
+    With a `domain` (twin.domain), object i (its index in `SceneSpec.objects`) takes
+    `domain.object_rgb(i)` and its size, mass and friction are scaled by `domain.object_scales(i)`
+    before it is placed (so clearances hold for the scaled sizes; graspable widths are then
+    capped at `max_grasp_width_m`), and the table takes the domain's colour and texture.
 
     Raises `SceneError` (naming the `SceneConfig` field) when the objects cannot be placed
     within `scene_tries` redraws, and `ValueError` for an unknown action.
@@ -385,7 +402,7 @@ def sample_scene(action: str, config: SceneConfig | None = None,
     last: SceneError | None = None
     for _ in range(config.scene_tries):
         try:
-            return _Sampler(action, config, rng, seed, rejections).sample()
+            return _Sampler(action, config, rng, seed, rejections, domain).sample()
         except _Retry as retry:
             last = retry.error
     worst = max(rejections, key=rejections.get) if rejections else "workspace_x_m"
@@ -455,8 +472,11 @@ def _validate(config: SceneConfig) -> None:
 class _Sampler:
     """One attempt at a scene; raises `_Retry` when an object finds no place."""
 
-    def __init__(self, action: str, config: SceneConfig, rng: np.random.Generator, seed, rejections: dict) -> None:
+    def __init__(self, action: str, config: SceneConfig, rng: np.random.Generator, seed, rejections: dict,
+                 domain: Domain | None) -> None:
         self.action, self.c, self.rng, self.seed, self.rejections = action, config, rng, seed, rejections
+        self.domain = domain
+        self.made = 0  # objects drawn so far: the index `domain` draws are looked up by
         self.objects: list[ObjectSpec] = []
         self.occupied: list[tuple[float, float, float]] = []  # (x, y, footprint radius) incl. goal areas
         self.counts: dict[str, int] = {}
@@ -490,6 +510,14 @@ class _Sampler:
                 radius_range, height_range, mass = c.container_radius_m, c.container_height_m, self.u(c.container_mass_kg)
             radius, height = self.u(radius_range), self.u(height_range)
             size, wall, n_walls = (2 * radius, 2 * radius, height), self.u(c.wall_m), c.cup_walls
+        lateral_friction, color = self.u(c.lateral_friction), self.color(c.object_colors)
+        if self.domain is not None:
+            size_scale, mass_scale, friction_scale = self.domain.object_scales(self.made)
+            size = tuple(s * size_scale for s in size)
+            mass, lateral_friction = mass * mass_scale, lateral_friction * friction_scale
+            color = (*self.domain.object_rgb(self.made, color[:3]), 1.0)
+            size = self.cap_grasp_width(kind, size, source_cup, base)
+        self.made += 1
         if name is None:
             index = self.counts.get(kind, 0)
             self.counts[kind] = index + 1
@@ -498,10 +526,23 @@ class _Sampler:
         return ObjectSpec(
             name=name, kind=kind, role=role, size=tuple(round(s, 6) for s in size), wall=round(wall, 6),
             x=0.0, y=0.0, z=0.0, yaw=0.0, mass=round(mass, 6),
-            lateral_friction=self.u(c.lateral_friction), rolling_friction=self.u(c.rolling_friction),
+            lateral_friction=round(lateral_friction, 6), rolling_friction=self.u(c.rolling_friction),
             spinning_friction=self.u(c.spinning_friction), restitution=self.u(c.restitution),
-            color=self.color(c.object_colors), material=materials[int(self.rng.integers(len(materials)))],
+            color=tuple(round(v, 6) for v in color), material=materials[int(self.rng.integers(len(materials)))],
             n_walls=n_walls)
+
+    def cap_grasp_width(self, kind: str, size: tuple, source_cup: bool, base: bool) -> tuple:
+        """Shrink a scaled graspable object back under `max_grasp_width_m` (keeping its proportions)."""
+        limit = self.c.max_grasp_width_m
+        if kind == "block" and not base:
+            width = size[0]
+        elif kind == "box":
+            width = min(size[0], size[1])
+        elif kind == "cup" and source_cup:
+            width = 2 * shapes.polygon_circumradius(0.5 * size[0], self.c.cup_walls)
+        else:
+            return size
+        return size if width <= limit else tuple(s * limit / width for s in size)
 
     # --- placement ---------------------------------------------------------------------
     def reject(self, field_name: str) -> bool:
@@ -565,6 +606,11 @@ class _Sampler:
             size=(round(depth, 6), round(width, 6), c.table_thickness_m),
             x=round(self.u(c.table_front_x_m) + 0.5 * depth, 6), y=round(self.u(c.table_center_y_m), 6),
             top_z=round(top, 6), color=self.color(c.table_colors), lateral_friction=self.u(c.table_friction))
+        if self.domain is not None:
+            d = self.domain
+            self.table.color = (*(round(float(v), 6) for v in d.table_rgb), 1.0)
+            self.table.texture, self.table.texture_contrast = d.table_texture, d.table_texture_contrast
+            self.table.texture_tiles, self.table.texture_seed = d.table_texture_tiles, d.table_texture_seed
         goal, particles = getattr(self, f"_{self.action}")()
         spec = SceneSpec(self.action, self.seed, self.table, self.objects, goal, particles)
         self._secondaries(spec)
@@ -664,9 +710,9 @@ class _Sampler:
 
     def _stack_tower(self):
         c = self.c
-        base = self.make("block", "target", "base_block", base=True)
         n = int(self.rng.integers(c.stack_count[0], c.stack_count[1] + 1))
         blocks = [self.make("block", "primary", f"block_{i + 1}") for i in range(n)]
+        base = self.make("block", "target", "base_block", base=True)
         self._transfer(blocks, base)
         return None, None
 
@@ -714,7 +760,10 @@ class Scene:
         self.particles = particles
         """Body ids of the granular content (not registered by name in the world)."""
         self.table = "table"
-        self.primary = [o.name for o in spec.by_role("primary")]
+        self.primaries = [o.name for o in spec.by_role("primary")]
+        """Names of the objects the action moves, in the order it handles them (stack_tower: bottom block first)."""
+        self.primary = self.primaries[0]
+        """The (first) object the action manipulates."""
         targets = spec.by_role("target")
         self.target = targets[0].name if targets else None
         """The target object's name (pour, put_in_container, stack_tower); push and pick_place use `spec.goal`."""
@@ -725,8 +774,31 @@ class Scene:
             self._materials.update({pid: spec.particles.material for pid in particles})
 
     @property
-    def names(self) -> list[str]:
+    def body_names(self) -> list[str]:
+        """World names of the table and every object (particles are unnamed)."""
         return list(self.ids)
+
+    def targets(self, world: World):
+        """`twin.primitives.Targets` as a perfect perception system reads them from the current state."""
+        from twin.primitives import Targets  # the primitives' own type; imported late to keep scene free of them
+
+        def observed(name: str) -> tuple[np.ndarray, np.ndarray, float]:
+            obj = self.spec.object(name)
+            pos, orn = world.pose(name)
+            yaw = float(pybullet.getEulerFromQuaternion(orn)[2])
+            return pos, np.array(obj.size, dtype=float), yaw
+
+        position, size, yaw = observed(self.primary)
+        if self.target is None:  # push, pick_place: the goal of the spec
+            goal = self.spec.goal
+            return Targets(position, size, yaw, np.array((goal.x, goal.y, goal.z)),
+                           np.array((2 * goal.radius, 2 * goal.radius, size[2])), goal.yaw)
+        goal_position, goal_size, goal_yaw = observed(self.target)
+        if self.spec.object(self.target).hollow:  # pour, put_in_container: the container's bottom centre
+            goal_position = goal_position - np.array((0.0, 0.0, 0.5 * goal_size[2]))
+        extra = [{"position": p.tolist(), "size": z.tolist(), "yaw": w}
+                 for p, z, w in (observed(name) for name in self.primaries[1:])]
+        return Targets(position, size, yaw, goal_position, goal_size, goal_yaw, extra)
 
     def material_of(self, body_id: int) -> str:
         try:
@@ -753,7 +825,7 @@ class Scene:
 
     def check_health(self, world: World) -> None:
         """`PhysicsError` if a scene body or a particle is NaN or has left the world."""
-        world.check_health(self.names)
+        world.check_health(self.body_names)
         points = self.particle_positions(world)
         if not np.all(np.isfinite(points)):
             raise PhysicsError(f"a particle has a non-finite position at t={world.time_s:.3f}s")
@@ -763,7 +835,7 @@ class Scene:
     def max_speed(self, world: World) -> float:
         """Largest linear speed (m/s) of any object or particle."""
         get = world.client.getBaseVelocity
-        bodies = [self.ids[n] for n in self.primary + self.secondary + ([self.target] if self.target else [])]
+        bodies = [self.ids[n] for n in self.body_names if n != self.table]
         speeds = [np.linalg.norm(get(b)[0]) for b in bodies + self.particles]
         return float(max(speeds, default=0.0))
 
@@ -793,6 +865,8 @@ def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
     parts = shapes.table_parts(table.size, table.top_z)
     table_id = shapes.create_compound(client, parts, 0.0, (table.x, table.y, table.top_z - 0.5 * table.size[2]), 0.0, table.color)
     client.changeDynamics(table_id, -1, lateralFriction=table.lateral_friction, restitution=table.restitution)
+    if table.texture != "plain":
+        apply_table_appearance(client, table_id, table.appearance())
     ids = {"table": world.add_body("table", table_id)}
     for obj in spec.objects:
         parts = (shapes.hollow_cylinder_parts(0.5 * obj.size[0], obj.size[2], obj.wall, obj.n_walls) if obj.hollow
