@@ -1,0 +1,626 @@
+"""The microphone: contact sounds synthesised from the physics, on the simulation clock.
+
+After every physics tick the `Microphone` reads PyBullet's contact points and turns them into
+sound sources (in the manner of ThreeDWorld's PyImpact):
+
+- impact: a body/link pair that touches now and did not at the previous tick rings both
+  bodies' modes (`twin.materials`), excited by a Hertzian force pulse and scaled by the impact
+  speed and mass;
+- scrape: a pair that keeps touching while sliding faster than a threshold plays the pair's
+  surface slope profile read at the sliding speed (so faster slides are louder and brighter),
+  its level following the normal force;
+- grain: new contacts of particles (bodies of material "grain") become tiny high clicks, merged
+  per tick and per struck surface into one excitation track and rendered by one convolution;
+- ego-noise: Baxter's motor whine (harmonics whose pitch and level follow the summed joint
+  speed) and broadband motor noise;
+- room noise: coloured noise at `snr_db` below a reference level.
+
+Every source except the robot's own noise is attenuated by 1/r from its contact point to the
+microphone and delayed by r / speed of sound. Tick k (ending at world time t_k) describes the
+interval (t_{k-1}, t_k]: its sounds start inside the samples of that interval, so sample k of
+the output is at `audio_t0 + k / sample_rate` and a chunk once read never changes.
+
+Impacts are synthesised as whole numpy vectors when they happen (they ring past the present
+into a tail); the continuous sources are rendered in blocks. The output is
+`tanh(output_gain x signal)`: a fixed gain, never data-dependent normalisation, so loud and quiet
+episodes stay comparable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import numpy as np
+from scipy import signal as sps
+
+from twin.materials import Material, Modes, material, sample_modes
+from twin.robot import Baxter, BaxterConfig
+from twin.world import World
+
+NOISE_COLOURS = ("white", "pink", "brown")
+
+
+@dataclass
+class AudioConfig:
+    sample_rate: int = 16000
+    """Output sample rate, Hz (FINO-Net's audio branch expects 16 kHz mono)."""
+    mic_offset_m: tuple[float, float, float] = (0.2, 0.0, -0.4)
+    """Microphone position in Baxter's torso frame: 0.2 m ahead of the torso, 0.4 m below it (pedestal top)."""
+    reference_distance_m: float = 0.5
+    """Distance at which a source is heard at its nominal level; gain = reference / r (1/r law)."""
+    min_distance_m: float = 0.1
+    """Closer sources are not amplified further (keeps 1/r finite)."""
+    speed_of_sound_m_s: float = 343.0
+    """Propagation delay r / c; 0 disables the delay."""
+    block_s: float = 0.1
+    """The continuous sources (scrape, grain, ego and room noise) are rendered every this many seconds."""
+    # --- contacts ---------------------------------------------------------------------------
+    touch_distance_m: float = 0.001
+    """A contact point counts as touching when its signed distance is at most this."""
+    min_impact_speed_m_s: float = 0.08
+    """New contacts slower than this are silent (a resting contact that flickers off and on re-touches at about g x dt = 0.04 m/s)."""
+    max_impact_speed_m_s: float = 10.0
+    """Impact speeds are clipped here (guards against solver explosions)."""
+    slide_speed_m_s: float = 0.01
+    """A persistent contact whose tangential speed exceeds this is sliding."""
+    # --- impacts ----------------------------------------------------------------------------
+    impact_gain: float = 1.0
+    """Peak-ish amplitude of a reference impact (reference speed and mass, at the reference distance)."""
+    reference_speed_m_s: float = 1.0
+    """Impact amplitude is proportional to speed / reference speed."""
+    reference_mass_kg: float = 0.1
+    """... and to (effective mass / reference mass) ** impact_mass_exponent."""
+    impact_mass_exponent: float = 0.5
+    """0.5: amplitude ~ v sqrt(m), i.e. the square root of the kinetic energy of the impact."""
+    max_mass_kg: float = 2.0
+    """Effective masses (infinite for static or robot bodies) are clipped here."""
+    max_ring_s: float = 1.5
+    """Modal rings are cut after this long, even metal."""
+    # --- scrape and grain ---------------------------------------------------------------------
+    scrape_gain: float = 0.1
+    """Scrape amplitude at the reference speed and force, for roughness 1."""
+    scrape_resonance: float = 0.5
+    """Share of the scrape's power heard through the bodies' modes (the rest is the raw rubbing noise)."""
+    scrape_highpass_hz: float = 80.0
+    """Rubbing below this is removed (long surface wavelengths are felt, not heard)."""
+    reference_force_n: float = 1.0
+    """Scrape level ~ sqrt(normal force / reference force)."""
+    max_force_n: float = 100.0
+    """Normal forces are clipped here for the scrape level."""
+    grain_gain: float = 1.0
+    """Scale of each grain click (the same speed and mass law as impacts: small masses are quiet)."""
+    grain_surface_weight: float = 0.3
+    """How much the struck surface's own modes ring under grain (relative to the grain's)."""
+    # --- robot ego-noise ------------------------------------------------------------------------
+    whine_base_hz: float = 180.0
+    """Motor whine fundamental at zero joint speed."""
+    whine_hz_per_rad_s: float = 90.0
+    """Fundamental rise per rad/s of summed joint speed."""
+    whine_harmonics: int = 6
+    """Number of whine harmonics."""
+    whine_rolloff_db: float = 4.0
+    """Each harmonic is this much quieter than the one below."""
+    whine_gain: float = 0.02
+    """Whine amplitude per rad/s of summed joint speed."""
+    motor_noise_gain: float = 0.01
+    """Broadband motor noise RMS per rad/s of summed joint speed."""
+    motor_noise_band_hz: tuple[float, float] = (300.0, 3000.0)
+    """Pass band of the broadband motor noise."""
+    max_joint_speed_rad_s: float = 6.0
+    """Summed joint speeds are clipped here for the ego-noise."""
+    # --- room and output ------------------------------------------------------------------------
+    room_noise_colour: str = "pink"
+    """Spectrum of the room noise: white, pink (1/f) or brown (1/f^2)."""
+    reference_level_rms: float = 0.1
+    """The level `snr_db` is measured from (about the RMS of a reference impact's first 50 ms)."""
+    snr_db: float = 30.0
+    """Room noise RMS = reference_level_rms x 10^(-snr_db / 20); a Domain draw may override it."""
+    output_gain: float = 0.5
+    """Fixed gain before the tanh soft clip to [-1, 1] (tanh is linear to 1% below 0.17)."""
+
+    def __post_init__(self) -> None:
+        positive = ("sample_rate", "reference_distance_m", "min_distance_m", "block_s", "reference_speed_m_s",
+                    "reference_mass_kg", "max_mass_kg", "scrape_highpass_hz", "max_ring_s", "reference_force_n", "max_force_n",
+                    "max_impact_speed_m_s", "output_gain", "max_joint_speed_rad_s")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"AudioConfig.{name} must be positive, got {getattr(self, name)!r}")
+        non_negative = ("speed_of_sound_m_s", "min_impact_speed_m_s", "slide_speed_m_s", "impact_gain", "scrape_gain",
+                        "grain_gain", "grain_surface_weight", "whine_gain", "motor_noise_gain", "reference_level_rms")
+        for name in non_negative:
+            if getattr(self, name) < 0:
+                raise ValueError(f"AudioConfig.{name} must be non-negative, got {getattr(self, name)!r}")
+        if not 0.0 <= self.scrape_resonance <= 1.0:
+            raise ValueError(f"AudioConfig.scrape_resonance must be in [0, 1], got {self.scrape_resonance!r}")
+        if self.room_noise_colour not in NOISE_COLOURS:
+            raise ValueError(f"AudioConfig.room_noise_colour {self.room_noise_colour!r} is not one of {NOISE_COLOURS}")
+        low, high = self.motor_noise_band_hz
+        if not 0 < low < high < self.sample_rate / 2:
+            raise ValueError(f"AudioConfig.motor_noise_band_hz {self.motor_noise_band_hz} must satisfy "
+                             f"0 < low < high < sample_rate / 2")
+        if len(self.mic_offset_m) != 3:
+            raise ValueError(f"AudioConfig.mic_offset_m must have 3 components, got {self.mic_offset_m!r}")
+
+    @property
+    def room_noise_rms(self) -> float:
+        return self.reference_level_rms * 10.0 ** (-self.snr_db / 20.0)
+
+
+class SoundEvent(NamedTuple):
+    """A sound the microphone made, for tests, the oracle and the contact sheet."""
+
+    t: float
+    """Sim time of the source (the middle of the tick it happened in), s."""
+    kind: str
+    """"impact", "scrape" (one per sliding tick) or "grain" (one per tick, merged)."""
+    bodies: tuple[int, ...]
+    """PyBullet body ids involved."""
+    amplitude: float
+    """Linear amplitude at the microphone, before the output gain."""
+
+
+# --- synthesis ----------------------------------------------------------------------------------
+def modal_ring(modes: Modes, sample_rate: int, max_duration_s: float) -> np.ndarray:
+    """Impulse response of the modes: sum of a_k exp(-6.9 t / T60_k) sin(2 pi f_k t), cut at its RT60."""
+    n = max(1, math.ceil(min(float(modes.decays_s.max()), max_duration_s) * sample_rate))
+    t = np.arange(n) / sample_rate
+    out = np.zeros(n)
+    for f, a, d in zip(modes.frequencies_hz, modes.amplitudes, modes.decays_s):
+        m = min(n, math.ceil(d * sample_rate))  # each mode only as long as it rings
+        out[:m] += a * np.exp(-t[:m] * (math.log(1000.0) / d)) * np.sin(2 * math.pi * f * t[:m])
+    return out
+
+
+def contact_pulse(contact_time_s: float, sample_rate: int) -> np.ndarray:
+    """Half-sine force pulse of unit area: the low-pass that makes soft contacts dull."""
+    m = max(1, round(contact_time_s * sample_rate))
+    pulse = np.sin(np.pi * (np.arange(m) + 0.5) / m)
+    return pulse / pulse.sum()
+
+
+def struck_pair(a: "_Part", b: "_Part", rng: np.random.Generator, sample_rate: int, max_duration_s: float,
+                weight_b: float = 1.0) -> np.ndarray:
+    """Both bodies ring (b scaled by `weight_b`), excited by the softer one's contact pulse."""
+    limit = 0.45 * sample_rate
+    ring_a = modal_ring(sample_modes(a.material, a.size_m, rng, limit), sample_rate, max_duration_s)
+    ring_b = weight_b * modal_ring(sample_modes(b.material, b.size_m, rng, limit), sample_rate, max_duration_s)
+    if len(ring_a) < len(ring_b):
+        ring_a, ring_b = ring_b, ring_a
+    ring_a[:len(ring_b)] += ring_b
+    pulse = contact_pulse(max(a.material.contact_time_s, b.material.contact_time_s), sample_rate)
+    return np.convolve(ring_a, pulse)[:len(ring_a)]
+
+
+def slope_profile(rng: np.random.Generator, n: int, tilt_db_per_octave: float) -> np.ndarray:
+    """A periodic random surface slope profile of unit RMS whose spectrum falls by `tilt` dB per octave."""
+    spectrum = rng.standard_normal(n // 2 + 1) + 1j * rng.standard_normal(n // 2 + 1)
+    k = np.arange(n // 2 + 1, dtype=float)
+    k[0] = 1.0
+    spectrum *= k ** (tilt_db_per_octave / (20 * math.log10(2)))
+    spectrum[0] = 0.0
+    profile = np.fft.irfft(spectrum, n)
+    return profile / profile.std()
+
+
+class ColouredNoise:
+    """Streaming unit-RMS white, pink (Kellet's 3-pole filter) or brown (leaky integrator) noise."""
+
+    FILTERS = {
+        "white": ([1.0], [1.0]),
+        "pink": ([0.049922035, -0.095993537, 0.050612699, -0.004408786], [1.0, -2.494956002, 2.017265875, -0.522189400]),
+        "brown": ([1.0], [1.0, -0.995]),
+    }
+
+    def __init__(self, colour: str, rng: np.random.Generator) -> None:
+        self.b, self.a = self.FILTERS[colour]
+        self.rng = rng
+        impulse = np.zeros(1 << 14)
+        impulse[0] = 1.0
+        self.scale = 1.0 / math.sqrt(float(np.sum(sps.lfilter(self.b, self.a, impulse) ** 2)))
+        self.state = np.zeros(max(len(self.a), len(self.b)) - 1)
+
+    def draw(self, n: int) -> np.ndarray:
+        out, self.state = sps.lfilter(self.b, self.a, self.rng.standard_normal(n), zi=self.state)
+        return self.scale * out
+
+
+@dataclass
+class _Part:
+    """A body link as the microphone hears it."""
+
+    material: Material
+    size_m: float
+    """Largest extent of the link's bounding box when first heard."""
+    mass_kg: float
+    """Mass of the whole body; infinite for static and fixed-base bodies (the robot)."""
+    moves: bool = True
+    """False for the base of a static or fixed-base body (its velocity is zero)."""
+
+    @property
+    def grain(self) -> bool:
+        return self.material.name == "grain"
+
+
+@dataclass
+class _Contact:
+    """One body/link pair's contact points this tick, summed."""
+
+    force_n: float
+    point: tuple[float, float, float]
+    """Mean contact point (on the second part), world frame."""
+    normal: tuple[float, float, float]
+    """Unit mean of the points' normals, pointing from the pair's second part towards its first."""
+
+
+@dataclass
+class _Scrape:
+    profile: np.ndarray
+    """The pair's surface slope profile (periodic, unit RMS)."""
+    ring: np.ndarray
+    """The pair's modal response (unit energy): what the rubbing excites."""
+    level: float
+    """Roughness of the pair."""
+    highpass_state: np.ndarray
+    """State of the high-pass that removes the rumble of long surface wavelengths."""
+    position: float = 0.0
+    """Distance slid so far along the profile, in profile samples."""
+
+
+class Microphone:
+    """A 16 kHz mono microphone on Baxter's lower torso, fed by the world's contacts after every tick.
+
+    `material_of(body_id, link) -> str` names each part's material (see `twin.materials.MaterialMap`).
+    `robot` may be None (no ego-noise; the microphone then sits where Baxter's torso would be).
+    """
+
+    PROFILE_SAMPLES = 1 << 15
+    PROFILE_DX_M = 6.25e-6
+    """Spatial step of the slope profiles: a 0.1 m/s slide reads them at 16 kHz (the profile's Nyquist maps to 8 kHz)."""
+
+    def __init__(self, world: World, robot: Baxter | None, material_of: Callable[[int, int], str],
+                 config: AudioConfig | None = None, rng: np.random.Generator | int = 0) -> None:
+        self.world = world
+        self.robot = robot
+        self.material_of = material_of
+        self.config = config or AudioConfig()
+        self.sample_rate = self.config.sample_rate
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        # One stream per source, so that when a source renders never changes what another draws.
+        self._rng_impact, self._rng_scrape, self._rng_grain, self._rng_ego, self._rng_room = rng.spawn(5)
+        self.audio_t0 = world.time_s
+        self._step0 = world.steps
+        self._dt = world.config.timestep_s
+        self.position = self._mic_position()
+        self.events: list[SoundEvent] = []
+        self._ticks = 0
+        self._rendered = 0  # continuous sources are rendered up to this tick
+        self._block_ticks = max(1, round(self.config.block_s / self._dt))
+        self._buffer = np.zeros(self._sample(self._block_ticks) + self.sample_rate)
+        self._parts: dict[tuple[int, int], _Part] = {}
+        self._touching: set = set()
+        self._kinematics: dict[tuple[int, int], tuple] = {}
+        self._room = ColouredNoise(self.config.room_noise_colour, self._rng_room)
+        # Ego-noise state: joint speed per pending tick, whine phase, motor-noise filter.
+        self._joint_speeds: list[float] = []
+        self._last_joint_speed = 0.0
+        self._whine_phase = 0.0
+        self._motor_sos = sps.butter(2, self.config.motor_noise_band_hz, "bandpass", fs=self.sample_rate, output="sos")
+        self._motor_state = np.zeros((self._motor_sos.shape[0], 2))
+        # Pending grain clicks: (struck part or None for grain on grain, sample index, amplitude).
+        self._grain_hits: list[tuple[tuple[int, int] | None, int, float]] = []
+        self._grain_kernels: dict[tuple[int, int] | None, np.ndarray] = {}
+        # Pending scrape: pair -> list of (tick, speed m/s, level, delay); per pair profile state.
+        self._scrape_ticks: dict[tuple, list[tuple[int, float, float, int]]] = {}
+        self._scrapes: dict[tuple, _Scrape] = {}
+        self._scrape_highpass = sps.butter(2, self.config.scrape_highpass_hz, "highpass", fs=self.sample_rate, output="sos")
+        world.on_step(self._on_step)
+
+    # --- clock --------------------------------------------------------------------------------------
+    def _sample(self, tick):
+        """Index of the sample at the end of tick `tick` (int or array; ticks counted from the microphone's start)."""
+        index = np.rint(np.asarray(tick) * (self._dt * self.sample_rate)).astype(np.int64)
+        return int(index) if index.ndim == 0 else index
+
+    @property
+    def num_samples(self) -> int:
+        """Samples recorded so far: the sim time since the microphone started x sample rate."""
+        return self._sample(self._ticks)
+
+    def _reserve(self, end: int) -> None:
+        if end > len(self._buffer):
+            grown = np.zeros(max(end, 2 * len(self._buffer)))
+            grown[:len(self._buffer)] = self._buffer
+            self._buffer = grown
+
+    def _add(self, start: int, sound: np.ndarray) -> None:
+        self._reserve(start + len(sound))
+        self._buffer[start:start + len(sound)] += sound
+
+    # --- geometry -----------------------------------------------------------------------------------
+    def _mic_position(self) -> np.ndarray:
+        if self.robot is None:
+            torso, orientation = np.array(BaxterConfig().base_position), (0.0, 0.0, 0.0, 1.0)
+        else:
+            torso, orientation = self.world.pose(self.robot.name)
+        rotation = np.array(self.world.client.getMatrixFromQuaternion(list(orientation))).reshape(3, 3)
+        return torso + rotation @ np.asarray(self.config.mic_offset_m, dtype=float)
+
+    def _propagation(self, point: tuple) -> tuple[float, int]:
+        """Gain (1/r from the reference distance) and delay in samples from `point` to the microphone."""
+        c = self.config
+        r = math.dist(point, self.position)
+        delay = round(r / c.speed_of_sound_m_s * self.sample_rate) if c.speed_of_sound_m_s > 0 else 0
+        return c.reference_distance_m / max(r, c.min_distance_m), delay
+
+    def _part(self, body: int, link: int) -> _Part:
+        key = (body, link)
+        part = self._parts.get(key)
+        if part is None:
+            client = self.world.client
+            name = self.material_of(body, link)
+            try:
+                mat = material(name)
+            except ValueError as error:
+                raise ValueError(f"material_of(body {body} {self.world.body_name(body)!r}, link {link}): {error}") from None
+            low, high = client.getAABB(body, link)
+            fixed = client.getDynamicsInfo(body, -1)[0] == 0.0  # a static body, or a fixed base (the robot)
+            mass = math.inf if fixed else sum(client.getDynamicsInfo(body, j)[0] for j in range(-1, client.getNumJoints(body)))
+            part = self._parts[key] = _Part(mat, float(np.max(np.subtract(high, low))), mass,
+                                            moves=not (fixed and link == -1))
+        return part
+
+    def _velocity_at(self, body: int, link: int, part: _Part, point: tuple) -> tuple[float, float, float]:
+        """World velocity of the material point of (body, link) at `point`, this tick (plain floats: hot path)."""
+        if not part.moves:
+            return 0.0, 0.0, 0.0
+        key = (body, link)
+        kin = self._kinematics.get(key)
+        if kin is None:
+            client = self.world.client
+            if link == -1:
+                kin = (client.getBasePositionAndOrientation(body)[0], *client.getBaseVelocity(body))
+            else:
+                state = client.getLinkState(body, link, computeLinkVelocity=1)
+                kin = (state[0], state[6], state[7])
+            self._kinematics[key] = kin
+        (cx, cy, cz), (vx, vy, vz), (wx, wy, wz) = kin
+        rx, ry, rz = point[0] - cx, point[1] - cy, point[2] - cz
+        return vx + wy * rz - wz * ry, vy + wz * rx - wx * rz, vz + wx * ry - wy * rx
+
+    def _relative_velocity(self, key: tuple, a: _Part, b: _Part, point: tuple) -> tuple[float, float, float]:
+        """Velocity of the pair's first part relative to its second, at `point`."""
+        (body_a, link_a), (body_b, link_b) = key
+        ax, ay, az = self._velocity_at(body_a, link_a, a, point)
+        bx, by, bz = self._velocity_at(body_b, link_b, b, point)
+        return ax - bx, ay - by, az - bz
+
+    # --- listening ----------------------------------------------------------------------------------
+    def _on_step(self, world: World) -> None:
+        tick = world.steps - self._step0
+        if tick != self._ticks + 1:
+            raise RuntimeError(f"the world clock jumped from step {self._step0 + self._ticks} to {world.steps} "
+                               "(restore_state?); a Microphone follows one continuous run, make a new one")
+        self._ticks = tick
+        self._kinematics.clear()
+        self._listen(tick)
+        if self.robot is not None:
+            self._joint_speeds.append(self.robot.joint_speed())
+        if tick - self._rendered >= self._block_ticks:
+            self._render()
+
+    def _touching_points(self) -> dict[tuple, list]:
+        """This tick's touching contact points grouped by pair, keyed ((body, link), (body, link)) in sorted order."""
+        touch = self.config.touch_distance_m
+        pairs: dict[tuple, list] = {}
+        for cp in self.world.client.getContactPoints():  # every point of every tick: keep this loop lean
+            if cp[8] <= touch:
+                a, b = (cp[1], cp[3]), (cp[2], cp[4])
+                key = (a, b) if a < b else (b, a)
+                group = pairs.get(key)
+                if group is None:
+                    pairs[key] = [cp]
+                else:
+                    group.append(cp)
+        return pairs
+
+    @staticmethod
+    def _summed(key: tuple, points: list) -> _Contact:
+        """A pair's total normal force, mean point and mean normal (oriented second part -> first)."""
+        force, px, py, pz, nx, ny, nz = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for cp in points:
+            sign = 1.0 if cp[1] == key[0][0] and cp[3] == key[0][1] else -1.0
+            (x, y, z), (u, v, w) = cp[6], cp[7]
+            force += cp[9]
+            px, py, pz = px + x, py + y, pz + z
+            nx, ny, nz = nx + sign * u, ny + sign * v, nz + sign * w
+        n = len(points)
+        norm = math.sqrt(nx * nx + ny * ny + nz * nz) or 1.0
+        return _Contact(force, (px / n, py / n, pz / n), (nx / norm, ny / norm, nz / norm))
+
+    def _listen(self, tick: int) -> None:
+        c = self.config
+        pairs = self._touching_points()
+        t = self.world.time_s - 0.5 * self._dt
+        grains: list[tuple[tuple, tuple[int, int] | None, float, int]] = []
+        for key, points in pairs.items():
+            a, b = self._part(*key[0]), self._part(*key[1])
+            grainy = a.grain or b.grain
+            if key in self._touching:
+                if not grainy:  # persistent grain contacts are silent: most points of a pile, skipped cheaply
+                    contact = self._summed(key, points)
+                    (rx, ry, rz), (nx, ny, nz) = self._relative_velocity(key, a, b, contact.point), contact.normal
+                    along = rx * nx + ry * ny + rz * nz
+                    speed = math.sqrt(max(rx * rx + ry * ry + rz * rz - along * along, 0.0))  # tangential
+                    if speed > c.slide_speed_m_s:
+                        self._slide(tick, key, a, b, speed, contact, t)
+                continue
+            # A new contact. Its speed: the velocity change the solver's impulse gave the pair
+            # (the bodies have usually already rebounded by the time the contact is reported), or
+            # the approach speed if the contact is reported before the solver stopped it.
+            contact = self._summed(key, points)
+            inverse_mass = 1.0 / a.mass_kg + 1.0 / b.mass_kg
+            mass = 1.0 / inverse_mass if inverse_mass > 0 else math.inf
+            speed = max(contact.force_n, 0.0) * self._dt * inverse_mass
+            if not grainy:  # grains: the impulse alone (velocity look-ups for every particle cost too much)
+                (rx, ry, rz), (nx, ny, nz) = self._relative_velocity(key, a, b, contact.point), contact.normal
+                speed = max(speed, -(rx * nx + ry * ny + rz * nz))
+            if speed < c.min_impact_speed_m_s:
+                continue
+            gain, delay = self._propagation(contact.point)
+            amplitude = gain * min(speed, c.max_impact_speed_m_s) / c.reference_speed_m_s * (
+                min(mass, c.max_mass_kg) / c.reference_mass_kg) ** c.impact_mass_exponent
+            bodies = (key[0][0], key[1][0])
+            if grainy:
+                struck = None if (a.grain and b.grain) else (key[1] if a.grain else key[0])
+                grains.append((bodies, struck, c.grain_gain * amplitude, delay))
+            else:
+                amplitude *= c.impact_gain
+                self._impact(tick, a, b, amplitude, delay)
+                self.events.append(SoundEvent(t, "impact", bodies, amplitude))
+        if grains:
+            self._grain(tick, t, grains)
+        self._touching = set(pairs)
+
+    def _impact(self, tick: int, a: _Part, b: _Part, amplitude: float, delay: int) -> None:
+        ring = struck_pair(a, b, self._rng_impact, self.sample_rate, self.config.max_ring_s)
+        start, end = self._sample(tick - 1), self._sample(tick)
+        self._add((start + end) // 2 + delay, amplitude * ring)
+
+    def _grain(self, tick: int, t: float, grains: list) -> None:
+        """Queue this tick's grain clicks, each at a random instant inside the tick, and log one merged event."""
+        start, end = self._sample(tick - 1), self._sample(tick)
+        offsets = np.floor(self._rng_grain.random(len(grains)) * (end - start)).astype(int)
+        for (_, struck, amplitude, delay), offset in zip(grains, offsets):
+            if struck not in self._grain_kernels:  # made here, in tick order, so the draws never depend on render times
+                self._grain_kernels[struck] = self._grain_kernel(struck)
+            self._grain_hits.append((struck, start + delay + int(offset), amplitude))
+        amplitudes = np.array([g[2] for g in grains])
+        bodies = tuple(sorted({body for g in grains for body in g[0]}))
+        self.events.append(SoundEvent(t, "grain", bodies, float(np.sqrt(np.sum(amplitudes ** 2)))))
+
+    def _slide(self, tick: int, key: tuple, a: _Part, b: _Part, speed: float, contact: _Contact, t: float) -> None:
+        c = self.config
+        scrape = self._scrapes.get(key)
+        if scrape is None:
+            tilt = 0.5 * (a.material.scrape_tilt_db_per_octave + b.material.scrape_tilt_db_per_octave)
+            profile = slope_profile(self._rng_scrape, self.PROFILE_SAMPLES, tilt)
+            ring = struck_pair(a, b, self._rng_scrape, self.sample_rate, self.config.max_ring_s)
+            scrape = self._scrapes[key] = _Scrape(profile, ring / np.linalg.norm(ring),
+                                                  math.sqrt(a.material.roughness * b.material.roughness),
+                                                  np.zeros((self._scrape_highpass.shape[0], 2)))
+        gain, delay = self._propagation(contact.point)
+        force = min(max(contact.force_n, 0.0), c.max_force_n)
+        level = c.scrape_gain * scrape.level * gain * math.sqrt(force / c.reference_force_n)
+        self._scrape_ticks.setdefault(key, []).append((tick, speed, level, delay))
+        self.events.append(SoundEvent(t, "scrape", (key[0][0], key[1][0]),
+                                      level * min(speed, c.max_impact_speed_m_s) / c.reference_speed_m_s))
+
+    # --- rendering of the continuous sources ------------------------------------------------------------
+    def _render(self) -> None:
+        """Render room noise, ego-noise, scrapes and grain for the ticks since the last render."""
+        first, last = self._rendered + 1, self._ticks
+        if last < first:
+            return
+        start, end = self._sample(first - 1), self._sample(last)
+        self._reserve(end)
+        self._buffer[start:end] += self.config.room_noise_rms * self._room.draw(end - start)
+        if self.robot is not None:
+            self._render_ego(first, start, end)
+        self._render_scrapes()
+        self._render_grain()
+        self._rendered = last
+
+    def _tick_spans(self, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First sample and sample count of each tick's interval (t_{k-1}, t_k]."""
+        starts = self._sample(ticks - 1)
+        return starts, self._sample(ticks) - starts
+
+    def _render_ego(self, first: int, start: int, end: int) -> None:
+        c = self.config
+        speeds = np.minimum(np.asarray(self._joint_speeds), c.max_joint_speed_rad_s)
+        self._joint_speeds.clear()
+        # Joint speed per sample: linear from the last rendered tick's speed (at `start`) through each tick's.
+        knots = np.concatenate([[0], self._sample(np.arange(first, first + len(speeds))) - start])
+        speed = np.interp(np.arange(end - start), knots, np.concatenate([[self._last_joint_speed], speeds]))
+        self._last_joint_speed = float(speeds[-1])
+        pitch = c.whine_base_hz + c.whine_hz_per_rad_s * speed
+        phase = self._whine_phase + 2 * math.pi * np.cumsum(pitch) / self.sample_rate
+        self._whine_phase = float(phase[-1] % (2 * math.pi))
+        whine = np.zeros(end - start)
+        for h in range(1, c.whine_harmonics + 1):
+            audible = h * pitch < 0.45 * self.sample_rate
+            whine += np.where(audible, 10 ** (-c.whine_rolloff_db * (h - 1) / 20) * np.sin(h * phase), 0.0)
+        noise, self._motor_state = sps.sosfilt(self._motor_sos, self._rng_ego.standard_normal(end - start),
+                                               zi=self._motor_state)
+        self._buffer[start:end] += speed * (c.whine_gain * whine + c.motor_noise_gain * math.sqrt(2) * noise)
+
+    def _render_scrapes(self) -> None:
+        n = self.PROFILE_SAMPLES
+        for key, records in self._scrape_ticks.items():
+            scrape = self._scrapes[key]
+            ticks, speeds, levels, delays = (np.asarray(x) for x in zip(*records))
+            starts, counts = self._tick_spans(ticks)
+            speed = np.repeat(np.minimum(speeds, self.config.max_impact_speed_m_s), counts)
+            # Read the slope profile at the distance slid: frequency content scales with speed.
+            position = scrape.position + np.cumsum(speed) / (self.sample_rate * self.PROFILE_DX_M)
+            scrape.position = float(position[-1] % n)
+            slope = np.interp(position % n, np.arange(n + 1), np.append(scrape.profile, scrape.profile[0]))
+            sound = np.repeat(levels, counts) * speed / self.config.reference_speed_m_s * slope
+            offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+            index = np.repeat(starts + delays, counts) + offsets
+            first = int(index.min())
+            rubbing = np.zeros(int(index.max()) - first + 1)
+            np.add.at(rubbing, index - first, sound)
+            rubbing, scrape.highpass_state = sps.sosfilt(self._scrape_highpass, rubbing, zi=scrape.highpass_state)
+            # Part of the rubbing is heard directly, part through the bodies' modes (their colour).
+            resonance = self.config.scrape_resonance
+            heard = math.sqrt(resonance) * sps.oaconvolve(rubbing, scrape.ring)
+            heard[:len(rubbing)] += math.sqrt(1.0 - resonance) * rubbing
+            self._add(first, heard)
+        self._scrape_ticks.clear()
+
+    def _render_grain(self) -> None:
+        """All pending clicks of one struck surface form one excitation track, rendered by one convolution."""
+        by_surface: dict[tuple[int, int] | None, list[tuple[int, float]]] = {}
+        for struck, index, amplitude in self._grain_hits:
+            by_surface.setdefault(struck, []).append((index, amplitude))
+        self._grain_hits.clear()
+        for struck, hits in by_surface.items():
+            index, amplitudes = (np.asarray(x) for x in zip(*hits))
+            first = int(index.min())
+            excitation = np.zeros(int(index.max()) - first + 1)
+            np.add.at(excitation, index - first, amplitudes)
+            self._add(first, sps.oaconvolve(excitation, self._grain_kernels[struck]))
+
+    def _grain_kernel(self, struck: tuple[int, int] | None) -> np.ndarray:
+        grain = _Part(material("grain"), material("grain").reference_size_m, math.inf)
+        surface = grain if struck is None else self._part(*struck)
+        return struck_pair(grain, surface, self._rng_grain, self.sample_rate, self.config.max_ring_s,
+                           weight_b=self.config.grain_surface_weight)
+
+    # --- reading ------------------------------------------------------------------------------------
+    def _output(self, start: int, end: int) -> np.ndarray:
+        return np.tanh(self.config.output_gain * self._buffer[start:end]).astype(np.float32)
+
+    def read_all(self) -> np.ndarray:
+        """Everything recorded so far, float32 in [-1, 1]; sample k is at `audio_t0 + k / sample_rate`."""
+        self._render()
+        return self._output(0, self.num_samples)
+
+    def read_chunk(self, t0: float, t1: float) -> np.ndarray:
+        """Samples whose times lie in [t0, t1) (sim seconds); t1 may not be past the present."""
+        now = self.world.time_s
+        tolerance = 0.5 / self.sample_rate
+        if not self.audio_t0 - tolerance <= t0 <= t1 <= now + tolerance:
+            raise ValueError(f"read_chunk({t0}, {t1}) outside the recorded span [{self.audio_t0}, {now}] "
+                             "or with t0 > t1")
+        self._render()
+        start = max(0, math.ceil((t0 - self.audio_t0) * self.sample_rate - 1e-6))
+        end = min(self.num_samples, math.ceil((t1 - self.audio_t0) * self.sample_rate - 1e-6))
+        return self._output(start, max(start, end))
+
+    def close(self) -> None:
+        """Stop listening (the recording stays readable)."""
+        self.world.remove_on_step(self._on_step)
