@@ -459,14 +459,14 @@ def _validate(config: SceneConfig) -> None:
     front = config.table_front_x_m[1]
     back = config.table_front_x_m[0] + config.table_depth_m[0]
     if config.workspace_x_m[0] < front or config.workspace_x_m[1] > back:
-        raise SceneError(f"SceneConfig.workspace_x_m = {config.workspace_x_m} is not on the table "
-                         f"(table_front_x_m / table_depth_m allow x in [{front:.3f}, {back:.3f}])")
+        raise SceneError(f"the table (SceneConfig.table_front_x_m, SceneConfig.table_depth_m) does not cover "
+                         f"SceneConfig.workspace_x_m = {config.workspace_x_m}: it surely spans x in [{front:.3f}, {back:.3f}]")
     half_w = 0.5 * config.table_width_m[0]
     y_lo = config.table_center_y_m[1] - half_w
     y_hi = config.table_center_y_m[0] + half_w
     if config.workspace_y_m[0] < y_lo or config.workspace_y_m[1] > y_hi:
-        raise SceneError(f"SceneConfig.workspace_y_m = {config.workspace_y_m} is not on the table "
-                         f"(table_center_y_m / table_width_m allow y in [{y_lo:.3f}, {y_hi:.3f}])")
+        raise SceneError(f"the table (SceneConfig.table_center_y_m, SceneConfig.table_width_m) does not cover "
+                         f"SceneConfig.workspace_y_m = {config.workspace_y_m}: it surely spans y in [{y_lo:.3f}, {y_hi:.3f}]")
 
 
 class _Sampler:
