@@ -41,12 +41,17 @@ class IKConfig:
     """... and its orientation error at most this; otherwise `IKError`."""
     max_iterations: int = 100
     """Damped-least-squares iterations per start (warm start and each restart)."""
-    stall_iterations: int = 10
+    stall_iterations: int = 5
     """Every this many iterations a start's error is compared with the previous checkpoint ..."""
     stall_ratio: float = 0.8
     """... and the start is abandoned (for the next restart) unless the error shrank below this fraction."""
-    restarts: int = 20
-    """Random starts (uniform within the joint limits) tried after the warm start fails."""
+    restarts: int = 40
+    """Further starts tried after the warm start fails: first the `table_restarts` tabulated
+    configurations whose gripper poses lie nearest the target, then random ones within the limits."""
+    table_restarts: int = 10
+    """How many of the restarts come from the pose table (the rest are uniform random)."""
+    table_size: int = 2000
+    """Random configurations (seeded) whose gripper poses are tabulated at construction for restarts."""
     step_size: float = 1.0
     """Fraction of the damped Newton step taken per iteration (1 = full step)."""
     max_step_rad: float = 1.0
@@ -96,6 +101,31 @@ class ArmKinematics:
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         self.velocity_limits = self.model.velocityLimit.copy()
+        self._tabulate_poses()
+
+    def _tabulate_poses(self) -> None:
+        """Gripper poses (model frame) of `config.table_size` seeded random configurations: restart seeds
+        near the target converge far more often than uniform ones, which saves most restarts."""
+        rng = np.random.default_rng(self.config.seed)
+        self._table_q = rng.uniform(self.lower, self.upper, size=(self.config.table_size, self.model.nq))
+        placements = []
+        for q in self._table_q:
+            pin.forwardKinematics(self.model, self.data, q)
+            placements.append(pin.updateFramePlacement(self.model, self.data, self.frame_id).homogeneous[:3])
+        placements = np.array(placements)
+        self._table_position, self._table_rotation = placements[:, :, 3], placements[:, :, :3]
+
+    def _table_seeds(self, target: pin.SE3, count: int, use_orientation: bool, free_yaw: bool) -> np.ndarray:
+        """The `count` tabulated configurations whose gripper poses are nearest `target` (world frame)."""
+        local = self.base.actInv(target)
+        distance = np.linalg.norm(self._table_position - local.translation, axis=1)
+        if use_orientation:  # 0.1 m per unit of chordal rotation distance
+            rotation = self._table_rotation[:, :, 2:] if free_yaw else self._table_rotation
+            goal = local.rotation[:, 2:] if free_yaw else local.rotation
+            distance += 0.1 * np.linalg.norm((rotation - goal).reshape(len(distance), -1), axis=1)
+        count = min(count, len(distance))
+        nearest = np.argpartition(distance, count - 1)[:count] if count else []
+        return self._table_q[nearest[np.argsort(distance[nearest])]] if count else self._table_q[:0]
 
     @staticmethod
     def _reference_configuration(full: pin.Model) -> np.ndarray:
@@ -134,8 +164,8 @@ class ArmKinematics:
         """(position error m, orientation error rad) of the gripper frame at `q` against a target."""
         target = self.target_placement(position, quaternion_xyzw)
         placement = self.placement(q)
-        err = self._error(placement.rotation, placement.translation, target, quaternion_xyzw is not None, free_yaw)
-        return float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+        dw = _rotation_error(placement.rotation, target.rotation, quaternion_xyzw is not None, free_yaw)
+        return float(np.linalg.norm(target.translation - placement.translation)), float(np.linalg.norm(dw))
 
     # --- inverse kinematics --------------------------------------------------------------
     def ik(self, position, quaternion_xyzw, q0: np.ndarray, rng: np.random.Generator | None = None,
@@ -145,8 +175,9 @@ class ArmKinematics:
         `quaternion_xyzw=None` solves for the position only. `free_yaw=True` leaves the rotation
         about the gripper's z axis free (only the direction of z must match the target's z), e.g.
         for a top-down grasp of a symmetric object. Starts from `q0` (the current configuration,
-        clipped into the limits), then `restarts` (default `config.restarts`) random starts drawn from
-        `rng` (default: seeded by `config.seed`); `restarts=0` keeps the solution on the warm start's
+        clipped into the limits), then `restarts` (default `config.restarts`) restarts: the tabulated
+        configurations nearest the target, then random ones drawn from `rng` (default: seeded by
+        `config.seed`); `restarts=0` keeps the solution on the warm start's
         branch (for waypoints along a path). Raises `IKError` when no start comes within
         `config.accept_position_m` / `config.accept_orientation_rad`.
         """
@@ -156,10 +187,14 @@ class ArmKinematics:
         best_q, best_err = q_start, (np.inf, np.inf)
         rng = rng if rng is not None else np.random.default_rng(cfg.seed)
         restarts = cfg.restarts if restarts is None else restarts
+        use_orientation = quaternion_xyzw is not None
+        seeds = None
         for attempt in range(restarts + 1):
             if attempt > 0:
-                q_start = rng.uniform(self.lower, self.upper)
-            q, err = self._solve(q_start, target, quaternion_xyzw is not None, free_yaw)
+                if seeds is None:  # the warm start failed: look the nearest tabulated poses up once
+                    seeds = self._table_seeds(target, min(cfg.table_restarts, restarts), use_orientation, free_yaw)
+                q_start = seeds[attempt - 1] if attempt <= len(seeds) else rng.uniform(self.lower, self.upper)
+            q, err = self._solve(q_start, target, use_orientation, free_yaw)
             if self._accepted(err):
                 return q
             if _score(err) < _score(best_err):
@@ -172,37 +207,49 @@ class ArmKinematics:
             f"{np.rad2deg(rot_err):.2f} deg off", pos_err, rot_err, best_q)
 
     def _solve(self, q: np.ndarray, target: pin.SE3, use_orientation: bool, free_yaw: bool):
-        """One damped-least-squares descent from `q`; returns (q, (position error, orientation error))."""
+        """One damped-least-squares descent from `q`; returns (q, (position error, orientation error)).
+
+        Written for speed (about 20 numpy/pinocchio calls per iteration): the Jacobian call also
+        updates the frame placement, and limits are only examined when a step would cross one.
+        """
         cfg = self.config
         model, data, fid, lower, upper = self.model, self.data, self.frame_id, self.lower, self.upper
         target_local = self.base.actInv(target)  # the model's root is the torso frame
+        goal_position, goal_rotation = target_local.translation, target_local.rotation
         checkpoint = np.inf
         for iteration in range(cfg.max_iterations + 1):
             jac = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)  # also updates oMf
             frame = data.oMf[fid]
-            err = self._error(frame.rotation, frame.translation, target_local, use_orientation, free_yaw)
-            err_norms = (math.sqrt(err[:3] @ err[:3]), math.sqrt(err[3:] @ err[3:]))
-            if err_norms[0] <= cfg.position_tolerance_m and err_norms[1] <= cfg.orientation_tolerance_rad:
-                break
-            if iteration % cfg.stall_iterations == 0:  # a start that stopped improving will not converge
-                score = _score(err_norms)
-                if score > cfg.stall_ratio * checkpoint and not self._accepted(err_norms):
-                    break
-                checkpoint = score
+            rotation = frame.rotation
+            dp = goal_position - frame.translation
+            dw = _rotation_error(rotation, goal_rotation, use_orientation, free_yaw)
             if not use_orientation:
                 jac[3:] = 0.0
             elif free_yaw:
-                z = frame.rotation[:, 2]
-                jac[3:] -= np.outer(z, z @ jac[3:])  # rotation about z does not count
-            damping = cfg.damping * min(1.0, max(1e-4, _score(err_norms) / cfg.damping_error_m))
+                z = rotation[:, 2]
+                jac[3:] -= np.outer(z, z @ jac[3:])  # rotation about the gripper's z does not count
+            err_norms = (math.sqrt(dp @ dp), math.sqrt(dw @ dw))
+            if err_norms[0] <= cfg.position_tolerance_m and err_norms[1] <= cfg.orientation_tolerance_rad:
+                break
+            score = _score(err_norms)
+            if iteration % cfg.stall_iterations == 0:  # a start that stopped improving will not converge
+                if score > cfg.stall_ratio * checkpoint and not self._accepted(err_norms):
+                    break
+                checkpoint = score
+            err = np.concatenate((dp, dw))
+            damping = cfg.damping * min(1.0, max(1e-4, score / cfg.damping_error_m))
             dq = self._damped_step(jac, err, damping)
-            # Joints pinned at a limit and pushed outwards drop out; the others re-solve without them.
-            blocked = ((q <= lower) & (dq < 0)) | ((q >= upper) & (dq > 0))
-            if blocked.any():
-                jac[:, blocked] = 0.0
-                dq = self._damped_step(jac, err, damping)
-                dq[blocked] = 0.0
-            q = np.minimum(np.maximum(q + cfg.step_size * dq, lower), upper)
+            q_next = q + dq if cfg.step_size == 1.0 else q + cfg.step_size * dq
+            if (q_next < lower).any() or (q_next > upper).any():
+                # Joints pinned at a limit and pushed outwards drop out; the others re-solve without them.
+                blocked = ((q_next < lower) & (q <= lower)) | ((q_next > upper) & (q >= upper))
+                if blocked.any():
+                    jac[:, blocked] = 0.0
+                    dq = self._damped_step(jac, err, damping)
+                    dq[blocked] = 0.0
+                    q_next = q + cfg.step_size * dq
+                q_next = np.minimum(np.maximum(q_next, lower), upper)
+            q = q_next
         return q, err_norms
 
     def _damped_step(self, jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
@@ -211,29 +258,8 @@ class ArmKinematics:
         gram.flat[::7] += damping
         _, x, info = dposv(gram, err)
         dq = jac.T @ (x if info == 0 else np.linalg.lstsq(gram, err, rcond=None)[0])
-        scale = np.abs(dq).max() / self.config.max_step_rad
-        return dq / scale if scale > 1.0 else dq
-
-    @staticmethod
-    def _error(rotation: np.ndarray, translation: np.ndarray, target: pin.SE3, use_orientation: bool,
-               free_yaw: bool) -> np.ndarray:
-        """6-D error (target minus current), world-aligned: position, then rotation vector."""
-        err = np.zeros(6)
-        err[:3] = target.translation - translation
-        if not use_orientation:
-            return err
-        if free_yaw:
-            z, z_goal = rotation[:, 2], target.rotation[:, 2]
-            axis = np.cross(z, z_goal)
-            sin, cos = np.linalg.norm(axis), float(z @ z_goal)
-            angle = np.arctan2(sin, cos)
-            if sin > 1e-12:
-                err[3:] = axis / sin * angle
-            elif cos < 0:  # pointing exactly opposite: any perpendicular axis
-                err[3:] = np.pi * rotation[:, 0]
-            return err
-        err[3:] = pin.log3(target.rotation @ rotation.T)
-        return err
+        largest = max(dq.max(), -dq.min())
+        return dq * (self.config.max_step_rad / largest) if largest > self.config.max_step_rad else dq
 
     def _accepted(self, err: tuple[float, float]) -> bool:
         return err[0] <= self.config.accept_position_m and err[1] <= self.config.accept_orientation_rad
@@ -259,6 +285,24 @@ class ArmKinematics:
             raise ValueError(f"target quaternion_xyzw must be 4 finite numbers (x, y, z, w), not all zero; got {quat!r}")
         quat = quat / norm
         return pin.SE3(pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix(), position)
+
+
+def _rotation_error(rotation: np.ndarray, goal: np.ndarray, use_orientation: bool, free_yaw: bool) -> np.ndarray:
+    """World-frame rotation vector from `rotation` to `goal` (zero when orientation is free; with
+    `free_yaw` the one that tilts the gripper's z axis onto the goal's, leaving yaw about it free)."""
+    if not use_orientation:
+        return _NO_ROTATION
+    if not free_yaw:
+        return pin.log3(goal @ rotation.T)
+    z, z_goal = rotation[:, 2], goal[:, 2]
+    axis = np.cross(z, z_goal)
+    sin, cos = math.sqrt(axis @ axis), float(z @ z_goal)
+    if sin > 1e-12:
+        return axis * (math.atan2(sin, cos) / sin)
+    return np.pi * rotation[:, 0] if cos < 0 else np.zeros(3)  # opposite: turn about any perpendicular axis
+
+
+_NO_ROTATION = np.zeros(3)
 
 
 def _score(err: tuple[float, float]) -> float:

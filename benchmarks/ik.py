@@ -1,0 +1,140 @@
+"""Pinocchio IK (twin.kinematics) against PyBullet's calculateInverseKinematics, right arm.
+
+The same targets for both: the gripper pose (FK) of `--targets` random joint configurations drawn
+uniformly within the joint limits (seeded). Every solve starts from the ready configuration
+(PyBullet's starts from the body's current joint state, reset to ready before each call; ours is
+warm-started there and may restart). PyBullet runs twice: plain DLS, and with its null-space options
+(joint limits, ranges, rest poses = ready). Solutions are scored by Pinocchio FK, which agrees with
+PyBullet's to 1e-6 m (tests/twin/test_kinematics.py). Goal (issue 2): Pinocchio both faster and more
+accurate. Prints one JSON object.
+
+    python benchmarks/ik.py [--targets 200] [--seed 0] [--iterations 100] [--threshold 1e-5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import time
+
+import numpy as np
+import pybullet
+
+from twin.kinematics import ArmKinematics, IKError
+from twin.robot import Baxter
+from twin.world import World
+
+ACCEPT_MM, ACCEPT_DEG = 1.0, 1.0
+
+
+def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Rotation between two unit (x, y, z, w) quaternions, degrees (atan2 form: exact near zero)."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    dot = abs(float(a @ b))
+    return float(np.rad2deg(2 * np.arctan2(np.sqrt(max(0.0, 1 - dot * dot)), dot)))
+
+
+def summarise(times_s: list[float], errors: list[tuple[float, float]], limit_violations: int) -> dict:
+    pos_mm = np.array([e[0] for e in errors]) * 1e3
+    rot_deg = np.array([e[1] for e in errors])
+    return {
+        "ms_mean": round(1e3 * float(np.mean(times_s)), 3),
+        "ms_median": round(1e3 * float(np.median(times_s)), 3),
+        "position_error_mm": {"median": float(f"{np.median(pos_mm):.3g}"), "p90": float(f"{np.percentile(pos_mm, 90):.3g}"),
+                              "max": float(f"{pos_mm.max():.3g}")},
+        "orientation_error_deg": {"median": float(f"{np.median(rot_deg):.3g}"),
+                                  "p90": float(f"{np.percentile(rot_deg, 90):.3g}")},
+        "success_rate": float(np.mean((pos_mm <= ACCEPT_MM) & (rot_deg <= ACCEPT_DEG))),
+        "joint_limit_violations": limit_violations,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--targets", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--iterations", type=int, default=100, help="PyBullet maxNumIterations")
+    parser.add_argument("--threshold", type=float, default=1e-5, help="PyBullet residualThreshold")
+    args = parser.parse_args()
+    random.seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+
+    world = World()
+    robot = Baxter(world)
+    arm = ArmKinematics(robot.urdf, "right", robot.config.base_position)
+    client, side = world.client, "right"
+    ready = np.array(robot.config.ready[side])
+    targets = [arm.fk(rng.uniform(arm.lower, arm.upper)) for _ in range(args.targets)]
+
+    def score(q: np.ndarray, position, quat) -> tuple[float, float]:
+        reached_position, reached_quat = arm.fk(q)
+        return float(np.linalg.norm(reached_position - position)), quat_angle_deg(reached_quat, quat)
+
+    def outside(q: np.ndarray) -> bool:
+        return bool(np.any(q < arm.lower - 1e-9) or np.any(q > arm.upper + 1e-9))
+
+    # --- Pinocchio ---------------------------------------------------------------------
+    times, errors, violations = [], [], 0
+    for position, quat in targets:
+        start = time.perf_counter()
+        try:
+            q = arm.ik(position, quat, ready)
+        except IKError as err:
+            q = err.q_best
+        times.append(time.perf_counter() - start)
+        errors.append(score(q, position, quat))
+        violations += outside(q)
+    results = {"pinocchio": summarise(times, errors, violations)}
+
+    # --- PyBullet ------------------------------------------------------------------------
+    movable = [j for j in range(client.getNumJoints(robot.id))
+               if client.getJointInfo(robot.id, j)[2] != pybullet.JOINT_FIXED]  # the IK's DOF order
+    columns = [movable.index(j) for j in robot.arm_ids[side]]
+    lower = [client.getJointInfo(robot.id, j)[8] for j in movable]
+    upper = [client.getJointInfo(robot.id, j)[9] for j in movable]
+    rest = [client.getJointState(robot.id, j)[0] for j in movable]  # ready arm, tucked arm, open fingers
+    # The gripper frame is merged into the wrist link (URDF_MERGE_FIXED_LINKS): PyBullet solves for the
+    # wrist frame that puts the gripper frame on target, target x (wrist -> gripper)^-1.
+    link = world.link(robot.name, f"{side}_wrist")
+    wrist, gripper = world.link_pose(robot.name, f"{side}_wrist"), world.link_pose(robot.name, f"{side}_gripper")
+    inv_wrist = client.invertTransform(*wrist)
+    offset = client.invertTransform(*client.multiplyTransforms(*inv_wrist, *gripper))
+    variants = {
+        "pybullet": {},
+        "pybullet_nullspace": {"lowerLimits": lower, "upperLimits": upper,
+                               "jointRanges": [u - lo for lo, u in zip(lower, upper)], "restPoses": rest},
+    }
+    for name, options in variants.items():
+        times, errors, violations = [], [], 0
+        for position, quat in targets:
+            for j, value in zip(robot.arm_ids[side], ready):
+                client.resetJointState(robot.id, j, value)
+            start = time.perf_counter()
+            wrist_position, wrist_quat = client.multiplyTransforms(position, quat, *offset)
+            solution = client.calculateInverseKinematics(
+                robot.id, link, wrist_position, wrist_quat, maxNumIterations=args.iterations,
+                residualThreshold=args.threshold, **options)
+            times.append(time.perf_counter() - start)
+            q = np.array(solution)[columns]
+            errors.append(score(q, position, quat))
+            violations += outside(q)
+        results[name] = summarise(times, errors, violations)
+
+    pin_ms, pb_ms = results["pinocchio"]["ms_mean"], min(results[v]["ms_mean"] for v in variants)
+    print(json.dumps({
+        "benchmark": "ik", "arm": side, "targets": args.targets, "seed": args.seed,
+        "pybullet_options": {"maxNumIterations": args.iterations, "residualThreshold": args.threshold},
+        "success_criterion": f"<= {ACCEPT_MM} mm and <= {ACCEPT_DEG} deg",
+        **results,
+        "pinocchio_faster": pin_ms < pb_ms,
+        "pinocchio_more_accurate": all(
+            results["pinocchio"]["success_rate"] >= results[v]["success_rate"]
+            and results["pinocchio"]["position_error_mm"]["p90"] <= results[v]["position_error_mm"]["p90"]
+            for v in variants),
+    }, indent=2))
+    world.close()
+
+
+if __name__ == "__main__":
+    main()
