@@ -241,7 +241,8 @@ def plan_line(kinematics: ArmKinematics, q0, position, quaternion_xyzw, limits: 
         jump = np.abs(q - waypoints[-1]).max()
         if jump > 0.3:
             raise IKError(f"straight line to {np.round(goal_position, 4).tolist()} needs a {jump:.2f} rad joint jump "
-                          f"at {s:.0%} of the way (the arm would leave the line)", 0.0, 0.0, q)
+                          f"at {s:.0%} of the way (the arm would leave the line)",
+                          *kinematics.pose_error(q, point, quat, free_yaw), q)
         waypoints.append(q)
     path_length = max(length, 0.1 * angle)
     return PathTrajectory(np.array(waypoints), limits, max_path_speed=speed_m_s / max(path_length, 1e-9))
