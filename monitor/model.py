@@ -61,6 +61,9 @@ class FinoNetConfig:
     block_dropout: float = 0.4
     """Dropout after every conv and ConvLSTM except block 1's first conv and block 3's ConvLSTM (the paper's
     "central dropout"), and after both audio convs."""
+    spatial_dropout: bool = False
+    """Block dropout drops whole feature maps (Dropout2d/1d) instead of single activations (the paper's).
+    On a CPU it is ~10x cheaper: element-wise masks over every pixel cost ~40% of a compact training step."""
 
     def __post_init__(self) -> None:
         self.filters = tuple(int(f) for f in self.filters)  # a config read back from JSON holds a list
@@ -136,7 +139,7 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     """The paper's configuration (GPU scale, ~100 GMAC per decision) or the compact CPU default.
 
     compact: 64x64 crop, filters (16, 32, 32), padded convs, pooled features, audio filters 32 with kernel 16,
-    FC 128, block dropout 0.1 (0.4 everywhere starves a network this small). Chosen with
+    FC 128, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small). Chosen with
     benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
     CPU thread.
     """
@@ -146,13 +149,15 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     if name == "compact":
         return replace(
             paper, image_size=64, filters=(16, 32, 32), padded=True, pooled=True,
-            audio_filters=32, audio_kernel=16, fc=128, block_dropout=0.1,
+            audio_filters=32, audio_kernel=16, fc=128, block_dropout=0.1, spatial_dropout=True,
         )
     raise ValueError(f"unknown FinoNet preset {name!r}; choose one of {PRESETS}")
 
 
-def _dropout(p: float) -> nn.Module:
-    return nn.Dropout(p) if p > 0 else nn.Identity()
+def _dropout(p: float, spatial: bool = False, kind: type[nn.Module] = nn.Dropout2d) -> nn.Module:
+    if p == 0:
+        return nn.Identity()
+    return kind(p) if spatial else nn.Dropout(p)
 
 
 def _channels_last(x: Tensor) -> Tensor:
@@ -202,19 +207,22 @@ class ConvLSTM(nn.Module):
 class VisionBlock(nn.Module):
     """conv-BN-ReLU, conv-BN-ReLU, maxpool 2 (per frame), then a ConvLSTM over the sequence."""
 
-    def __init__(self, c_in: int, c_out: int, padded: bool, first_drop: float, lstm_drop: float, drop: float):
+    def __init__(
+        self, c_in: int, c_out: int, *, padded: bool, first_drop: float, lstm_drop: float, drop: float, spatial: bool
+    ):
         super().__init__()
         self.convs = nn.Sequential(  # (N, c_in, H, W) -> (N, c_out, H', W')
-            *_conv_bn_relu(c_in, c_out, padded), _dropout(first_drop),
-            *_conv_bn_relu(c_out, c_out, padded), _dropout(drop),
+            *_conv_bn_relu(c_in, c_out, padded), _dropout(first_drop, spatial),
+            *_conv_bn_relu(c_out, c_out, padded), _dropout(drop, spatial),
             nn.MaxPool2d(2),
         )
         self.lstm = ConvLSTM(c_out, c_out)
-        self.lstm_dropout = _dropout(lstm_drop)
+        self.lstm_dropout = _dropout(lstm_drop, spatial)
 
     def recur(self, x: Tensor) -> Tensor:
-        # (B, T, c_out, H', W') -> (B, T, c_out, H', W')
-        return self.lstm_dropout(self.lstm(x))
+        # (B, T, c_out, H', W') -> (B, T, c_out, H', W'); dropout per frame
+        B, T = x.shape[:2]
+        return self.lstm_dropout(self.lstm(x).flatten(0, 1)).unflatten(0, (B, T))
 
 
 def _expect(name: str, x: Tensor | None, shape: tuple, what: str) -> Tensor:
@@ -240,21 +248,24 @@ class FinoNet(nn.Module):
         super().__init__()
         self.config = cfg = config
         f1, f2, f3 = cfg.filters
-        drop = cfg.block_dropout
+        drop, spatial = cfg.block_dropout, cfg.spatial_dropout
+        common = dict(padded=cfg.padded, drop=drop, spatial=spatial)
         if cfg.uses_vision:
             self.blocks = nn.ModuleList([
                 # the paper: no dropout after block 1's first conv, none after block 3's ConvLSTM
-                VisionBlock(cfg.vision_channels, f1, cfg.padded, first_drop=0.0, lstm_drop=drop, drop=drop),
-                VisionBlock(f1, f2, cfg.padded, first_drop=drop, lstm_drop=drop, drop=drop),
-                VisionBlock(f2, f3, cfg.padded, first_drop=drop, lstm_drop=0.0, drop=drop),
+                VisionBlock(cfg.vision_channels, f1, first_drop=0.0, lstm_drop=drop, **common),
+                VisionBlock(f1, f2, first_drop=drop, lstm_drop=drop, **common),
+                VisionBlock(f2, f3, first_drop=drop, lstm_drop=0.0, **common),
             ])
         if cfg.uses_audio:
             k, a = cfg.audio_kernel, cfg.audio_filters
             # A conv of k x n_mfcc over the (time, coefficient) image is a 1-D conv over time with the
             # coefficients as channels; the second conv (k x 1) is likewise a 1-D conv.
             self.audio = nn.Sequential(  # (B, n_mfcc, W) -> (B, a, W - 2(k-1))
-                nn.Conv1d(cfg.n_mfcc, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True), _dropout(drop),
-                nn.Conv1d(a, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True), _dropout(drop),
+                nn.Conv1d(cfg.n_mfcc, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True),
+                _dropout(drop, spatial, nn.Dropout1d),
+                nn.Conv1d(a, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True),
+                _dropout(drop, spatial, nn.Dropout1d),
             )
         hidden = cfg.fc if cfg.uses_vision else cfg.audio_fc
         self.head = nn.Sequential(

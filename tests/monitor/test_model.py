@@ -84,6 +84,12 @@ def test_paper_dropout_placement():
     assert rates(b1) == [0.0, 0.4, 0.4] and rates(b2) == [0.4, 0.4, 0.4] and rates(b3) == [0.4, 0.4, 0.0]
     assert [m.p for m in model.audio if isinstance(m, nn.Dropout)] == [0.4, 0.4]
     assert [m.p for m in model.head if isinstance(m, nn.Dropout)] == [0.4]
+    assert not any(isinstance(m, (nn.Dropout1d, nn.Dropout2d)) for m in model.modules())  # element-wise, as the paper
+    with torch.device("meta"):
+        compact = FinoNet(preset("compact", "rgbda", 2))
+    # compact drops whole feature maps (cheap on a CPU); the fusion dropout stays element-wise
+    kinds = [type(m).__name__ for m in compact.modules() if "Dropout" in type(m).__name__]
+    assert kinds == ["Dropout2d"] * 7 + ["Dropout1d"] * 2 + ["Dropout"]
 
 
 def test_convlstm_is_an_lstm_per_pixel():
