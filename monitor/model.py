@@ -316,16 +316,17 @@ class FinoNet(nn.Module):
 
     def _from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
         cfg = self.config
-        features = []
-        if cfg.uses_vision:
-            features.append(self._vision(stem))
-        if cfg.uses_audio:
+        if cfg.uses_audio:  # validate before any compute
             mfcc = _expect("mfcc", mfcc, (None, cfg.audio_windows, cfg.n_mfcc), f"FinoNet-{cfg.modalities}")
             if stem is not None and mfcc.shape[0] != stem.shape[0]:
                 raise ValueError(f"frames and mfcc disagree on the batch size: {stem.shape[0]} vs {mfcc.shape[0]}")
-            features.append(self._audio(mfcc))
         else:
             self._refuse("mfcc", mfcc)
+        features = []  # (B, vision_features) and/or (B, audio_features)
+        if cfg.uses_vision:
+            features.append(self._vision(stem))
+        if cfg.uses_audio:
+            features.append(self._audio(mfcc))
         return self.head(torch.cat(features, dim=1) if len(features) > 1 else features[0])
 
     def _vision(self, stem: Tensor) -> Tensor:
