@@ -1,0 +1,54 @@
+"""The label sets of the FINO-Net paper and the mapping of the FAILURE data set's action folders."""
+
+from __future__ import annotations
+
+ACTIONS = ("push", "pick_place", "pour", "put_in_container", "stack_tower")
+CLASSES = ("success", "collision", "miss", "overflow", "spill", "overturn")
+DETECT = ("success", "failure")
+FAILURES = CLASSES[1:]
+TASKS = ("detect", "classify", "cascade")
+"""detect: success vs failure; classify: the 6 classes stand-alone; cascade: failure type given a failure."""
+MODALITIES = ("rgb", "depth", "rgbd", "audio", "rgbda")
+AUDIO_MODALITIES = ("audio", "rgbda")
+UNTYPED_FAILURE = "failure"
+"""Label of a recording known to fail but of unknown type (a FAILURE annotation without a failure-type
+column): usable for detection only."""
+
+# Action folder names of the real FAILURE release -> the twin's action names.
+FAILURE_ACTIONS = {
+    "place": "pick_place",
+    "pour": "pour",
+    "push": "push",
+    "put_in": "put_in_container",
+    "put_on": "stack_tower",
+}
+
+
+def task_labels(task: str) -> tuple[str, ...]:
+    """Class names of a task, in the index order of the model's logits."""
+    table = {"detect": DETECT, "classify": CLASSES, "cascade": FAILURES}
+    if task not in table:
+        raise ValueError(f"unknown task {task!r}; choose one of {TASKS}")
+    return table[task]
+
+
+def task_target(task: str, label: str) -> int:
+    """Index of an outcome label (one of CLASSES) among `task_labels(task)`.
+
+    A success has no index in the cascade task (it is trained on failures only): ValueError.
+    """
+    if task == "detect" and label == UNTYPED_FAILURE:
+        return 1
+    if label not in CLASSES:
+        raise ValueError(f"unknown label {label!r}; expected one of {CLASSES}")
+    if task == "detect":
+        return int(label != "success")
+    labels = task_labels(task)
+    if label not in labels:
+        raise ValueError(f"label {label!r} has no class in task {task!r} {labels}")
+    return labels.index(label)
+
+
+def in_task(task: str, label: str) -> bool:
+    """Whether a recording with this outcome label belongs to a task's data (cascade: failures only)."""
+    return task != "cascade" or label != "success"
