@@ -1,0 +1,135 @@
+"""`fino-twin train | evaluate | ablate | export`: the monitor's subcommands.
+
+`add_commands(subparsers)` registers them on the top-level parser's subparsers; each sets `func`, which
+the entry point calls as `args.func(args)` (returns the exit status). Each handler parses its arguments
+into a config dataclass and calls one importable function; torch is imported only inside the handlers,
+so `fino-twin --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from monitor.labels import MODALITIES, TASKS
+
+_FORMATTER = argparse.ArgumentDefaultsHelpFormatter
+_DATA_HELP = ("data folder: a fino-twin native data set (dataset.json + manifest.jsonl) or a FAILURE-layout "
+              "folder (*_annotation.txt, rgb_imgs/, depth_imgs/, audio/); the kind is told from its contents")
+
+
+def add_commands(subparsers) -> None:
+    """Register train, evaluate, ablate and export on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "train", formatter_class=_FORMATTER, help="train a FINO-Net failure monitor",
+        description="Train FINO-Net (Adam, early stopping on validation weighted F1) on a 70/10/20 split "
+                    "stratified by action and label. Resumes when --out already holds an unfinished run.")
+    p.add_argument("--data", type=Path, required=True, help=_DATA_HELP)
+    p.add_argument("--task", choices=TASKS, required=True,
+                   help="detect: success/failure; classify: the 6 classes; cascade: failure type, trained on failures only")
+    p.add_argument("--modalities", choices=MODALITIES, required=True, help="inputs of the network (rgbda = RGB-D + audio)")
+    p.add_argument("--config", choices=("compact", "paper"), default="compact",
+                   help="compact: CPU-sized default; paper: the published network (GPU scale)")
+    p.add_argument("--epochs", type=int, default=40, help="most epochs to train")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/<task>-<modalities>-<config>-s<seed>)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split, the initialisation and every epoch's sampling")
+    p.add_argument("--batch-size", type=int, default=8, help="sequences per optimizer step")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3 compact, 1e-5 paper)")
+    p.add_argument("--patience", type=int, default=10, help="early-stopping patience, epochs")
+    p.add_argument("--split", type=Path, default=None,
+                   help="reuse this split.json (e.g. the detection run's, when training a cascade)")
+    p.add_argument("--cache", type=Path, default=None, help="feature cache folder (default <data>/.monitor_cache)")
+    p.add_argument("--no-cache", action="store_true", help="decode recordings on every access instead of caching")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or per-epoch lines")
+    p.set_defaults(func=_train)
+
+    p = subparsers.add_parser(
+        "evaluate", formatter_class=_FORMATTER, help="evaluate a trained run on its test split",
+        description="Write metrics.json (weighted precision/recall/F1, per-class report, confusion matrix, "
+                    "calibration, F1 against the fraction of the execution observed, mean +/- std over random "
+                    "frame samplings) and PNG plots into the run folder.")
+    p.add_argument("--run", type=Path, required=True, help="run folder (or a checkpoint file in one)")
+    p.add_argument("--data", type=Path, default=None,
+                   help=_DATA_HELP + "; default the run's training data; a folder holding none of the run's split "
+                                     "is evaluated whole")
+    p.add_argument("--detector", type=Path, default=None,
+                   help="for a cascade run: the detection run that gates it; also reports the whole cascade")
+    p.add_argument("--samplings", type=int, default=50, help="random frame samplings per test recording")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random frame samplings")
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object on the last line")
+    p.set_defaults(func=_evaluate)
+
+    p = subparsers.add_parser(
+        "ablate", formatter_class=_FORMATTER, help="the paper's Table III: five modality variants x two tasks",
+        description="Train and evaluate FINO-Net-RGB, -D, -RGB-D, -A and -RGB-D-A for detection and "
+                    "classification on one shared split, add the majority-class and MFCC-statistics SVM "
+                    "baselines, and write table3.md and table3.json beside the paper's numbers.")
+    p.add_argument("--data", type=Path, required=True, help=_DATA_HELP)
+    p.add_argument("--out", type=Path, default=Path("runs/ablate"), help="folder of the runs and the table")
+    p.add_argument("--epochs", type=int, default=40, help="most epochs per variant")
+    p.add_argument("--config", choices=("compact", "paper"), default="compact", help="model preset of every variant")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split, the runs and the evaluations")
+    p.add_argument("--patience", type=int, default=10, help="early-stopping patience, epochs")
+    p.add_argument("--samplings", type=int, default=50, help="random frame samplings in each evaluation")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_ablate)
+
+    p = subparsers.add_parser(
+        "export", formatter_class=_FORMATTER, help="export a trained run to ONNX (checked with onnxruntime)",
+        description="Export the run's best checkpoint to ONNX and compare onnxruntime's output with PyTorch's.")
+    p.add_argument("--run", type=Path, required=True, help="run folder (or a checkpoint file in one)")
+    p.add_argument("--out", type=Path, default=None, help="ONNX file (default <run>/model.onnx)")
+    p.set_defaults(func=_export)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from monitor.train import TrainConfig, train
+
+    run = train(TrainConfig(
+        data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
+        out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
+        split=args.split, cache=args.cache, use_cache=not args.no_cache, threads=args.threads, progress=not args.quiet,
+    ))
+    print(f"run: {run}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from monitor.evaluate import EvalConfig, evaluate, print_summary
+
+    cfg = EvalConfig(run=args.run, data=args.data, detector=args.detector, samplings=args.samplings, seed=args.seed)
+    metrics = evaluate(cfg.run, cfg.data, detector=cfg.detector, samplings=cfg.samplings, seed=cfg.seed,
+                       use_cache=cfg.use_cache)
+    print_summary(metrics)
+    if args.json:
+        print(json.dumps(metrics))
+    return 0
+
+
+def _ablate(args: argparse.Namespace) -> int:
+    from monitor.ablate import AblateConfig, ablate
+
+    ablate(AblateConfig(data=args.data, out=args.out, epochs=args.epochs, config=args.config, seed=args.seed,
+                        patience=args.patience, samplings=args.samplings, progress=not args.quiet))
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from monitor.evaluate import resolve_run
+    from monitor.export import check_onnx, export_onnx
+
+    run_dir, ckpt = resolve_run(args.run)
+    out = export_onnx(ckpt, args.out or run_dir / "model.onnx")
+    diff = check_onnx(ckpt, out)
+    print(f"exported {ckpt} -> {out}; max |onnxruntime - torch| = {diff:.2e}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry for the monitor commands (the project's `fino-twin` includes them too)."""
+    parser = argparse.ArgumentParser(prog="fino-twin", description="FINO-Net failure monitor")
+    add_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)

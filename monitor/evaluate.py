@@ -1,0 +1,324 @@
+"""Evaluating a trained run on its test split, the paper's way and then some.
+
+Writes into the run folder:
+
+    metrics.json               weighted precision/recall/F1, per-class report, confusion matrix, calibration,
+                               F1 against the fraction of the execution observed, and the spread over
+                               random frame samplings (the paper's Table IV)
+    confusion_matrix.png       on the full executions, evenly spaced frames
+    f1_vs_fraction.png         8 frames sampled from the first 10 %, 20 %, ... 100 % of each execution
+    sampling.png               weighted F1 of each of `samplings` random frame samplings, mean +/- std
+    reliability.png            reliability diagram with the expected calibration error
+
+A cascade run (failure type given failure) evaluated with a detection run (`detector`) also reports the
+cascade as a whole: the detector decides success/failure, the cascade model names the failure.
+
+The per-frame part of the network (`frame_stem`) is computed once per recording and frame, and reused for
+every sampling and fraction, as the streaming monitor does.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from monitor import data as D
+from monitor.checkpoint import Checkpoint, load_checkpoint
+from monitor.features import FeatureConfig
+from monitor.labels import CLASSES, in_task, task_target
+
+FRACTIONS = tuple(round(0.1 * i, 1) for i in range(1, 11))
+
+
+@dataclass
+class EvalConfig:
+    """One evaluation (`fino-twin evaluate`)."""
+
+    run: Path
+    """A run folder (its best.pt, else last.pt) or a checkpoint file inside one."""
+    data: Path | None = None
+    """Data folder; default the run's training data. A folder that holds none of the run's test split
+    (another data set) is evaluated whole."""
+    detector: Path | None = None
+    """For a cascade run: the detection run whose verdict gates it (same split)."""
+    samplings: int = 50
+    """Random frame samplings per test recording for the mean +/- std (the paper: 50)."""
+    seed: int = 0
+    """Seed of those random samplings."""
+    use_cache: bool = True
+    """Reuse the run's feature cache."""
+
+
+def resolve_run(run: Path) -> tuple[Path, Path]:
+    """(run folder, checkpoint file) of a run folder or a checkpoint path."""
+    run = Path(run)
+    if run.is_file():
+        return run.parent, run
+    for name in ("best.pt", "last.pt"):
+        if (run / name).exists():
+            return run, run / name
+    raise FileNotFoundError(f"{run} is neither a checkpoint nor a run folder with best.pt or last.pt")
+
+
+class SequencePredictor:
+    """Class probabilities of one checkpoint for many input sequences of a recording, sharing frame stems."""
+
+    def __init__(self, ckpt: Checkpoint, chunk: int = 64):
+        self.ckpt, self.model, self.mcfg = ckpt, ckpt.model.eval(), ckpt.config
+        self.features = FeatureConfig.from_dict(ckpt.features)
+        self.chunk = chunk
+
+    @torch.no_grad()
+    def predict(self, feat: D.EpisodeFeatures, requests: list[tuple[float | None, np.random.Generator | None]],
+                name: str = "recording") -> np.ndarray:
+        """requests: (until, rng) per sequence (until None: the whole execution; rng None: evenly spaced
+        frames) -> (len(requests), num_classes) probabilities."""
+        stems = mfcc = None
+        if self.mcfg.uses_vision:
+            try:
+                idx = np.stack([D.frame_indices(feat, self.features, until=u, rng=r) for u, r in requests])
+            except ValueError as exc:
+                raise ValueError(f"{name}: {exc}") from exc
+            needed, position = np.unique(idx, return_inverse=True)
+            frames = torch.from_numpy(np.asarray(feat.frames[needed], np.float32))[:, self.mcfg.vision_slice]
+            per_frame = torch.cat([self.model.frame_stem(c) for c in frames.split(self.chunk)])
+            stems = per_frame[torch.from_numpy(position.reshape(idx.shape))]  # (R, T, *stem_shape)
+        if self.mcfg.uses_audio:
+            mfcc = torch.from_numpy(np.stack([D.audio_input(feat, self.features, until=u, name=name) for u, _ in requests]))
+        logits = []
+        for start in range(0, len(requests), self.chunk):
+            part = slice(start, start + self.chunk)
+            logits.append(self.model.forward_from_stem(None if stems is None else stems[part],
+                                                       None if mfcc is None else mfcc[part]))
+        return torch.softmax(torch.cat(logits), dim=1).numpy()
+
+
+def summary(y_true, y_pred, labels: tuple[str, ...]) -> dict:
+    """Weighted precision/recall/F1 (by class support, as the paper), accuracy, per-class report, confusion."""
+    from sklearn.metrics import accuracy_score, classification_report, confusion_matrix, precision_recall_fscore_support
+
+    ids = list(range(len(labels)))
+    p, r, f, _ = precision_recall_fscore_support(y_true, y_pred, labels=ids, average="weighted", zero_division=0)
+    return {
+        "precision": float(p), "recall": float(r), "f1": float(f), "accuracy": float(accuracy_score(y_true, y_pred)),
+        "n": int(len(y_true)),
+        "report": classification_report(y_true, y_pred, labels=ids, target_names=list(labels), output_dict=True, zero_division=0),
+        "confusion_matrix": confusion_matrix(y_true, y_pred, labels=ids).tolist(),
+    }
+
+
+def calibration(probs: np.ndarray, y_true: np.ndarray, bins: int = 10) -> dict:
+    """Expected calibration error of the top-class probability and the reliability diagram's bins."""
+    confidence, correct = probs.max(axis=1), (probs.argmax(axis=1) == y_true)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    which = np.clip(np.digitize(confidence, edges[1:-1], right=True), 0, bins - 1)
+    table, ece = [], 0.0
+    for b in range(bins):
+        inside = which == b
+        if inside.any():
+            conf, acc = float(confidence[inside].mean()), float(correct[inside].mean())
+            ece += inside.mean() * abs(acc - conf)
+            table.append({"low": float(edges[b]), "high": float(edges[b + 1]), "count": int(inside.sum()),
+                          "confidence": conf, "accuracy": acc})
+    return {"ece": float(ece), "bins": table}
+
+
+def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = None, samplings: int = 50,
+             seed: int = 0, use_cache: bool = True) -> dict:
+    """Evaluate a run on its test split (see the module docstring); returns what metrics.json holds."""
+    if samplings < 1:
+        raise ValueError(f"samplings must be >= 1, got {samplings}")
+    run_dir, ckpt_path = resolve_run(run)
+    ckpt = load_checkpoint(ckpt_path)
+    predictor = SequencePredictor(ckpt)
+    gate = None
+    if detector is not None:
+        if ckpt.task != "cascade":
+            raise ValueError(f"--detector gates a cascade run, but {ckpt_path} is a {ckpt.task!r} run")
+        gate_dir, gate_path = resolve_run(detector)
+        gate = SequencePredictor(load_checkpoint(gate_path))
+        if gate.ckpt.task != "detect":
+            raise ValueError(f"detector {gate_path} is a {gate.ckpt.task!r} run, not a detection run")
+        _same_test_split(run_dir, gate_dir)
+
+    train_cfg = _train_config(run_dir)
+    data = Path(data) if data is not None else (Path(train_cfg["data"]) if train_cfg else None)
+    if data is None:
+        raise ValueError(f"{run_dir} has no train_config.json; pass the data folder")
+    need_audio = predictor.mcfg.uses_audio or (gate is not None and gate.mcfg.uses_audio)
+    recset = D.load_records(data, need_audio=need_audio)
+    test, test_source = _test_records(run_dir, recset)
+    records = [r for r in test if gate is not None or in_task(ckpt.task, r.label)]
+    if not records:
+        raise ValueError(f"the test set of {run_dir} on {data} has no recording for task {ckpt.task!r}")
+    cache_root = None
+    if use_cache:
+        cache_root = Path(train_cfg["cache"]) if train_cfg and train_cfg.get("cache") else D.default_cache_root(data)
+    cache = D.FeatureCache(cache_root, predictor.features)
+
+    rows = _predict_all(predictor, cache, records, samplings, seed)
+    task_mask = np.array([in_task(ckpt.task, r.label) for r in records])
+    y_true = np.array([task_target(ckpt.task, r.label) for r in np.array(records, dtype=object)[task_mask]])
+    labels = ckpt.labels
+    full = rows["full"][task_mask]
+    metrics = {
+        "run": str(run_dir), "checkpoint": str(ckpt_path), "task": ckpt.task, "modalities": ckpt.config.modalities,
+        "labels": list(labels), "data": str(data),
+        "test_set": {"source": test_source, "n": int(task_mask.sum()), "skipped_no_audio": len(recset.skipped_no_audio)},
+        **summary(y_true, full.argmax(1), labels),
+        "calibration": calibration(full, y_true),
+    }
+    metrics["ece"] = metrics["calibration"]["ece"]
+    metrics["fraction_curve"] = [
+        {"fraction": f, **{k: v for k, v in summary(y_true, rows["fractions"][i][task_mask].argmax(1), labels).items()
+                            if k in ("precision", "recall", "f1", "accuracy")}}
+        for i, f in enumerate(FRACTIONS)
+    ]
+    per_sampling = [summary(y_true, rows["samplings"][s][task_mask].argmax(1), labels) for s in range(samplings)]
+    metrics["sampling"] = {"n": samplings, "seed": seed, **{
+        k: {"mean": float(np.mean([m[k] for m in per_sampling])), "std": float(np.std([m[k] for m in per_sampling]))}
+        for k in ("precision", "recall", "f1")}}
+    onsets = [r.onset_s for r in np.array(records, dtype=object)[task_mask] if r.onset_s is not None]
+    if gate is not None:
+        gate_rows = _predict_all(gate, D.FeatureCache(cache_root, gate.features), records, 0, seed)
+        failed = gate_rows["full"].argmax(1) == 1
+        predicted = np.where(failed, 1 + rows["full"].argmax(1), 0)  # CLASSES = ("success", *FAILURES)
+        truth = np.array([task_target("classify", r.label) for r in records])
+        metrics["cascade_pipeline"] = {"detector": str(gate_dir), **summary(truth, predicted, CLASSES)}
+
+    metrics["plots"] = _plots(run_dir, metrics, per_sampling, onsets, rows["full"][task_mask], y_true)
+    D.atomic_write_text(run_dir / "metrics.json", json.dumps(metrics, indent=1))
+    return metrics
+
+
+def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: list[D.Recording],
+                 samplings: int, seed: int) -> dict[str, np.ndarray]:
+    """full (N, C); fractions (len(FRACTIONS), N, C); samplings (samplings, N, C)."""
+    from tqdm import tqdm
+
+    full, fractions, sampled = [], [], []
+    for i, rec in enumerate(tqdm(records, desc="evaluating", unit="rec", leave=False)):
+        feat = cache.features(rec)
+        requests = [(None, None)] + [(D.until_fraction(feat, f), None) for f in FRACTIONS]
+        requests += [(None, np.random.default_rng([seed, s, i])) for s in range(samplings)]
+        probs = predictor.predict(feat, requests, name=rec.id)
+        full.append(probs[0])
+        fractions.append(probs[1:1 + len(FRACTIONS)])
+        sampled.append(probs[1 + len(FRACTIONS):])
+    return {"full": np.stack(full), "fractions": np.stack(fractions, axis=1), "samplings": np.stack(sampled, axis=1)}
+
+
+def _test_records(run_dir: Path, recset: D.RecordSet) -> tuple[list[D.Recording], str]:
+    """The run's test split in this data folder; the whole folder if it holds none of it (another data set)."""
+    split_path = run_dir / "split.json"
+    if not split_path.exists():
+        return recset.records, f"all of {recset.root} (the run has no split.json)"
+    split = D.load_split(split_path)
+    known = set(recset.by_id()) | set(recset.skipped_no_audio)
+    if not any(i in known for i in split["test"]):
+        return recset.records, f"all of {recset.root} (none of the run's split is in it)"
+    return D.apply_split(recset, split, split_path)["test"], f"test split of {split_path}"
+
+
+def _same_test_split(run_dir: Path, gate_dir: Path) -> None:
+    a, b = run_dir / "split.json", gate_dir / "split.json"
+    if a.exists() and b.exists() and set(D.load_split(a)["test"]) != set(D.load_split(b)["test"]):
+        raise ValueError(f"{run_dir} and its detector {gate_dir} have different test splits; train the cascade "
+                         f"with --split {b}")
+
+
+def _train_config(run_dir: Path) -> dict | None:
+    path = run_dir / "train_config.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+# -- plots ------------------------------------------------------------------------------------------------------
+
+def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict], onsets: list[float], probs: np.ndarray,
+           y_true: np.ndarray) -> dict[str, str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from sklearn.metrics import ConfusionMatrixDisplay
+
+    title = f"{metrics['task']} / {metrics['modalities']}"
+    paths = {}
+
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    ConfusionMatrixDisplay(np.array(metrics["confusion_matrix"]), display_labels=metrics["labels"]).plot(
+        ax=ax, colorbar=False, xticks_rotation=45)
+    ax.set_title(f"{title}: weighted F1 {metrics['f1']:.3f}")
+    paths["confusion_matrix"] = _save(fig, run_dir / "confusion_matrix.png")
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    curve = metrics["fraction_curve"]
+    ax.plot([100 * c["fraction"] for c in curve], [c["f1"] for c in curve], marker="o", label="weighted F1")
+    ax.plot([100 * c["fraction"] for c in curve], [c["precision"] for c in curve], ls="--", alpha=0.6, label="precision")
+    ax.plot([100 * c["fraction"] for c in curve], [c["recall"] for c in curve], ls=":", alpha=0.6, label="recall")
+    ax.set(xlabel="execution observed (%)", ylabel="score", ylim=(0, 1.02), title=f"{title}: on-demand prediction")
+    ax.legend(loc="lower right")
+    ax.grid(alpha=0.3)
+    paths["f1_vs_fraction"] = _save(fig, run_dir / "f1_vs_fraction.png")
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    f1s = [m["f1"] for m in per_sampling]
+    mean, std = metrics["sampling"]["f1"]["mean"], metrics["sampling"]["f1"]["std"]
+    ax.hist(f1s, bins=min(20, max(5, len(f1s) // 3)), color="tab:blue", alpha=0.7)
+    ax.axvline(mean, color="k", label=f"mean {mean:.3f}")
+    ax.axvspan(mean - std, mean + std, color="k", alpha=0.15, label=f"+/- std {std:.3f}")
+    ax.set(xlabel="weighted F1", ylabel="samplings", title=f"{title}: {len(f1s)} random frame samplings")
+    ax.legend()
+    paths["sampling"] = _save(fig, run_dir / "sampling.png")
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    bins = metrics["calibration"]["bins"]
+    ax.plot([0, 1], [0, 1], color="gray", ls="--", label="perfect calibration")
+    ax.bar([(b["low"] + b["high"]) / 2 for b in bins], [b["accuracy"] for b in bins],
+           width=[b["high"] - b["low"] for b in bins], edgecolor="k", alpha=0.7, label="accuracy")
+    ax.plot([b["confidence"] for b in bins], [b["accuracy"] for b in bins], "o", color="tab:red", label="mean confidence")
+    ax.set(xlabel="top-class probability", ylabel="accuracy", xlim=(0, 1), ylim=(0, 1),
+           title=f"{title}: ECE {metrics['ece']:.3f}")
+    ax.legend(loc="upper left")
+    paths["reliability"] = _save(fig, run_dir / "reliability.png")
+
+    if "cascade_pipeline" in metrics:
+        fig, ax = plt.subplots(figsize=(6, 5.5))
+        ConfusionMatrixDisplay(np.array(metrics["cascade_pipeline"]["confusion_matrix"]), display_labels=CLASSES).plot(
+            ax=ax, colorbar=False, xticks_rotation=45)
+        ax.set_title(f"cascade (detector + failure type): F1 {metrics['cascade_pipeline']['f1']:.3f}")
+        paths["cascade_confusion_matrix"] = _save(fig, run_dir / "cascade_confusion_matrix.png")
+    return paths
+
+
+def _save(fig, path: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return str(path)
+
+
+def print_summary(metrics: dict) -> None:
+    """A short human-readable summary of evaluate()'s result."""
+    print(f"{metrics['task']} / {metrics['modalities']} on {metrics['test_set']['n']} test recordings "
+          f"({metrics['test_set']['source']})")
+    print(f"  weighted precision {metrics['precision']:.4f}  recall {metrics['recall']:.4f}  F1 {metrics['f1']:.4f}  "
+          f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f}")
+    s = metrics["sampling"]
+    print(f"  {s['n']} random samplings: F1 {s['f1']['mean']:.4f} +/- {s['f1']['std']:.4f}")
+    print("  F1 by execution observed: " + "  ".join(f"{int(100 * c['fraction'])}% {c['f1']:.3f}" for c in metrics["fraction_curve"]))
+    if "cascade_pipeline" in metrics:
+        print(f"  cascade (detector + type): weighted F1 {metrics['cascade_pipeline']['f1']:.4f}")
+    for name, path in metrics["plots"].items():
+        print(f"  {name}: {path}")

@@ -1,0 +1,108 @@
+"""On-demand online failure monitoring: feed sensor data as it arrives, ask for a verdict at any moment.
+
+Per update the cost is constant: the one new frame is preprocessed and, unless the arm occludes it, run
+through the network's per-frame stem (`FinoNet.frame_stem`, block 1's convs and pool) and cached; the MFCC
+grows by the windows the new audio completes. `predict()` samples the cached stems exactly as the batch
+pipeline samples frames for the execution seen so far (evenly spaced, 4 approach + 4 retreat) and runs only
+the recurrent rest of the network (`forward_from_stem`), so its answer equals the batch model's on the same
+frames and audio.
+
+    monitor = StreamingMonitor("runs/detect-rgbda-compact-s0/best.pt")
+    monitor.reset(phases=planned_phases)          # optional approach/retreat times of this execution
+    for rgb, depth, chunk, t in sensor_stream:    # chunk: audio samples since the previous update
+        monitor.update(rgb, depth, chunk, t)
+        p = monitor.predict()                     # {"success": 0.93, "failure": 0.07}
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from monitor import features as F
+from monitor.checkpoint import Checkpoint, load_checkpoint
+
+
+class StreamingMonitor:
+    """A trained FINO-Net fed one frame (and the audio since the last frame) at a time.
+
+    Frames: rgb (H, W, 3) uint8 and depth (H, W) (uint16 mm or float m) covering `region` of the 640x480
+    head-camera image (default: the FINO-Net crop itself, as the twin stores it). Audio chunks: mono (or
+    multi-channel, mixed down) float samples at the checkpoint's `features.sample_rate` (16 kHz), contiguous.
+    """
+
+    def __init__(self, checkpoint: Checkpoint | str | Path, *, region: tuple[int, int, int, int] | None = None):
+        self.ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
+        self.model = self.ckpt.model.eval()
+        self.mcfg = self.ckpt.config
+        self.features = F.FeatureConfig.from_dict(self.ckpt.features)
+        self.region = tuple(region) if region is not None else self.features.region
+        self.labels = self.ckpt.labels
+        self.reset()
+
+    def reset(self, phases: dict | None = None) -> None:
+        """Forget everything seen; start a new execution, optionally with its approach/retreat times
+        ({"approach": [t0, t1], "retreat": [t0, t1]}, sim seconds) for the phase-based frame sampling."""
+        self.phases = phases
+        self._times: list[float] = []
+        self._visible: list[bool] = []
+        self._stems: dict[int, torch.Tensor] = {}  # frame number -> (stem C, H, W) of each visible frame
+        self._pending = np.zeros(0, np.float32)  # audio samples not yet part of a complete window
+        self._windows: list[np.ndarray] = []  # normalised MFCC windows so far (at most audio_windows)
+        self._n_windows = 0
+
+    @property
+    def frames_seen(self) -> int:
+        return len(self._times)
+
+    @torch.no_grad()
+    def update(self, rgb: np.ndarray | None, depth: np.ndarray | None, audio_chunk: np.ndarray | None, t: float) -> None:
+        """Add the frame taken at sim time t (s) and the audio recorded since the previous update."""
+        if self._times and t <= self._times[-1]:
+            raise ValueError(f"update times must increase: got t={t} after t={self._times[-1]}")
+        if self.mcfg.uses_vision:
+            if rgb is None or depth is None:
+                raise ValueError(f"FinoNet-{self.mcfg.modalities} needs rgb and depth in every update")
+            frame = F.preprocess_frames(np.asarray(rgb)[None], np.asarray(depth)[None], self.features, region=self.region)
+            seen = bool(F.visible(F.mean_depth_m(frame, self.features), self.features)[0])
+            if seen:
+                x = torch.from_numpy(frame)[:, self.mcfg.vision_slice]
+                self._stems[len(self._times)] = self.model.frame_stem(x)[0]
+        else:
+            seen = True
+        self._times.append(float(t))
+        self._visible.append(seen)
+        if self.mcfg.uses_audio and audio_chunk is not None and len(audio_chunk):
+            self._extend_audio(F.mono(audio_chunk, "audio_chunk"))
+
+    def _extend_audio(self, chunk: np.ndarray) -> None:
+        cfg = self.features
+        self._pending = np.concatenate([self._pending, chunk])
+        complete = F.windows_until(self._pending.size, cfg)
+        if complete == 0:
+            return
+        if self._n_windows < cfg.audio_windows:  # beyond that the batch pipeline clips too
+            used = self._pending[: (complete - 1) * cfg.hop_length + cfg.n_fft]
+            self._windows.append(F.normalize_mfcc(F.mfcc_windows(used, cfg.sample_rate, cfg), cfg))
+        self._n_windows += complete
+        self._pending = self._pending[complete * cfg.hop_length:]
+
+    @torch.no_grad()
+    def predict(self) -> dict[str, float]:
+        """Class probabilities from what has been seen so far."""
+        stem = mfcc = None
+        if self.mcfg.uses_vision:
+            if not self._stems:
+                raise ValueError(f"no visible frame yet ({self.frames_seen} updates, all occluded or none)")
+            idx = F.sample_indices(np.array(self._times), np.array(self._visible), self.features.n_frames,
+                                   phases=self.phases, until=self._times[-1])
+            stem = torch.stack([self._stems[int(i)] for i in idx])[None]
+        if self.mcfg.uses_audio:
+            if not self._windows and self._pending.size == 0:
+                raise ValueError("no audio yet: an audio model needs the audio chunks in update()")
+            windows = np.concatenate(self._windows) if self._windows else np.zeros((0, self.features.n_mfcc), np.float32)
+            mfcc = torch.from_numpy(F.fit_windows(windows, self.features.audio_windows))[None]
+        probs = torch.softmax(self.model.forward_from_stem(stem, mfcc), dim=1)[0]
+        return dict(zip(self.labels, probs.tolist()))

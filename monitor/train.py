@@ -1,0 +1,312 @@
+"""Training a FINO-Net: Adam, early stopping on validation weighted F1, seeded, resumable.
+
+A run folder holds everything about one training:
+
+    train_config.json   the TrainConfig it was started with
+    split.json          the 70/10/20 split (reused by `evaluate`, and by a resumed run)
+    last.pt, best.pt    checkpoints (monitor.checkpoint) after the last epoch and at the best validation F1
+    last_state.pt       optimizer state, epoch counters and the early-stopping state beside last.pt
+    metrics.jsonl       one JSON object per finished epoch
+
+Starting `train` again on the same folder resumes after the last finished epoch; the randomness of every
+epoch derives from (seed, epoch) alone, so a resumed run ends where an unbroken one would.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from monitor import data as D
+from monitor.checkpoint import load_checkpoint, save_checkpoint
+from monitor.features import FeatureConfig
+from monitor.labels import MODALITIES, TASKS, task_labels
+from monitor.model import FinoNet, FinoNetConfig, preset
+
+
+@dataclass
+class TrainConfig:
+    """One training run (`fino-twin train`)."""
+
+    data: Path
+    """A native or FAILURE-layout data folder."""
+    task: str = "detect"
+    """"detect" (2 classes), "classify" (6 classes) or "cascade" (failure type, trained on failures only)."""
+    modalities: str = "rgbda"
+    """"rgb" | "depth" | "rgbd" | "audio" | "rgbda"."""
+    config: str = "compact"
+    """Model preset: "compact" (CPU default) or "paper" (the published network, GPU scale)."""
+    epochs: int = 40
+    """Most epochs to train (a resumed run may raise it)."""
+    out: Path | None = None
+    """Run folder; default runs/<task>-<modalities>-<config>-s<seed>."""
+    seed: int = 0
+    """Seeds random, numpy and torch, the split and every epoch's sampling and augmentation."""
+    batch_size: int = 8
+    """Sequences per optimizer step."""
+    lr: float | None = None
+    """Adam learning rate; default 1e-3 for compact, the paper's 1e-5 for paper."""
+    patience: int = 10
+    """Stop after this many epochs without a better validation weighted F1."""
+    split: Path | None = None
+    """An existing split.json to use (e.g. a detection run's, for a cascade); default <out>/split.json,
+    made on the first start."""
+    cache: Path | None = None
+    """Feature cache folder; default <data>/.monitor_cache (a per-user folder if data is read-only)."""
+    use_cache: bool = True
+    """Cache decoded, preprocessed recordings (decoding is slower than a training step)."""
+    threads: int | None = None
+    """torch CPU threads (None: torch's default)."""
+    model_overrides: dict = field(default_factory=dict)
+    """FinoNetConfig fields to change from the preset (e.g. a tiny model in tests)."""
+    feature_overrides: dict = field(default_factory=dict)
+    """FeatureConfig fields to change (e.g. occlusion_depth_m)."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+
+    def __post_init__(self) -> None:
+        self.data = Path(self.data)
+        if self.task not in TASKS:
+            raise ValueError(f"TrainConfig.task must be one of {TASKS}, got {self.task!r}")
+        if self.modalities not in MODALITIES:
+            raise ValueError(f"TrainConfig.modalities must be one of {MODALITIES}, got {self.modalities!r}")
+        if self.epochs < 1 or self.batch_size < 1 or self.patience < 1:
+            raise ValueError("TrainConfig.epochs, batch_size and patience must be >= 1")
+        if self.out is None:
+            self.out = Path("runs") / f"{self.task}-{self.modalities}-{self.config}-s{self.seed}"
+        self.out = Path(self.out)
+        self.split = None if self.split is None else Path(self.split)
+        self.cache = None if self.cache is None else Path(self.cache)
+
+    @property
+    def learning_rate(self) -> float:
+        return self.lr if self.lr is not None else (1e-5 if self.config == "paper" else 1e-3)
+
+    def to_json(self) -> dict:
+        return {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
+
+
+# What may change when a run is resumed; anything else would make a different run.
+_RESUMABLE = {"epochs", "patience", "threads", "progress", "cache", "use_cache", "data", "out"}
+
+
+def seed_everything(seed: int) -> None:
+    """cleanrl-style explicit seeding of every generator a run touches."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def model_config(cfg: TrainConfig) -> FinoNetConfig:
+    base = preset(cfg.config, cfg.modalities, len(task_labels(cfg.task)))
+    try:
+        return replace(base, **cfg.model_overrides)
+    except TypeError as exc:
+        raise ValueError(f"TrainConfig.model_overrides has a field FinoNetConfig lacks: {exc}") from exc
+
+
+def collate(items: list[dict], mcfg: FinoNetConfig) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
+    """Dataset items -> (frames (B, T, C, S, S) of the variant's channels or None, mfcc (B, W, n) or None, targets)."""
+    frames = mfcc = None
+    if mcfg.uses_vision:
+        frames = torch.from_numpy(np.stack([it["frames"] for it in items]))[:, :, mcfg.vision_slice]
+    if mcfg.uses_audio:
+        mfcc = torch.from_numpy(np.stack([it["mfcc"] for it in items]))
+    return frames, mfcc, torch.tensor([it["target"] for it in items], dtype=torch.long)
+
+
+def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | None = None):
+    order = np.arange(len(dataset)) if order is None else order
+    for start in range(0, len(order), batch_size):
+        yield [dataset[int(i)] for i in order[start:start + batch_size]]
+
+
+@torch.no_grad()
+def predict_proba(model: FinoNet, dataset: D.SequenceDataset, batch_size: int = 16) -> np.ndarray:
+    """(N, num_classes) class probabilities of every item, in eval mode (deterministic sampling)."""
+    model.eval()
+    out = [torch.softmax(model(*collate(items, model.config)[:2]), dim=1) for items in batches(dataset, batch_size)]
+    return torch.cat(out).numpy() if out else np.zeros((0, model.config.num_classes), np.float32)
+
+
+def weighted_f1(y_true, y_pred, num_classes: int) -> float:
+    from sklearn.metrics import f1_score
+
+    return float(f1_score(y_true, y_pred, labels=list(range(num_classes)), average="weighted", zero_division=0))
+
+
+def mfcc_statistics(records: list[D.Recording], cache: D.FeatureCache) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Per-coefficient mean and deviation of the raw MFCC windows of the training recordings."""
+    windows = [w for r in records if (w := cache.features(r).mfcc) is not None and len(w)]
+    if not windows:
+        raise ValueError("no training recording has audio; an audio model cannot be trained")
+    stacked = np.concatenate(windows).astype(np.float64)
+    return tuple(stacked.mean(axis=0).tolist()), tuple(np.maximum(stacked.std(axis=0), 1e-3).tolist())
+
+
+@dataclass
+class RunData:
+    """The recordings, split and feature cache of a run."""
+
+    recset: D.RecordSet
+    parts: dict[str, list[D.Recording]]
+    split_path: Path
+
+
+def prepare_data(cfg: TrainConfig) -> RunData:
+    """Load the recordings, and make (or reuse) the split saved in the run folder."""
+    recset = D.load_records(cfg.data, need_audio=D.needs_audio(cfg.modalities))
+    if recset.skipped_no_audio:
+        print(f"{len(recset.skipped_no_audio)} recording(s) without audio skipped (the model needs audio)")
+    own = cfg.out / "split.json"
+    if cfg.split is not None:
+        split = D.load_split(cfg.split)
+        if not own.exists():  # keep a copy beside the run, so that evaluate finds its test set
+            D.atomic_write_text(own, cfg.split.read_text())
+    elif own.exists():
+        split = D.load_split(own)
+    else:
+        split = D.make_split(recset.records, cfg.seed)
+        D.save_split(own, split, seed=cfg.seed, data=cfg.data)
+    return RunData(recset, D.apply_split(recset, split, cfg.split or own), cfg.split or own)
+
+
+def feature_cache(cfg: TrainConfig, features: FeatureConfig) -> D.FeatureCache:
+    root = None if not cfg.use_cache else (cfg.cache or D.default_cache_root(cfg.data))
+    return D.FeatureCache(root, features)
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Train (or resume) the run `cfg.out`; returns the run folder. best.pt is the early-stopping choice."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    out = cfg.out
+    out.mkdir(parents=True, exist_ok=True)
+    _check_resume(cfg)
+    D.atomic_write_text(out / "train_config.json", json.dumps(cfg.to_json(), indent=1))
+    seed_everything(cfg.seed)
+    run = prepare_data(cfg)
+    mcfg = model_config(cfg)
+    labels = task_labels(cfg.task)
+
+    state_path, last_path = out / "last_state.pt", out / "last.pt"
+    resumed = last_path.exists() and state_path.exists()
+    if resumed:
+        ckpt = load_checkpoint(last_path, expected=mcfg)
+        model, features = ckpt.model, FeatureConfig.from_dict(ckpt.features)
+        state = torch.load(state_path, weights_only=True)
+    else:
+        features = FeatureConfig.from_model(mcfg, **cfg.feature_overrides)
+        if mcfg.uses_audio:  # normalise MFCCs by the training set's statistics
+            mean, std = mfcc_statistics(run.parts["train"], feature_cache(cfg, features))
+            features = replace(features, mfcc_mean=mean, mfcc_std=std)
+        torch.manual_seed(cfg.seed)
+        model = FinoNet(mcfg)
+        state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}
+    cache = feature_cache(cfg, features)
+    train_set = D.SequenceDataset(run.parts["train"], cfg.task, cfg.modalities, cache, train=True, seed=cfg.seed)
+    val_set = D.SequenceDataset(run.parts["val"], cfg.task, cfg.modalities, cache)
+    for name, ds in (("training", train_set), ("validation", val_set)):
+        if len(ds) == 0:
+            raise ValueError(f"the {name} split of {cfg.data} has no recording for task {cfg.task!r}; "
+                             f"{len(run.recset.records)} recordings are not enough")
+
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    if state["optimizer"] is not None:
+        optimizer.load_state_dict(state["optimizer"])
+    history = _read_metrics(out / "metrics.jsonl", upto=state["epoch"])
+    if state["bad_epochs"] >= cfg.patience:
+        print(f"{out}: already stopped early at epoch {state['epoch']} (best epoch {state['best_epoch']})")
+        return out
+    if resumed and state["epoch"] < cfg.epochs:
+        print(f"{out}: resuming after epoch {state['epoch']}")
+
+    loss_fn = nn.CrossEntropyLoss()
+    for epoch in range(state["epoch"] + 1, cfg.epochs + 1):
+        started = time.perf_counter()
+        seed_everything(cfg.seed * 100_003 + epoch)  # dropout and shuffling of this epoch, independent of resumes
+        train_set.epoch = epoch
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(train_set))
+        model.train()
+        total_loss, correct = 0.0, 0
+        progress = _progress(cfg, epoch, len(train_set))
+        for items in batches(train_set, cfg.batch_size, order):
+            frames, mfcc, target = collate(items, mcfg)
+            logits = model(frames, mfcc)
+            loss = loss_fn(logits, target)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total_loss += loss.item() * len(items)
+            correct += int((logits.argmax(1) == target).sum())
+            progress.update(len(items))
+            progress.set_postfix(loss=f"{loss.item():.3f}")
+        progress.close()
+        val_probs = predict_proba(model, val_set, cfg.batch_size)
+        val_f1 = weighted_f1(val_set.targets, val_probs.argmax(1), len(labels))
+        improved = val_f1 > state["best_f1"]
+        state.update(epoch=epoch, bad_epochs=0 if improved else state["bad_epochs"] + 1)
+        if improved:
+            state.update(best_f1=val_f1, best_epoch=epoch)
+        entry = {
+            "epoch": epoch, "train_loss": total_loss / len(train_set), "train_accuracy": correct / len(train_set),
+            "val_f1": val_f1, "best_val_f1": state["best_f1"], "seconds": time.perf_counter() - started,
+        }
+        extra = {"epoch": epoch, "val_f1": val_f1, "train_config": cfg.to_json()}
+        if improved:
+            save_checkpoint(out / "best.pt", model, task=cfg.task, labels=labels, features=features.to_dict(),
+                            seed=cfg.seed, extra=extra)
+        save_checkpoint(last_path, model, task=cfg.task, labels=labels, features=features.to_dict(),
+                        seed=cfg.seed, extra=extra)
+        _atomic_torch_save(state_path, {**state, "optimizer": optimizer.state_dict()})
+        history.append(entry)
+        D.atomic_write_text(out / "metrics.jsonl", "".join(json.dumps(h) + "\n" for h in history))
+        if cfg.progress:
+            print(f"epoch {epoch}: loss {entry['train_loss']:.4f}  train acc {entry['train_accuracy']:.3f}  "
+                  f"val F1 {val_f1:.4f}  (best {state['best_f1']:.4f} @ {state['best_epoch']})")
+        if state["bad_epochs"] >= cfg.patience:
+            print(f"early stop: no better validation F1 for {cfg.patience} epochs")
+            break
+    return out
+
+
+def _check_resume(cfg: TrainConfig) -> None:
+    previous = cfg.out / "train_config.json"
+    if not previous.exists():
+        return
+    old, new = json.loads(previous.read_text()), json.loads(json.dumps(cfg.to_json()))  # tuples as JSON lists
+    changed = [k for k in new if k not in _RESUMABLE and old.get(k) != new[k]]
+    if changed:
+        raise ValueError(f"{cfg.out} holds a run with other settings ({', '.join(f'{k}: {old.get(k)!r} -> {new[k]!r}' for k in changed)}); "
+                         "choose another --out or the same settings to resume it")
+
+
+def _read_metrics(path: Path, upto: int) -> list[dict]:
+    """The epoch log up to the last checkpointed epoch (a crash may have logged no further)."""
+    if not path.exists():
+        return []
+    return [e for line in path.read_text().splitlines() if line.strip() and (e := json.loads(line))["epoch"] <= upto]
+
+
+def _atomic_torch_save(path: Path, obj) -> None:
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "wb") as fh:
+        torch.save(obj, fh)
+    os.replace(tmp, path)
+
+
+def _progress(cfg: TrainConfig, epoch: int, total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=f"epoch {epoch}/{cfg.epochs}", unit="seq", disable=not cfg.progress, leave=False)
+

@@ -1,0 +1,57 @@
+import argparse
+import json
+from pathlib import Path
+
+import pytest
+
+from monitor import cli
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fino-twin")
+    cli.add_commands(p.add_subparsers(dest="command", required=True))
+    return p
+
+
+def test_help_names_every_flag(capsys):
+    for command, flags in {
+        "train": ["--data", "--task", "--modalities", "--config", "--epochs", "--out", "--seed"],
+        "evaluate": ["--run", "--data", "--json"],
+        "ablate": ["--data", "--out", "--epochs"],
+        "export": ["--run", "--out"],
+    }.items():
+        with pytest.raises(SystemExit):
+            parser().parse_args([command, "--help"])
+        text = capsys.readouterr().out
+        assert all(f in text for f in flags), command
+
+
+def test_train_parses_into_a_train_config(monkeypatch):
+    seen = {}
+    monkeypatch.setattr("monitor.train.train", lambda cfg: seen.setdefault("cfg", cfg) and Path("runs/x"))
+    args = parser().parse_args(["train", "--data", "d", "--task", "cascade", "--modalities", "audio", "--epochs", "3",
+                                "--seed", "4", "--config", "paper", "--out", "r"])
+    assert args.func(args) == 0
+    cfg = seen["cfg"]
+    assert (cfg.data, cfg.task, cfg.modalities, cfg.epochs, cfg.seed, cfg.config, cfg.out) == (
+        Path("d"), "cascade", "audio", 3, 4, "paper", Path("r"))
+    assert cfg.learning_rate == 1e-5  # the paper's
+    with pytest.raises(SystemExit):
+        parser().parse_args(["train", "--data", "d", "--task", "segment", "--modalities", "audio"])
+
+
+def test_evaluate_json_prints_the_metrics_last(trained_run, capsys):
+    args = parser().parse_args(["evaluate", "--run", str(trained_run), "--json", "--samplings", "2"])
+    assert args.func(args) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    metrics = json.loads(last)
+    assert metrics["task"] == "classify" and metrics == json.loads((trained_run / "metrics.json").read_text())
+
+
+def test_evaluate_on_a_folder_of_another_kind(trained_run, failure_dir, capsys):
+    # a model trained on native episodes, scored on a FAILURE-layout folder (told apart by its contents)
+    args = parser().parse_args(["evaluate", "--run", str(trained_run), "--data", str(failure_dir), "--samplings", "1", "--json"])
+    args.func(args)
+    metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert metrics["test_set"]["n"] == 6 and metrics["test_set"]["skipped_no_audio"] == 2
+    assert "none of the run's split" in metrics["test_set"]["source"]

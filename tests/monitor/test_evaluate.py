@@ -1,0 +1,39 @@
+import json
+
+import pytest
+from conftest import tiny_train_config
+
+from monitor.evaluate import FRACTIONS, evaluate
+from monitor.train import train
+
+PLOTS = ("confusion_matrix", "f1_vs_fraction", "sampling", "reliability")
+
+
+def test_evaluate_writes_metrics_and_plots(trained_run):
+    m = evaluate(trained_run, samplings=5)
+    on_disk = json.loads((trained_run / "metrics.json").read_text())
+    assert on_disk["f1"] == m["f1"] and m["test_set"]["source"].startswith("test split")
+    assert m["test_set"]["n"] == 12 and m["labels"][0] == "success"
+    assert m["f1"] >= 0.75  # the synthetic classes are visible and audible
+    assert sum(map(sum, m["confusion_matrix"])) == 12 and set(m["report"]) >= {"success", "spill", "weighted avg"}
+    assert [c["fraction"] for c in m["fraction_curve"]] == list(FRACTIONS)
+    assert m["fraction_curve"][-1]["f1"] == m["f1"]  # 100 % observed is the full execution
+    assert m["fraction_curve"][0]["f1"] < m["f1"]  # the class patch appears only in the retreat
+    assert m["sampling"]["n"] == 5 and 0 <= m["sampling"]["f1"]["std"] <= m["sampling"]["f1"]["mean"]
+    assert 0.0 <= m["ece"] <= 1.0 and sum(b["count"] for b in m["calibration"]["bins"]) == 12
+    for name in PLOTS:
+        path = trained_run / f"{name}.png"
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and m["plots"][name] == str(path)
+
+
+def test_cascade_is_evaluated_with_its_detector(native_dir, trained_run, tmp_path):
+    split = trained_run / "split.json"
+    detector = train(tiny_train_config(native_dir, tmp_path / "det", task="detect", modalities="audio", epochs=2, split=split))
+    cascade = train(tiny_train_config(native_dir, tmp_path / "cas", task="cascade", modalities="audio", epochs=2, split=split))
+    m = evaluate(cascade, detector=detector, samplings=1)
+    assert m["labels"] == ["collision", "miss", "overflow", "spill", "overturn"] and m["test_set"]["n"] == 10
+    pipeline = m["cascade_pipeline"]
+    assert pipeline["n"] == 12 and len(pipeline["confusion_matrix"]) == 6
+    assert (cascade / "cascade_confusion_matrix.png").exists()
+    with pytest.raises(ValueError, match="not a detection run"):
+        evaluate(cascade, detector=cascade, samplings=1)

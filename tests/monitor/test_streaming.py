@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+import torch
+from conftest import CLASSES, PHASES, SR, synth_episode
+
+from monitor import features as F
+from monitor.checkpoint import load_checkpoint
+from monitor.streaming import StreamingMonitor
+
+
+def batch_predict(ckpt, ep, upto: int, phases) -> np.ndarray:
+    """What the batch pipeline predicts from frames 0..upto and the audio heard until then."""
+    cfg = F.FeatureConfig.from_dict(ckpt.features)
+    frames = F.preprocess_frames(ep["rgb"][: upto + 1], ep["depth"][: upto + 1], cfg)
+    times = ep["frame_t"][: upto + 1]
+    idx = F.sample_indices(times, F.visible(F.mean_depth_m(frames, cfg), cfg), cfg.n_frames, phases=phases, until=times[-1])
+    audio = ep["audio"][: F.samples_until(times[-1], 0.0, SR)]
+    x = torch.from_numpy(frames[idx][None])[:, :, ckpt.config.vision_slice]
+    m = torch.from_numpy(F.mfcc(audio, SR, cfg)[None])
+    with torch.no_grad():
+        return torch.softmax(ckpt.model(x, m), dim=1)[0].numpy()
+
+
+@pytest.mark.parametrize("phases", [PHASES, None])
+def test_streaming_predictions_equal_the_batch_model(trained_run, phases):
+    ckpt = load_checkpoint(trained_run / "best.pt")
+    ep = synth_episode("spill", np.random.default_rng(5))
+    monitor = StreamingMonitor(ckpt)
+    monitor.reset(phases=phases)
+    stems = []
+    original = ckpt.model.frame_stem
+    ckpt.model.frame_stem = lambda x: stems.append(x.shape[0]) or original(x)
+    heard = 0
+    checked = 0
+    for i, t in enumerate(ep["frame_t"]):
+        n = F.samples_until(t, 0.0, SR)
+        monitor.update(ep["rgb"][i], ep["depth"][i], ep["audio"][heard:n], t)
+        heard = n
+        if i >= 3:  # a visible frame exists from the first one on
+            streamed = monitor.predict()
+            assert list(streamed) == list(CLASSES)
+            np.testing.assert_allclose(list(streamed.values()), batch_predict(ckpt, ep, i, phases), atol=1e-5)
+            checked += 1
+    assert checked == len(ep["frame_t"]) - 3
+    assert set(stems) == {1} and len(stems) == int((ep["depth"].mean(axis=(1, 2)) >= 600).sum())  # one stem per visible frame
+
+
+def test_streaming_rejects_bad_input(trained_run):
+    monitor = StreamingMonitor(trained_run / "best.pt")
+    with pytest.raises(ValueError, match="no visible frame"):
+        monitor.predict()
+    ep = synth_episode("miss", np.random.default_rng(0))
+    monitor.update(ep["rgb"][0], ep["depth"][0], ep["audio"][:800], 0.0)
+    with pytest.raises(ValueError, match="times must increase"):
+        monitor.update(ep["rgb"][1], ep["depth"][1], ep["audio"][800:1600], 0.0)
+    with pytest.raises(ValueError, match="NaN"):
+        monitor.update(ep["rgb"][1], np.full((24, 24), np.nan, np.float32), None, 0.1)
+    with pytest.raises(ValueError, match="rgb must be"):
+        monitor.update(ep["rgb"][1][..., :2], ep["depth"][1], None, 0.2)

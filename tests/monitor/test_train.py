@@ -1,0 +1,65 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import balanced, tiny_train_config, write_native
+
+from monitor import data as D
+from monitor.checkpoint import load_checkpoint
+from monitor.features import FeatureConfig
+from monitor.labels import CLASSES, FAILURES
+from monitor.train import predict_proba, train
+
+
+def read_metrics(run):
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def small_dir(tmp_path_factory):
+    """24 episodes (4 per class): small enough to memorise in a few seconds."""
+    return write_native(tmp_path_factory.mktemp("small"), balanced(CLASSES, 4), seed=7)
+
+
+def test_a_tiny_model_overfits_a_tiny_set(small_dir, tmp_path):
+    run = train(tiny_train_config(small_dir, tmp_path / "run", epochs=15, patience=15, batch_size=4))
+    log = read_metrics(run)
+    assert log[-1]["train_loss"] < 0.5 * log[0]["train_loss"]
+    ckpt = load_checkpoint(run / "last.pt")
+    assert ckpt.labels == CLASSES and ckpt.task == "classify" and ckpt.features["mfcc_mean"] is not None
+    split = D.load_split(run / "split.json")
+    recset = D.load_records(small_dir)
+    cache = D.FeatureCache(tmp_path / "cache", FeatureConfig.from_dict(ckpt.features))
+    train_set = D.SequenceDataset(D.apply_split(recset, split)["train"], "classify", "rgbda", cache)
+    probs = predict_proba(ckpt.model, train_set)
+    assert (probs.argmax(1) == np.array(train_set.targets)).mean() == 1.0  # train accuracy 1.0
+
+
+def test_resume_continues_from_the_last_epoch_and_ends_as_an_unbroken_run(small_dir, tmp_path):
+    unbroken = train(tiny_train_config(small_dir, tmp_path / "unbroken", epochs=3, task="detect", modalities="rgbd"))
+    first = train(tiny_train_config(small_dir, tmp_path / "resumed", epochs=2, task="detect", modalities="rgbd"))
+    assert [e["epoch"] for e in read_metrics(first)] == [1, 2]
+    resumed = train(tiny_train_config(small_dir, tmp_path / "resumed", epochs=3, task="detect", modalities="rgbd"))
+    log, ref = read_metrics(resumed), read_metrics(unbroken)
+    assert [e["epoch"] for e in log] == [1, 2, 3]
+    for a, b in zip(log, ref):
+        assert a["train_loss"] == pytest.approx(b["train_loss"], rel=1e-5) and a["val_f1"] == b["val_f1"]
+    wa, wb = (load_checkpoint(r / "last.pt").model.state_dict() for r in (resumed, unbroken))
+    assert all(torch.allclose(wa[k].float(), wb[k].float(), atol=1e-5) for k in wa)
+    with pytest.raises(ValueError, match="other settings"):
+        train(tiny_train_config(small_dir, tmp_path / "resumed", epochs=4, task="detect", modalities="rgb"))
+
+
+def test_cascade_trains_on_failures_only(small_dir, tmp_path):
+    run = train(tiny_train_config(small_dir, tmp_path / "cascade", epochs=1, task="cascade", modalities="audio"))
+    ckpt = load_checkpoint(run / "best.pt")
+    assert ckpt.labels == FAILURES and ckpt.config.num_classes == 5 and ckpt.config.modalities == "audio"
+    split = D.load_split(run / "split.json")  # the split covers every recording; the task filters them
+    assert any(i.startswith("push") for i in split["train"])
+
+
+def test_training_needs_data_that_holds_the_task(tmp_path):
+    root = write_native(tmp_path / "one", ["success", "miss"])
+    with pytest.raises(ValueError, match="split"):
+        train(tiny_train_config(root, tmp_path / "run", epochs=1))
