@@ -39,11 +39,18 @@ from twin.materials import Material, Modes, material, sample_modes
 from twin.robot import Baxter, BaxterConfig
 from twin.world import World
 
-NOISE_COLOURS = ("white", "pink", "brown")
+ROOM_NOISE_FILTERS = {
+    "white": ([1.0], [1.0]),
+    "pink": ([0.049922035, -0.095993537, 0.050612699, -0.004408786], [1.0, -2.494956002, 2.017265875, -0.522189400]),
+    "brown": ([1.0], [1.0, -0.995]),
+}
+"""(b, a) of each room-noise colour: pink is Paul Kellet's 3-pole 1/f approximation, brown a leaky integrator."""
 
 
 @dataclass
 class AudioConfig:
+    """Everything the microphone does; levels are linear amplitudes at the microphone, before `output_gain`."""
+
     sample_rate: int = 16000
     """Output sample rate, Hz (FINO-Net's audio branch expects 16 kHz mono)."""
     mic_offset_m: tuple[float, float, float] = (0.2, 0.0, -0.4)
@@ -103,7 +110,7 @@ class AudioConfig:
     whine_rolloff_db: float = 4.0
     """Each harmonic is this much quieter than the one below."""
     whine_gain: float = 0.02
-    """Whine amplitude per rad/s of summed joint speed."""
+    """Amplitude of the whine's fundamental per rad/s of summed joint speed."""
     motor_noise_gain: float = 0.01
     """Broadband motor noise RMS per rad/s of summed joint speed."""
     motor_noise_band_hz: tuple[float, float] = (300.0, 3000.0)
@@ -134,8 +141,9 @@ class AudioConfig:
                 raise ValueError(f"AudioConfig.{name} must be non-negative, got {getattr(self, name)!r}")
         if not 0.0 <= self.scrape_resonance <= 1.0:
             raise ValueError(f"AudioConfig.scrape_resonance must be in [0, 1], got {self.scrape_resonance!r}")
-        if self.room_noise_colour not in NOISE_COLOURS:
-            raise ValueError(f"AudioConfig.room_noise_colour {self.room_noise_colour!r} is not one of {NOISE_COLOURS}")
+        if self.room_noise_colour not in ROOM_NOISE_FILTERS:
+            raise ValueError(f"AudioConfig.room_noise_colour {self.room_noise_colour!r} is not one of "
+                             f"{tuple(ROOM_NOISE_FILTERS)}")
         low, high = self.motor_noise_band_hz
         if not 0 < low < high < self.sample_rate / 2:
             raise ValueError(f"AudioConfig.motor_noise_band_hz {self.motor_noise_band_hz} must satisfy "
@@ -204,25 +212,19 @@ def slope_profile(rng: np.random.Generator, n: int, tilt_db_per_octave: float) -
     return profile / profile.std()
 
 
-class ColouredNoise:
-    """Streaming unit-RMS white, pink (Kellet's 3-pole filter) or brown (leaky integrator) noise."""
+class FilteredNoise:
+    """Streaming Gaussian noise through a filter, scaled to unit RMS; successive draws join seamlessly."""
 
-    FILTERS = {
-        "white": ([1.0], [1.0]),
-        "pink": ([0.049922035, -0.095993537, 0.050612699, -0.004408786], [1.0, -2.494956002, 2.017265875, -0.522189400]),
-        "brown": ([1.0], [1.0, -0.995]),
-    }
-
-    def __init__(self, colour: str, rng: np.random.Generator) -> None:
-        self.b, self.a = self.FILTERS[colour]
+    def __init__(self, sos: np.ndarray, rng: np.random.Generator) -> None:
+        self.sos = sos
         self.rng = rng
-        impulse = np.zeros(1 << 14)
+        impulse = np.zeros(1 << 15)
         impulse[0] = 1.0
-        self.scale = 1.0 / math.sqrt(float(np.sum(sps.lfilter(self.b, self.a, impulse) ** 2)))
-        self.state = np.zeros(max(len(self.a), len(self.b)) - 1)
+        self.scale = 1.0 / math.sqrt(float(np.sum(sps.sosfilt(sos, impulse) ** 2)))
+        self.state = np.zeros((sos.shape[0], 2))
 
     def draw(self, n: int) -> np.ndarray:
-        out, self.state = sps.lfilter(self.b, self.a, self.rng.standard_normal(n), zi=self.state)
+        out, self.state = sps.sosfilt(self.sos, self.rng.standard_normal(n), zi=self.state)
         return self.scale * out
 
 
@@ -299,15 +301,16 @@ class Microphone:
         self._block_ticks = max(1, round(self.config.block_s / self._dt))
         self._buffer = np.zeros(self._sample(self._block_ticks) + self.sample_rate)
         self._parts: dict[tuple[int, int], _Part] = {}
+        self._pair_info: dict[tuple, tuple[_Part, _Part, bool]] = {}  # (part a, part b, either is grain)
         self._touching: set = set()
         self._kinematics: dict[tuple[int, int], tuple] = {}
-        self._room = ColouredNoise(self.config.room_noise_colour, self._rng_room)
+        self._room = FilteredNoise(sps.tf2sos(*ROOM_NOISE_FILTERS[self.config.room_noise_colour]), self._rng_room)
         # Ego-noise state: joint speed per pending tick, whine phase, motor-noise filter.
         self._joint_speeds: list[float] = []
         self._last_joint_speed = 0.0
         self._whine_phase = 0.0
-        self._motor_sos = sps.butter(2, self.config.motor_noise_band_hz, "bandpass", fs=self.sample_rate, output="sos")
-        self._motor_state = np.zeros((self._motor_sos.shape[0], 2))
+        band = sps.butter(2, self.config.motor_noise_band_hz, "bandpass", fs=self.sample_rate, output="sos")
+        self._motor_noise = FilteredNoise(band, self._rng_ego)
         # Pending grain clicks: (struck part or None for grain on grain, sample index, amplitude).
         self._grain_hits: list[tuple[tuple[int, int] | None, int, float]] = []
         self._grain_kernels: dict[tuple[int, int] | None, np.ndarray] = {}
@@ -319,8 +322,11 @@ class Microphone:
 
     # --- clock --------------------------------------------------------------------------------------
     def _sample(self, tick):
-        """Index of the sample at the end of tick `tick` (int or array; ticks counted from the microphone's start)."""
-        index = np.rint(np.asarray(tick) * (self._dt * self.sample_rate)).astype(np.int64)
+        """Number of samples before the end of tick `tick` (ticks counted from the start; int or array).
+
+        Sample k is at audio_t0 + k / sample_rate, so this is the count of sample times < t_tick.
+        """
+        index = np.ceil(np.asarray(tick) * (self._dt * self.sample_rate) - 1e-6).astype(np.int64)
         return int(index) if index.ndim == 0 else index
 
     @property
@@ -413,16 +419,23 @@ class Microphone:
     def _touching_points(self) -> dict[tuple, list]:
         """This tick's touching contact points grouped by pair, keyed ((body, link), (body, link)) in sorted order."""
         touch = self.config.touch_distance_m
-        pairs: dict[tuple, list] = {}
+        raw: dict[tuple, list] = {}
         for cp in self.world.client.getContactPoints():  # every point of every tick: keep this loop lean
             if cp[8] <= touch:
-                a, b = (cp[1], cp[3]), (cp[2], cp[4])
-                key = (a, b) if a < b else (b, a)
-                group = pairs.get(key)
+                key = cp[1:5]  # (bodyA, bodyB, linkA, linkB) as PyBullet reports them
+                group = raw.get(key)
                 if group is None:
-                    pairs[key] = [cp]
+                    raw[key] = [cp]
                 else:
                     group.append(cp)
+        pairs: dict[tuple, list] = {}
+        for (body_a, body_b, link_a, link_b), points in raw.items():
+            a, b = (body_a, link_a), (body_b, link_b)
+            key = (a, b) if a < b else (b, a)
+            if key in pairs:
+                pairs[key] += points
+            else:
+                pairs[key] = points
         return pairs
 
     @staticmethod
@@ -445,8 +458,11 @@ class Microphone:
         t = self.world.time_s - 0.5 * self._dt
         grains: list[tuple[tuple, tuple[int, int] | None, float, int]] = []
         for key, points in pairs.items():
-            a, b = self._part(*key[0]), self._part(*key[1])
-            grainy = a.grain or b.grain
+            info = self._pair_info.get(key)
+            if info is None:
+                a, b = self._part(*key[0]), self._part(*key[1])
+                info = self._pair_info[key] = (a, b, a.grain or b.grain)
+            a, b, grainy = info
             if key in self._touching:
                 if not grainy:  # persistent grain contacts are silent: most points of a pile, skipped cheaply
                     contact = self._summed(key, points)
@@ -552,9 +568,7 @@ class Microphone:
         for h in range(1, c.whine_harmonics + 1):
             audible = h * pitch < 0.45 * self.sample_rate
             whine += np.where(audible, 10 ** (-c.whine_rolloff_db * (h - 1) / 20) * np.sin(h * phase), 0.0)
-        noise, self._motor_state = sps.sosfilt(self._motor_sos, self._rng_ego.standard_normal(end - start),
-                                               zi=self._motor_state)
-        self._buffer[start:end] += speed * (c.whine_gain * whine + c.motor_noise_gain * math.sqrt(2) * noise)
+        self._buffer[start:end] += speed * (c.whine_gain * whine + c.motor_noise_gain * self._motor_noise.draw(end - start))
 
     def _render_scrapes(self) -> None:
         n = self.PROFILE_SAMPLES
