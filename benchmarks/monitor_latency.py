@@ -4,8 +4,9 @@ Measures (median over repeats, batch 1, eval mode, no grad):
   frame_stem_ms      the per-frame update: frame_stem of one new frame (what the streaming monitor runs per frame)
   decision_ms        an on-demand decision: forward_from_stem on 8 cached stems + the MFCCs
   forward_ms         the same decision from raw frames (8 frame stems + the rest)
-and the parameter count and MACs (torch FlopCounterMode). Goals (issue 4, compact): frame_stem <= 10 ms,
-decision <= 30 ms. Prints one JSON object.
+each as median wall-clock ms and as median CPU ms of the compute thread (steadier on a shared machine), and
+the parameter count and MACs (torch FlopCounterMode). Goals (issue 4, compact): frame_stem <= 10 ms,
+decision <= 30 ms (judged on wall time). Prints one JSON object.
 
     python benchmarks/monitor_latency.py [--presets compact paper] [--modalities rgbda] [--repeats 25] [--seed 0]
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import random
 import statistics
@@ -29,15 +31,18 @@ from monitor.model import MODALITIES, PRESETS, FinoNet, count_parameters, estima
 GOALS_MS = {"frame_stem_ms": 10.0, "decision_ms": 30.0}
 
 
-def median_ms(fn, repeats: int, warmup: int) -> float:
+def median_ms(fn, repeats: int, warmup: int) -> tuple[float, float]:
+    """Median wall-clock and thread-CPU milliseconds per call. On a shared machine the wall time includes waiting
+    for a core; the CPU time of this (only) compute thread does not, so it is the steadier of the two."""
     for _ in range(warmup):
         fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        w, c = time.perf_counter(), time.thread_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return round(1000 * statistics.median(times), 3)
+        cpu.append(time.thread_time() - c)
+        wall.append(time.perf_counter() - w)
+    return round(1000 * statistics.median(wall), 3), round(1000 * statistics.median(cpu), 3)
 
 
 def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: int) -> dict:
@@ -55,12 +60,18 @@ def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: in
     with torch.no_grad():
         if cfg.uses_vision:
             stems = model.frame_stem(frames[0]).unsqueeze(0)  # (1, T, *stem_shape), as a monitor caches them
-            result["frame_stem_ms"] = median_ms(lambda: model.frame_stem(frames[:, 0]), repeats, warmup)
-            result["decision_ms"] = median_ms(lambda: model.forward_from_stem(stems, mfcc), repeats, warmup)
+            timed = {
+                "frame_stem": lambda: model.frame_stem(frames[:, 0]),
+                "decision": lambda: model.forward_from_stem(stems, mfcc),
+            }
             result["macs_frame_stem"] = macs["frame_stem"]
             result["macs_decision"] = macs["forward"] - T * macs["frame_stem"]
-        result["forward_ms"] = median_ms(lambda: model(frames, mfcc), repeats, warmup)
+        else:  # the audio-only model has no stem: its decision is the full forward
+            timed = {}
+        timed["forward"] = lambda: model(frames, mfcc)
         result["macs_forward"] = macs["forward"]
+        for key, fn in timed.items():
+            result[f"{key}_ms"], result[f"{key}_cpu_ms"] = median_ms(fn, repeats, warmup)
     return result
 
 
@@ -80,11 +91,12 @@ def main() -> None:
     report = {
         "benchmark": "monitor_latency", "threads": torch.get_num_threads(), "torch": torch.__version__,
         "machine": platform.machine(), "modalities": args.modalities, "num_classes": args.num_classes,
-        "goals_ms": GOALS_MS,
+        "goals_ms": GOALS_MS, "loadavg_1min_before": round(os.getloadavg()[0], 2),
     }
     for name in args.presets:
         repeats = args.repeats if name == "compact" else max(3, args.repeats // 5)
         report[name] = measure(name, args.modalities, args.num_classes, repeats, args.seed)
+    report["loadavg_1min_after"] = round(os.getloadavg()[0], 2)  # > 1 on this 2-core box: wall times inflated
     if "compact" in report and "frame_stem_ms" in report["compact"]:
         report["compact_meets_goals"] = all(report["compact"][k] <= goal for k, goal in GOALS_MS.items())
     print(json.dumps(report))
