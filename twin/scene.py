@@ -40,6 +40,8 @@ MATERIALS = ("wood", "plastic", "ceramic", "glass", "metal", "cardboard", "rubbe
 # electric gripper's finger-tip collision cylinders is 46.2 mm at opening 1.0 and 4.5 mm at 0.0.
 GRIPPER_GAP_OPEN_M = 0.0462
 GRIPPER_GAP_CLOSED_M = 0.0045
+FLOOR_MATERIAL = "plastic"
+"""The floor (z = 0) is vinyl-like: what spilled grain and dropped objects land on beyond the table."""
 
 
 class SceneError(ValueError):
@@ -174,8 +176,8 @@ class SceneConfig:
     """Put-in-container: the object's footprint stays this far inside the container's inner wall."""
 
     # --- granular content ------------------------------------------------------------
-    particle_count: tuple[int, int] = (20, 24)
-    """Particles in the pouring cup, inclusive range (each costs ~6 ms per simulated second piled up)."""
+    particle_count: tuple[int, int] = (16, 20)
+    """Particles in the pouring cup, inclusive range (piled up, each costs ~6-10 ms per simulated second)."""
     particle_radius_m: Range = (0.004, 0.004)
     """Particle radius (8 mm spheres: chickpea-sized)."""
     particle_mass_kg: Range = (0.0004, 0.0008)
@@ -183,7 +185,8 @@ class SceneConfig:
     particle_friction: Range = (0.3, 0.5)
     """Lateral friction of particles."""
     particle_rolling_friction: Range = (0.0005, 0.002)
-    """Rolling friction of particles (without it spheres roll off the table forever)."""
+    """Rolling friction of particles (without it spheres roll off the table forever); no spinning friction,
+    which would add a solver row per contact for no visible effect."""
     particle_restitution: Range = (0.05, 0.15)
     """Restitution of particles."""
     particle_colors: tuple[RGB, ...] = ((0.86, 0.74, 0.50), (0.95, 0.93, 0.85), (0.65, 0.25, 0.15), (0.35, 0.55, 0.20))
@@ -693,7 +696,7 @@ class _Sampler:
         particles = ParticleSpec(
             container=source.name, count=count, radius=round(radius, 6), mass=round(self.u(c.particle_mass_kg), 7),
             lateral_friction=self.u(c.particle_friction), rolling_friction=self.u(c.particle_rolling_friction),
-            spinning_friction=self.u(c.particle_rolling_friction), restitution=self.u(c.particle_restitution),
+            spinning_friction=0.0, restitution=self.u(c.particle_restitution),
             color=self.color(c.particle_colors))
         return None, particles
 
@@ -760,6 +763,7 @@ class Scene:
         self.particles = particles
         """Body ids of the granular content (not registered by name in the world)."""
         self.table = "table"
+        self.floor = "floor"
         self.primaries = [o.name for o in spec.by_role("primary")]
         """Names of the objects the action moves, in the order it handles them (stack_tower: bottom block first)."""
         self.primary = self.primaries[0]
@@ -768,14 +772,14 @@ class Scene:
         self.target = targets[0].name if targets else None
         """The target object's name (pour, put_in_container, stack_tower); push and pick_place use `spec.goal`."""
         self.secondary = [o.name for o in spec.by_role("secondary")]
-        self._materials = {ids["table"]: spec.table.material}
+        self._materials = {ids["table"]: spec.table.material, ids["floor"]: FLOOR_MATERIAL}
         self._materials.update({ids[o.name]: o.material for o in spec.objects})
         if spec.particles is not None:
             self._materials.update({pid: spec.particles.material for pid in particles})
 
     @property
     def body_names(self) -> list[str]:
-        """World names of the table and every object (particles are unnamed)."""
+        """World names of the floor, the table and every object (particles are unnamed)."""
         return list(self.ids)
 
     def targets(self, world: World):
@@ -835,7 +839,7 @@ class Scene:
     def max_speed(self, world: World) -> float:
         """Largest linear speed (m/s) of any object or particle."""
         get = world.client.getBaseVelocity
-        bodies = [self.ids[n] for n in self.body_names if n != self.table]
+        bodies = [self.ids[o.name] for o in self.spec.objects]
         speeds = [np.linalg.norm(get(b)[0]) for b in bodies + self.particles]
         return float(max(speeds, default=0.0))
 
@@ -857,17 +861,21 @@ class Scene:
 def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
     """Create the table, objects and particles of `spec` in `world`, then let them settle.
 
-    Bodies are named in the world (`world.body(name)`): `table` and each object's name.
-    Particles are created in one batch call and stacked inside their container.
+    Bodies are named in the world (`world.body(name)`): `floor` (a plane at z = 0, so spilled
+    content comes to rest), `table` and each object's name. Particles are created in one batch
+    call and stacked inside their container.
     """
     client = world.client
+    floor = client.createMultiBody(0.0, client.createCollisionShape(pybullet.GEOM_PLANE), -1, [0.0, 0.0, 0.0],
+                                   useMaximalCoordinates=True)
+    ids = {"floor": world.add_body("floor", floor)}
     table = spec.table
     parts = shapes.table_parts(table.size, table.top_z)
     table_id = shapes.create_compound(client, parts, 0.0, (table.x, table.y, table.top_z - 0.5 * table.size[2]), 0.0, table.color)
     client.changeDynamics(table_id, -1, lateralFriction=table.lateral_friction, restitution=table.restitution)
     if table.texture != "plain":
         apply_table_appearance(client, table_id, table.appearance())
-    ids = {"table": world.add_body("table", table_id)}
+    ids["table"] = world.add_body("table", table_id)
     for obj in spec.objects:
         parts = (shapes.hollow_cylinder_parts(0.5 * obj.size[0], obj.size[2], obj.wall, obj.n_walls) if obj.hollow
                  else shapes.solid_box_parts(obj.size))

@@ -221,10 +221,11 @@ def test_build_registers_bodies_roles_and_materials(world) -> None:
     spec = sample_scene("pour", None, 1)
     scene = build_scene(world, spec)
     assert scene.primary == "source_cup" and scene.target == "target_container"
-    assert set(scene.body_names) == {"table"} | {o.name for o in spec.objects}
+    assert set(scene.body_names) == {"floor", "table"} | {o.name for o in spec.objects}
     assert scene.secondary == [o.name for o in spec.by_role("secondary")]
     assert len(scene.particles) == spec.particles.count
     assert scene.material_of(world.body("table")) == "wood"
+    assert scene.material_of(world.body("floor")) == "plastic"
     assert scene.material_of(scene.particles[0]) == "grain"
     for o in spec.objects:
         body = world.body(o.name)
