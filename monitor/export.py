@@ -43,6 +43,10 @@ def example_inputs(config: FinoNetConfig, batch: int, seed: int = 0) -> dict[str
 
 def export_onnx(ckpt_path: str | os.PathLike, out_path: str | os.PathLike | None = None) -> Path:
     """Export the checkpoint's model to ONNX at `out_path` (default: the checkpoint's path with .onnx), atomically."""
+    try:
+        import onnxscript  # noqa: F401  (the dynamo exporter's translator)
+    except ImportError:
+        raise ImportError("ONNX export needs the onnxscript package: pip install onnxscript") from None
     ckpt = load_checkpoint(ckpt_path)
     out = Path(out_path) if out_path is not None else Path(ckpt_path).with_suffix(".onnx")
     config = ckpt.config
