@@ -77,7 +77,7 @@ class CameraConfig:
     mount_xyz: tuple[float, float, float] = (0.18, 0.0, 0.145)
     """Optical centre in the mount link's frame, m: on a bracket above and in front of the head's
     screen (the URDF's own `head_camera_link` sits behind the screen, whose top edge would block the view)."""
-    mount_rpy_deg: tuple[float, float, float] = (180.0, 71.0, -29.0)
+    mount_rpy_deg: tuple[float, float, float] = (180.0, 71.3, -29.2)
     """Orientation relative to the mount link, deg: roll about the optical axis, pitch down, yaw left
     (applied yaw, then pitch, then roll, starting from the optical axis along the link's x). The default
     puts the workspace centre (0.65, -0.20, 0.626) at the centre of the FINO-Net crop. Roll 180 makes
@@ -151,14 +151,21 @@ class Frame:
     """(H, W) int32 PyBullet segmentation (body unique id per pixel, -1 = background), when asked for."""
 
 
+_CLOCK_SLACK_S = 1e-9  # steps x timestep and t0 + i / rate differ by float rounding only
+
+
 @dataclass
 class SensorClock:
-    """Sampling instants of a sensor on the simulation clock: sample i is due at t0 + i / rate_hz."""
+    """Sampling instants of a sensor on the simulation clock: sample i is due at t0 + i / rate_hz.
+
+    Poll `due(t)` at t0 and after every physics tick; with a rate that divides the physics rate
+    (10 Hz of 240 Hz) every sample lands exactly on its instant, otherwise on the first tick after it.
+    """
 
     rate_hz: float
     t0: float = 0.0
     count: int = 0
-    """Samples taken so far."""
+    """Index of the next sample."""
 
     @property
     def next_time(self) -> float:
@@ -166,10 +173,11 @@ class SensorClock:
 
     def due(self, t: float) -> bool:
         """True once `t` reaches the next sampling instant (within float rounding of the physics clock)."""
-        return t >= self.next_time - 1e-9
+        return t + _CLOCK_SLACK_S >= self.next_time
 
-    def tick(self) -> None:
-        self.count += 1
+    def tick(self, t: float) -> None:
+        """A sample was taken at `t`: the next one is the first instant after `t` (missed instants are skipped)."""
+        self.count = max(self.count + 1, math.floor((t + _CLOCK_SLACK_S - self.t0) * self.rate_hz) + 1)
 
 
 def frustum_matrix(left: float, right: float, bottom: float, top: float, near: float, far: float) -> np.ndarray:
@@ -300,10 +308,14 @@ class HeadCamera:
             noisy = rgb + self.rng.standard_normal(rgb.shape) * self.config.rgb_noise_std
             rgb = np.clip(np.round(noisy), 0, 255).astype(np.uint8)
         frame = Frame(t=self.world.time_s, rgb=rgb, depth=sense_depth(depth, self.config, self.rng), segmentation=seg)
-        self.clock.tick()
+        self.clock.tick(frame.t)
         return frame
 
     # --- timing ------------------------------------------------------------------------------
+    def start_clock(self, t0: float | None = None) -> None:
+        """Restart the frame schedule at `t0` (default: now), e.g. when the recorded execution begins."""
+        self.clock = SensorClock(self.config.rate_hz, self.world.time_s if t0 is None else t0)
+
     @property
     def next_time(self) -> float:
         """Simulation time at which the next frame is due."""
@@ -314,7 +326,7 @@ class HeadCamera:
         return self.clock.due(self.world.time_s if t is None else t)
 
     def poll(self) -> Frame | None:
-        """Capture if a frame is due now (call after every physics tick, e.g. from `World.on_step`)."""
+        """Capture if a frame is due now (call once at the start and after every physics tick, e.g. `World.on_step`)."""
         return self.capture() if self.due() else None
 
 
