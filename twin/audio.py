@@ -66,8 +66,8 @@ class AudioConfig:
     # --- contacts ---------------------------------------------------------------------------
     touch_distance_m: float = 0.001
     """A contact point counts as touching when its signed distance is at most this."""
-    min_impact_speed_m_s: float = 0.08
-    """New contacts slower than this are silent (a resting contact that flickers off and on re-touches at about g x dt = 0.04 m/s)."""
+    min_impact_speed_m_s: float = 0.05
+    """New contacts slower than this are silent (resting contacts that flicker off and on do not click)."""
     max_impact_speed_m_s: float = 10.0
     """Impact speeds are clipped here (guards against solver explosions)."""
     slide_speed_m_s: float = 0.01
@@ -241,6 +241,11 @@ class _Part:
     """False for the base of a static or fixed-base body (its velocity is zero)."""
 
     @property
+    def driven(self) -> bool:
+        """A moving link of a fixed-base body: the robot, pushed by its motors."""
+        return self.moves and math.isinf(self.mass_kg)
+
+    @property
     def grain(self) -> bool:
         return self.material.name == "grain"
 
@@ -294,6 +299,7 @@ class Microphone:
         self.audio_t0 = world.time_s
         self._step0 = world.steps
         self._dt = world.config.timestep_s
+        self._weight_impulse = abs(world.config.gravity) * self._dt  # per kg: what a resting contact gives each tick
         self.position = self._mic_position()
         self.events: list[SoundEvent] = []
         self._ticks = 0
@@ -377,10 +383,8 @@ class Microphone:
                                             moves=not (fixed and link == -1))
         return part
 
-    def _velocity_at(self, body: int, link: int, part: _Part, point: tuple) -> tuple[float, float, float]:
-        """World velocity of the material point of (body, link) at `point`, this tick (plain floats: hot path)."""
-        if not part.moves:
-            return 0.0, 0.0, 0.0
+    def _kinematics_of(self, body: int, link: int) -> tuple:
+        """(centre of mass, linear velocity, angular velocity) of a moving part this tick, cached per tick."""
         key = (body, link)
         kin = self._kinematics.get(key)
         if kin is None:
@@ -391,7 +395,20 @@ class Microphone:
                 state = client.getLinkState(body, link, computeLinkVelocity=1)
                 kin = (state[0], state[6], state[7])
             self._kinematics[key] = kin
-        (cx, cy, cz), (vx, vy, vz), (wx, wy, wz) = kin
+        return kin
+
+    def _speed_bound(self, body: int, link: int, part: _Part) -> float:
+        """An upper bound on the speed of any point of the part: |v| + |w| x its size."""
+        if not part.moves:
+            return 0.0
+        _, v, w = self._kinematics_of(body, link)
+        return math.hypot(*v) + math.hypot(*w) * part.size_m
+
+    def _velocity_at(self, body: int, link: int, part: _Part, point: tuple) -> tuple[float, float, float]:
+        """World velocity of the material point of (body, link) at `point`, this tick (plain floats: hot path)."""
+        if not part.moves:
+            return 0.0, 0.0, 0.0
+        (cx, cy, cz), (vx, vy, vz), (wx, wy, wz) = self._kinematics_of(body, link)
         rx, ry, rz = point[0] - cx, point[1] - cy, point[2] - cz
         return vx + wy * rz - wz * ry, vy + wz * rx - wx * rz, vz + wx * ry - wy * rx
 
@@ -464,7 +481,9 @@ class Microphone:
                 info = self._pair_info[key] = (a, b, a.grain or b.grain)
             a, b, grainy = info
             if key in self._touching:
-                if not grainy:  # persistent grain contacts are silent: most points of a pile, skipped cheaply
+                # Persistent grain contacts are silent (most points of a pile), and a pair whose parts
+                # both stand still cannot slide: both are skipped before summing their points.
+                if not grainy and (self._speed_bound(*key[0], a) + self._speed_bound(*key[1], b) > c.slide_speed_m_s):
                     contact = self._summed(key, points)
                     (rx, ry, rz), (nx, ny, nz) = self._relative_velocity(key, a, b, contact.point), contact.normal
                     along = rx * nx + ry * ny + rz * nz
@@ -472,13 +491,16 @@ class Microphone:
                     if speed > c.slide_speed_m_s:
                         self._slide(tick, key, a, b, speed, contact, t)
                 continue
-            # A new contact. Its speed: the velocity change the solver's impulse gave the pair
-            # (the bodies have usually already rebounded by the time the contact is reported), or
-            # the approach speed if the contact is reported before the solver stopped it.
+            # A new contact. Its speed: the velocity change the solver's impulse gave the pair beyond
+            # carrying its weight (a dropped body is usually reported only once it has rebounded), or
+            # the approach speed if the contact is reported before the solver stopped it. A robot
+            # link is driven: its motors' force is no impact, so there only the approach speed counts.
             contact = self._summed(key, points)
             inverse_mass = 1.0 / a.mass_kg + 1.0 / b.mass_kg
             mass = 1.0 / inverse_mass if inverse_mass > 0 else math.inf
-            speed = max(contact.force_n, 0.0) * self._dt * inverse_mass
+            speed = 0.0
+            if not (a.driven or b.driven):
+                speed = max(contact.force_n * self._dt * inverse_mass - self._weight_impulse, 0.0)
             if not grainy:  # grains: the impulse alone (velocity look-ups for every particle cost too much)
                 (rx, ry, rz), (nx, ny, nz) = self._relative_velocity(key, a, b, contact.point), contact.normal
                 speed = max(speed, -(rx * nx + ry * ny + rz * nz))

@@ -21,7 +21,7 @@ profile) and `scrape_tilt_db_per_octave` (its spectral tilt: negative is duller)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -133,13 +133,16 @@ def sample_modes(mat: Material, size_m: float, rng: np.random.Generator, max_fre
 class MaterialMap:
     """`material_of(body_id, link) -> name` for a World: materials assigned by body name and link name.
 
-    A link without its own entry takes its body's material; a body without one takes `default`
-    (or raises, naming the body, when there is no default).
+    Look-up order: the link's own entry, its body's entry, `fallback(body_id)` (e.g. a built
+    scene's `material_of`, which also knows its unnamed particles), then `default`; with none of
+    them it raises, naming the body.
     """
 
-    def __init__(self, world: "World", bodies: dict[str, str] | None = None, default: str | None = None) -> None:
+    def __init__(self, world: "World", bodies: dict[str, str] | None = None, default: str | None = None,
+                 fallback: Callable[[int], str] | None = None) -> None:
         self.world = world
         self.default = None if default is None else material(default).name
+        self.fallback = fallback
         self._by_body: dict[str, str] = {}
         self._by_link: dict[tuple[str, int], str] = {}
         for name, mat in (bodies or {}).items():
@@ -154,12 +157,13 @@ class MaterialMap:
         else:
             self._by_link[(body, self.world.link(body, link))] = mat
 
-    def assign_robot(self, robot: "Baxter", body_material: str = "metal", finger_material: str = "rubber") -> None:
-        """Baxter is metal, its finger pads rubber."""
+    def assign_robot(self, robot: "Baxter", body_material: str = "metal", finger_material: str = "rubber") -> "MaterialMap":
+        """Baxter is metal, its finger pads rubber; returns self for chaining."""
         self.assign(robot.name, body_material)
         for side in ("right", "left"):
             for link in robot.finger_links(side):
                 self._by_link[(robot.name, link)] = material(finger_material).name
+        return self
 
     def __call__(self, body_id: int, link: int) -> str:
         name = self.world.body_name(body_id)
@@ -168,6 +172,11 @@ class MaterialMap:
                 return self._by_link[(name, link)]
             if name in self._by_body:
                 return self._by_body[name]
+        if self.fallback is not None:
+            try:
+                return self.fallback(body_id)
+            except KeyError:
+                pass
         if self.default is not None:
             return self.default
         raise KeyError(f"no material for body {name or body_id!r} (link {link}); assign one with "
