@@ -24,6 +24,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pybullet
 
 try:
     import tomllib  # Python >= 3.11
@@ -282,34 +283,55 @@ def _is_number(x) -> bool:
 
 
 # --- table appearance (used by the scene) ---------------------------------------------------------
-def table_texture_image(domain: Domain, size: int = 128) -> np.ndarray:
-    """(size, size, 3) uint8 texture of the table top for this Domain's colour and pattern."""
+SHEET_LIFT_M = 0.0005
+"""The textured sheet lies this far above the table top (PyBullet's box UVs cover only part of the
+texture on each face, so the pattern goes on a quad of its own)."""
+
+
+def table_texture_image(domain: Domain, width_px: int = 128, height_px: int = 128) -> np.ndarray:
+    """(height_px, width_px, 3) uint8 texture of the table top; `table_texture_tiles` squares span the longer side."""
     if domain.table_texture not in TEXTURES:
         raise ValueError(f"unknown table texture {domain.table_texture!r}; valid: {TEXTURES}")
-    tiles = max(1, domain.table_texture_tiles)
+    cell_px = max(width_px, height_px) / max(1, domain.table_texture_tiles)
+    rows, cols = np.indices((height_px, width_px))
     if domain.table_texture == "checker":
-        cells = np.indices((size, size)) * tiles // size
-        pattern = np.where(cells.sum(0) % 2 == 0, 1.0, -1.0)
+        pattern = np.where((rows // cell_px + cols // cell_px) % 2 == 0, 1.0, -1.0)
     elif domain.table_texture == "noise":
-        grid = np.random.default_rng(domain.table_texture_seed).uniform(-1.0, 1.0, (tiles + 1, tiles + 1))
-        pattern = np.clip(cv2.resize(grid.astype(np.float32), (size, size), interpolation=cv2.INTER_CUBIC), -1, 1)
+        grid_shape = (int(np.ceil(height_px / cell_px)) + 1, int(np.ceil(width_px / cell_px)) + 1)
+        grid = np.random.default_rng(domain.table_texture_seed).uniform(-1.0, 1.0, grid_shape).astype(np.float32)
+        pattern = np.clip(cv2.resize(grid, (width_px, height_px), interpolation=cv2.INTER_CUBIC), -1.0, 1.0)
     else:
-        pattern = np.zeros((size, size))
+        pattern = np.zeros((height_px, width_px))
     shade = 1.0 + domain.table_texture_contrast * pattern
     image = np.clip(np.asarray(domain.table_rgb)[None, None, :] * shade[..., None], 0.0, 1.0)
     return np.round(image * 255).astype(np.uint8)
 
 
-def apply_table_appearance(client, body_id: int, domain: Domain, link: int = -1) -> None:
-    """Colour (and, unless plain, texture) the table body of `client` as the Domain says."""
+def apply_table_appearance(client, body_id: int, domain: Domain, link: int = -1) -> int | None:
+    """Colour the table body as the Domain says and, unless its texture is plain, lay the pattern on its top.
+
+    The pattern is a visual-only sheet (no collision shape, so physics and contact queries never see
+    it) covering the top face of the body's bounding box; its body id is returned (None if plain).
+    """
+    client.changeVisualShape(body_id, link, rgbaColor=[*domain.table_rgb, 1.0])
     if domain.table_texture == "plain":
-        client.changeVisualShape(body_id, link, rgbaColor=[*domain.table_rgb, 1.0])
-        return
-    image = table_texture_image(domain)
+        return None
+    lo, hi = (np.asarray(corner, dtype=float) for corner in client.getAABB(body_id, link))
+    hx, hy = (hi[:2] - lo[:2]) / 2
+    if min(hx, hy) <= 0:
+        raise ValueError(f"table body {body_id} has no collision shape, so its top face cannot be found")
+    scale = 256 / max(hx, hy)
+    image = table_texture_image(domain, max(1, round(hx * scale)), max(1, round(hy * scale)))
     # loadTexture only reads files: write a private temporary PNG and remove it once loaded.
     with tempfile.TemporaryDirectory(prefix="fino-twin-texture-") as folder:
         png = os.path.join(folder, "table.png")
         if not cv2.imwrite(png, image[..., ::-1]):
             raise OSError(f"could not write the table texture to {png}")
         texture = client.loadTexture(png)
-    client.changeVisualShape(body_id, link, rgbaColor=[1.0, 1.0, 1.0, 1.0], textureUniqueId=texture)
+    corners = [[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0]]  # u along x, v along y
+    visual = client.createVisualShape(pybullet.GEOM_MESH, vertices=corners, indices=[0, 1, 2, 0, 2, 3],
+                                      uvs=[[0, 0], [1, 0], [1, 1], [0, 1]], normals=[[0, 0, 1]] * 4)
+    centre = (lo + hi) / 2
+    sheet = client.createMultiBody(0.0, -1, visual, [centre[0], centre[1], hi[2] + SHEET_LIFT_M])
+    client.changeVisualShape(sheet, -1, rgbaColor=[1.0, 1.0, 1.0, 1.0], textureUniqueId=texture)
+    return sheet

@@ -99,21 +99,24 @@ def test_unreadable_or_malformed_files_are_named(tmp_path):
 
 def test_table_textures_have_the_domain_colour_and_pattern():
     base = Domain(table_rgb=(0.5, 0.4, 0.3), table_texture_contrast=0.2, table_texture_tiles=4)
-    plain = table_texture_image(dataclasses.replace(base, table_texture="plain", table_texture_contrast=0.0), 64)
+    plain = table_texture_image(dataclasses.replace(base, table_texture="plain", table_texture_contrast=0.0), 64, 64)
     assert np.all(plain == np.round(np.array([0.5, 0.4, 0.3]) * 255).astype(np.uint8))
-    checker = table_texture_image(dataclasses.replace(base, table_texture="checker"), 64).astype(float)
+    checker = table_texture_image(dataclasses.replace(base, table_texture="checker"), 64, 64).astype(float)
     assert np.allclose(checker[0, 0] / checker[0, 16], 1.2 / 0.8, rtol=0.02)  # squares of 16 px alternate
-    noise = [table_texture_image(dataclasses.replace(base, table_texture="noise", table_texture_seed=s), 64)
+    noise = [table_texture_image(dataclasses.replace(base, table_texture="noise", table_texture_seed=s), 64, 64)
              for s in (0, 0, 1)]
     assert np.array_equal(noise[0], noise[1]) and not np.array_equal(noise[0], noise[2])
     assert noise[0].std() > 2
+    wide = table_texture_image(dataclasses.replace(base, table_texture="checker"), 96, 48)
+    assert wide.shape == (48, 96, 3) and not np.array_equal(wide[0, 0], wide[0, 24])  # 4 squares of 24 px across
 
 
 def test_the_table_appearance_reaches_the_renderer():
     client = BulletClient(pybullet.DIRECT)
     try:
-        visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=[0.5, 0.5, 0.01], rgbaColor=[1, 1, 1, 1])
-        table = client.createMultiBody(0, -1, visual, [0, 0, 0])
+        half = [0.5, 0.5, 0.01]
+        visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[1, 1, 1, 1])
+        table = client.createMultiBody(0, client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half), visual)
         view = pybullet.computeViewMatrix([0, 0, 1], [0, 0, 0], [1, 0, 0])
         projection = pybullet.computeProjectionMatrixFOV(40, 1, 0.1, 3)
 
@@ -123,13 +126,16 @@ def test_the_table_appearance_reaches_the_renderer():
                                         lightDiffuseCoeff=0.3, lightSpecularCoeff=0.0)[2]
             return np.asarray(rgb, dtype=float).reshape(48, 48, 4)[..., :3]
 
-        apply_table_appearance(client, table, Domain(table_rgb=(0.8, 0.1, 0.1)))
+        assert apply_table_appearance(client, table, Domain(table_rgb=(0.8, 0.1, 0.1))) is None
         red = look()
         assert red[..., 0].mean() > 3 * red[..., 1].mean()
-        apply_table_appearance(client, table, Domain(table_rgb=(0.1, 0.1, 0.8), table_texture="checker",
-                                                     table_texture_contrast=0.5, table_texture_tiles=2))
+        sheet = apply_table_appearance(client, table, Domain(
+            table_rgb=(0.1, 0.1, 0.8), table_texture="checker", table_texture_contrast=0.5, table_texture_tiles=2))
         checker = look()
         assert checker[..., 2].mean() > 3 * checker[..., 0].mean()
-        assert np.ptp(checker[..., 2]) > 40  # the squares show
+        bright, dark = checker[12, 12, 2], checker[12, 36, 2]  # two neighbouring squares of the 2x2 board
+        assert bright > 1.5 * dark or dark > 1.5 * bright
+        assert client.getAABB(sheet)[0][2] > 0.01  # the sheet lies on the top face ...
+        assert client.getCollisionShapeData(sheet, -1) == ()  # ... and is invisible to physics
     finally:
         client.disconnect()
