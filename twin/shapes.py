@@ -1,6 +1,6 @@
 """Rigid bodies built from boxes: solid blocks, hollow cups and bowls, the table.
 
-Every body is one PyBullet base with a compound box shape (`createCollisionShapeArray`), so a
+Every body is one PyBullet base with a compound shape (`createCollisionShapeArray`), so a
 cup is a single rigid body (cheap to simulate, one contact island) rather than a chain of
 fixed links. Bodies use maximal coordinates: measured here, granular content inside a
 reduced-coordinate (btMultiBody) cup costs about twice as much to simulate.
@@ -21,40 +21,43 @@ import pybullet
 
 
 @dataclass(frozen=True)
-class BoxPart:
-    """One box of a compound body, in the body's frame."""
+class Part:
+    """One box (or upright cylinder) of a compound body, in the body's frame."""
 
     half_extents: tuple[float, float, float]
+    """Box half extents; for a cylinder (radius, radius, half height)."""
     position: tuple[float, float, float]
     yaw: float = 0.0
+    cylinder: bool = False
 
 
-def solid_box_parts(size: tuple[float, float, float]) -> list[BoxPart]:
-    return [BoxPart(tuple(0.5 * s for s in size), (0.0, 0.0, 0.0))]
+def solid_box_parts(size: tuple[float, float, float]) -> list[Part]:
+    return [Part(tuple(0.5 * s for s in size), (0.0, 0.0, 0.0))]
 
 
-def hollow_cylinder_parts(outer_radius: float, height: float, wall: float, n_walls: int) -> list[BoxPart]:
-    """An open cup: a regular `n_walls`-gon of wall boxes standing on a polygonal bottom.
+def hollow_cylinder_parts(outer_radius: float, height: float, wall: float, n_walls: int) -> list[Part]:
+    """An open cup: a regular `n_walls`-gon of wall boxes standing on a disc.
 
-    The walls run the full height (their outer faces form a polygon whose apothem is
-    `outer_radius`); the bottom, `wall` thick, is `n_walls / 4` squares rotated to the same
-    polygon, with its apothem in the middle of the wall, so it covers the inside without
-    sticking out. The body frame is the centre of the bounding box.
+    The bottom is one cylinder, `wall` thick, whose radius lies in the middle of the wall: it
+    covers the inside polygon without sticking out. The walls (outer faces on a polygon of
+    apothem `outer_radius`) stand on it rather than on the table: only the disc touches the
+    table, one contact manifold instead of one per wall (measured: 12 contact points per cup at
+    rest instead of 60, and a resting cup ~5x cheaper to simulate). The body frame is the centre
+    of the bounding box.
     """
     if n_walls < 8 or n_walls % 4:
         raise ValueError(f"n_walls must be a multiple of 4 and >= 8, got {n_walls}")
-    if not 0 < wall < outer_radius:
-        raise ValueError(f"wall thickness {wall} must be in (0, outer_radius={outer_radius})")
+    if not 0 < wall < outer_radius / 2:
+        raise ValueError(f"wall thickness {wall} must be in (0, outer_radius / 2 = {outer_radius / 2})")
     z0 = -0.5 * height
     side = 2.0 * outer_radius * math.tan(math.pi / n_walls)  # outer polygon edge length
-    parts = []
+    r = outer_radius - 0.5 * wall
+    wall_h = height - wall
+    parts = [Part((r, r, 0.5 * wall), (0.0, 0.0, z0 + 0.5 * wall), cylinder=True)]
     for k in range(n_walls):
         angle = 2.0 * math.pi * k / n_walls
-        r = outer_radius - 0.5 * wall
-        parts.append(BoxPart((0.5 * wall, 0.5 * side, 0.5 * height), (r * math.cos(angle), r * math.sin(angle), 0.0), angle))
-    half = outer_radius - 0.5 * wall
-    for k in range(n_walls // 4):
-        parts.append(BoxPart((half, half, 0.5 * wall), (0.0, 0.0, z0 + 0.5 * wall), 2.0 * math.pi * k / n_walls))
+        position = (r * math.cos(angle), r * math.sin(angle), z0 + wall + 0.5 * wall_h)
+        parts.append(Part((0.5 * wall, 0.5 * side, 0.5 * wall_h), position, angle))
     return parts
 
 
@@ -63,27 +66,29 @@ def polygon_circumradius(apothem: float, n_walls: int) -> float:
     return apothem / math.cos(math.pi / n_walls)
 
 
-def table_parts(size: tuple[float, float, float], height: float, leg_side: float = 0.05) -> list[BoxPart]:
+def table_parts(size: tuple[float, float, float], height: float, leg_side: float = 0.05) -> list[Part]:
     """A table top `size` (x, y, thickness) whose upper face is `height` above the feet, on four legs.
 
     Frame: the centre of the top slab.
     """
     sx, sy, t = size
     leg_h = height - t
-    parts = [BoxPart((0.5 * sx, 0.5 * sy, 0.5 * t), (0.0, 0.0, 0.0))]
+    parts = [Part((0.5 * sx, 0.5 * sy, 0.5 * t), (0.0, 0.0, 0.0))]
     for ix in (-1, 1):
         for iy in (-1, 1):
             position = (ix * (0.5 * sx - leg_side), iy * (0.5 * sy - leg_side), -0.5 * t - 0.5 * leg_h)
-            parts.append(BoxPart((0.5 * leg_side, 0.5 * leg_side, 0.5 * leg_h), position))
+            parts.append(Part((0.5 * leg_side, 0.5 * leg_side, 0.5 * leg_h), position))
     return parts
 
 
-def create_compound(client, parts: list[BoxPart], mass: float, position, yaw: float,
+def create_compound(client, parts: list[Part], mass: float, position, yaw: float,
                     color: tuple[float, float, float, float]) -> int:
     """One rigid body (maximal coordinates) made of `parts`; returns its body id."""
     kwargs = dict(
-        shapeTypes=[pybullet.GEOM_BOX] * len(parts),
+        shapeTypes=[pybullet.GEOM_CYLINDER if p.cylinder else pybullet.GEOM_BOX for p in parts],
         halfExtents=[list(p.half_extents) for p in parts],
+        radii=[p.half_extents[0] for p in parts],
+        lengths=[2.0 * p.half_extents[2] for p in parts],
     )
     frames = [list(p.position) for p in parts]
     orientations = [list(pybullet.getQuaternionFromEuler((0.0, 0.0, p.yaw))) for p in parts]
