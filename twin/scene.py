@@ -764,6 +764,8 @@ class Scene:
         """Body ids of the granular content (not registered by name in the world)."""
         self.table = "table"
         self.floor = "floor"
+        self.table_sheet: int | None = None
+        """Visual-only body carrying the table-top texture (None when the table is plain)."""
         self.primaries = [o.name for o in spec.by_role("primary")]
         """Names of the objects the action moves, in the order it handles them (stack_tower: bottom block first)."""
         self.primary = self.primaries[0]
@@ -873,8 +875,7 @@ def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
     parts = shapes.table_parts(table.size, table.top_z)
     table_id = shapes.create_compound(client, parts, 0.0, (table.x, table.y, table.top_z - 0.5 * table.size[2]), 0.0, table.color)
     client.changeDynamics(table_id, -1, lateralFriction=table.lateral_friction, restitution=table.restitution)
-    if table.texture != "plain":
-        apply_table_appearance(client, table_id, table.appearance())
+    sheet = apply_table_appearance(client, table_id, table.appearance())
     ids["table"] = world.add_body("table", table_id)
     for obj in spec.objects:
         parts = (shapes.hollow_cylinder_parts(0.5 * obj.size[0], obj.size[2], obj.wall, obj.n_walls) if obj.hollow
@@ -885,6 +886,7 @@ def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
         ids[obj.name] = world.add_body(obj.name, body)
     particles = _build_particles(world, spec) if spec.particles is not None else []
     scene = Scene(spec, ids, particles)
+    scene.table_sheet = sheet
     if settle_s > 0:
         scene.settle(world, settle_s)
     return scene

@@ -281,4 +281,9 @@ def test_domain_sets_colours_and_table_texture(world) -> None:
         np.testing.assert_allclose(o.color[:3], domain.object_rgb(i, (0, 0, 0)), atol=1e-6)
     assert spec.table.texture == "checker"
     scene = build_scene(world, spec, settle_s=0.0)
-    assert world.client.getVisualShapeData(scene.ids["table"])[0][7] == (1.0, 1.0, 1.0, 1.0)  # textured
+    np.testing.assert_allclose(world.client.getVisualShapeData(scene.ids["table"])[0][7][:3], domain.table_rgb,
+                               atol=1e-6)
+    assert scene.table_sheet is not None  # the textured sheet on the table top
+    assert not world.client.getCollisionShapeData(scene.table_sheet, -1)  # visual only
+    with World() as other:
+        assert build_scene(other, sample_scene("stack_tower", None, 4), settle_s=0.0).table_sheet is None
