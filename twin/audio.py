@@ -4,8 +4,11 @@ After every physics tick the `Microphone` reads PyBullet's contact points and tu
 sound sources (in the manner of ThreeDWorld's PyImpact):
 
 - impact: a body/link pair that touches now and did not at the previous tick rings both
-  bodies' modes (`twin.materials`), excited by a Hertzian force pulse and scaled by the impact
-  speed and mass;
+  bodies' modes (`twin.materials`), excited by a Hertzian force pulse; its amplitude is
+  speed x sqrt(effective mass), the speed being the larger of the normal approach speed at the
+  contact point and the velocity change the solver's impulse (normal force x dt / effective
+  mass, less the weight's share) gave the pair; a robot link is driven by its motors, so for it
+  only the approach speed counts;
 - scrape: a pair that keeps touching while sliding faster than a threshold plays the pair's
   surface slope profile read at the sliding speed (so faster slides are louder and brighter),
   its level following the normal force;
@@ -19,6 +22,9 @@ Every source except the robot's own noise is attenuated by 1/r from its contact 
 microphone and delayed by r / speed of sound. Tick k (ending at world time t_k) describes the
 interval (t_{k-1}, t_k]: its sounds start inside the samples of that interval, so sample k of
 the output is at `audio_t0 + k / sample_rate` and a chunk once read never changes.
+
+Start the microphone once the scene has settled: a body created touching another is heard as
+it is pushed out.
 
 Impacts are synthesised as whole numpy vectors when they happen (they ring past the present
 into a tail); the continuous sources are rendered in blocks. The output is
@@ -74,7 +80,7 @@ class AudioConfig:
     """A persistent contact whose tangential speed exceeds this is sliding."""
     # --- impacts ----------------------------------------------------------------------------
     impact_gain: float = 1.0
-    """Peak-ish amplitude of a reference impact (reference speed and mass, at the reference distance)."""
+    """Scale of impacts: a reference impact (reference speed and mass, at the reference distance) peaks at about 0.75 x this."""
     reference_speed_m_s: float = 1.0
     """Impact amplitude is proportional to speed / reference speed."""
     reference_mass_kg: float = 0.1
@@ -121,7 +127,7 @@ class AudioConfig:
     room_noise_colour: str = "pink"
     """Spectrum of the room noise: white, pink (1/f) or brown (1/f^2)."""
     reference_level_rms: float = 0.1
-    """The level `snr_db` is measured from (about the RMS of a reference impact's first 50 ms)."""
+    """The level `snr_db` is measured from (a reference impact's first 50 ms has an RMS of 0.13-0.23)."""
     snr_db: float = 30.0
     """Room noise RMS = reference_level_rms x 10^(-snr_db / 20); a Domain draw may override it."""
     output_gain: float = 0.5
@@ -139,6 +145,8 @@ class AudioConfig:
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ValueError(f"AudioConfig.{name} must be non-negative, got {getattr(self, name)!r}")
+        if self.whine_harmonics < 0:
+            raise ValueError(f"AudioConfig.whine_harmonics must be non-negative, got {self.whine_harmonics!r}")
         if not 0.0 <= self.scrape_resonance <= 1.0:
             raise ValueError(f"AudioConfig.scrape_resonance must be in [0, 1], got {self.scrape_resonance!r}")
         if self.room_noise_colour not in ROOM_NOISE_FILTERS:
@@ -271,8 +279,12 @@ class _Scrape:
     """Roughness of the pair."""
     highpass_state: np.ndarray
     """State of the high-pass that removes the rumble of long surface wavelengths."""
+    delay: int
+    """Propagation delay in samples, fixed for the pair so that its track is contiguous (1 sample is 2 cm)."""
     position: float = 0.0
     """Distance slid so far along the profile, in profile samples."""
+    next_sample: int = 0
+    """First sample after the rendered part of the track (the high-pass runs on through silent gaps)."""
 
 
 class Microphone:
@@ -320,8 +332,8 @@ class Microphone:
         # Pending grain clicks: (struck part or None for grain on grain, sample index, amplitude).
         self._grain_hits: list[tuple[tuple[int, int] | None, int, float]] = []
         self._grain_kernels: dict[tuple[int, int] | None, np.ndarray] = {}
-        # Pending scrape: pair -> list of (tick, speed m/s, level, delay); per pair profile state.
-        self._scrape_ticks: dict[tuple, list[tuple[int, float, float, int]]] = {}
+        # Pending scrape: pair -> list of (tick, speed m/s, level); per pair profile and filter state.
+        self._scrape_ticks: dict[tuple, list[tuple[int, float, float]]] = {}
         self._scrapes: dict[tuple, _Scrape] = {}
         self._scrape_highpass = sps.butter(2, self.config.scrape_highpass_hz, "highpass", fs=self.sample_rate, output="sos")
         world.on_step(self._on_step)
@@ -547,11 +559,12 @@ class Microphone:
             ring = struck_pair(a, b, self._rng_scrape, self.sample_rate, self.config.max_ring_s)
             scrape = self._scrapes[key] = _Scrape(profile, ring / np.linalg.norm(ring),
                                                   math.sqrt(a.material.roughness * b.material.roughness),
-                                                  np.zeros((self._scrape_highpass.shape[0], 2)))
-        gain, delay = self._propagation(contact.point)
+                                                  np.zeros((self._scrape_highpass.shape[0], 2)),
+                                                  self._propagation(contact.point)[1])
+        gain, _ = self._propagation(contact.point)
         force = min(max(contact.force_n, 0.0), c.max_force_n)
         level = c.scrape_gain * scrape.level * gain * math.sqrt(force / c.reference_force_n)
-        self._scrape_ticks.setdefault(key, []).append((tick, speed, level, delay))
+        self._scrape_ticks.setdefault(key, []).append((tick, speed, level))
         self.events.append(SoundEvent(t, "scrape", (key[0][0], key[1][0]),
                                       level * min(speed, c.max_impact_speed_m_s) / c.reference_speed_m_s))
 
@@ -596,19 +609,23 @@ class Microphone:
         n = self.PROFILE_SAMPLES
         for key, records in self._scrape_ticks.items():
             scrape = self._scrapes[key]
-            ticks, speeds, levels, delays = (np.asarray(x) for x in zip(*records))
+            ticks, speeds, levels = (np.asarray(x) for x in zip(*records))
             starts, counts = self._tick_spans(ticks)
             speed = np.repeat(np.minimum(speeds, self.config.max_impact_speed_m_s), counts)
             # Read the slope profile at the distance slid: frequency content scales with speed.
             position = scrape.position + np.cumsum(speed) / (self.sample_rate * self.PROFILE_DX_M)
             scrape.position = float(position[-1] % n)
             slope = np.interp(position % n, np.arange(n + 1), np.append(scrape.profile, scrape.profile[0]))
-            sound = np.repeat(levels, counts) * speed / self.config.reference_speed_m_s * slope
+            first = int(starts[0]) + scrape.delay
+            rubbing = np.zeros(int(starts[-1] + counts[-1]) + scrape.delay - first)
             offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-            index = np.repeat(starts + delays, counts) + offsets
-            first = int(index.min())
-            rubbing = np.zeros(int(index.max()) - first + 1)
-            np.add.at(rubbing, index - first, sound)
+            rubbing[np.repeat(starts + scrape.delay - first, counts) + offsets] = (
+                np.repeat(levels, counts) * speed / self.config.reference_speed_m_s * slope)
+            gap = first - scrape.next_sample  # silence since the last render: let the filter state decay through it
+            if gap > 0:
+                _, scrape.highpass_state = sps.sosfilt(self._scrape_highpass, np.zeros(min(gap, self.sample_rate)),
+                                                       zi=scrape.highpass_state)
+            scrape.next_sample = first + len(rubbing)
             rubbing, scrape.highpass_state = sps.sosfilt(self._scrape_highpass, rubbing, zi=scrape.highpass_state)
             # Part of the rubbing is heard directly, part through the bodies' modes (their colour).
             resonance = self.config.scrape_resonance

@@ -115,6 +115,20 @@ def test_silent_scene_is_quiet():
         scene.close()
 
 
+def test_snr_sets_the_room_noise_level():
+    levels = []
+    for snr_db in (30.0, 10.0):
+        scene = Scene()
+        try:
+            mic = scene.listen(snr_db=snr_db)
+            scene.world.step(120)
+            levels.append(float(np.sqrt(np.mean(mic.read_all().astype(float) ** 2))))
+        finally:
+            scene.close()
+    assert levels[1] / levels[0] == pytest.approx(10.0, rel=0.1)  # 20 dB apart
+    assert levels[0] == pytest.approx(AudioConfig().output_gain * AudioConfig().room_noise_rms, rel=0.1)
+
+
 def test_drop_bursts_within_10_ms_of_first_contact(scene):
     mic, t_contact, audio = drop(scene, 0.2)
     impacts = [e for e in mic.events if e.kind == "impact"]
@@ -217,16 +231,20 @@ def test_farther_drop_is_quieter():
     assert near_rms > 2 * far_rms
 
 
-def run_episode(seed: int) -> np.ndarray:
+def run_episode(seed: int, stream: bool = False) -> np.ndarray:
+    """A drop, grain and a slide that stops and starts again; `stream` reads chunks all along."""
     scene = Scene()
     try:
         body = scene.box("box", (0.6, -0.2, TABLE_TOP + 0.13))
         scene.grains(16, centre=(0.75, -0.3))
         mic = scene.listen(seed)
-        scene.world.step(100)
-        for _ in range(40):
-            scene.world.client.resetBaseVelocity(body, [0.2, 0, 0], [0, 0, 0])
+        for tick in range(220):
+            if 100 <= tick < 140 or 170 <= tick < 200:
+                scene.world.client.resetBaseVelocity(body, [0.2, 0, 0], [0, 0, 0])
             scene.world.step()
+            if stream and tick % 7 == 0:
+                mic.read_chunk(mic.audio_t0, scene.world.time_s)
+        assert {"impact", "scrape", "grain"} <= {e.kind for e in mic.events}
         return mic.read_all()
     finally:
         scene.close()
@@ -236,6 +254,8 @@ def test_same_seed_same_samples():
     a, b, c = run_episode(7), run_episode(7), run_episode(8)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
+    # When the audio is read never changes what it is (only float rounding of block convolutions).
+    np.testing.assert_allclose(run_episode(7, stream=True), a, atol=1e-6)
 
 
 def test_samples_follow_the_simulation_clock(scene):
