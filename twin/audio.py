@@ -23,8 +23,8 @@ microphone and delayed by r / speed of sound. Tick k (ending at world time t_k) 
 interval (t_{k-1}, t_k]: its sounds start inside the samples of that interval, so sample k of
 the output is at `audio_t0 + k / sample_rate` and a chunk once read never changes.
 
-Start the microphone once the scene has settled: a body created touching another is heard as
-it is pushed out.
+Contacts that exist when the microphone starts are not new. Start it once the scene has
+settled: a body that was created overlapping another is heard as it is pushed out.
 
 Impacts are synthesised as whole numpy vectors when they happen (they ring past the present
 into a tail); the continuous sources are rendered in blocks. The output is
@@ -336,6 +336,7 @@ class Microphone:
         self._scrape_ticks: dict[tuple, list[tuple[int, float, float]]] = {}
         self._scrapes: dict[tuple, _Scrape] = {}
         self._scrape_highpass = sps.butter(2, self.config.scrape_highpass_hz, "highpass", fs=self.sample_rate, output="sos")
+        self._touching = set(self._touching_points())  # what touches as the microphone starts is no new contact
         world.on_step(self._on_step)
 
     # --- clock --------------------------------------------------------------------------------------
