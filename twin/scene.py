@@ -10,7 +10,8 @@ the same `SceneSpec`, and `build_scene(world, spec)` the same bodies at the same
 
 Layout rules (all footprints are bounding circles on the table):
 - every object lies inside the workspace rectangle (the right arm's reach, gripper down);
-- any two objects keep `clearance_m` between their footprints (so fingers fit beside them);
+- any two objects keep `clearance_m` between their keep-out circles: the footprint, widened to
+  the open fingers' reach (`FINGER_REACH_M`) for an object the gripper closes around;
 - the nominal path of an action is a set of segments on the table (`nominal_path`):
   push: from the pre-push point behind the object to the goal; pick_place, pour,
   put_in_container, stack_tower: from each moved object to where it goes. Grasps and releases
@@ -40,6 +41,9 @@ MATERIALS = ("wood", "plastic", "ceramic", "glass", "metal", "cardboard", "rubbe
 # electric gripper's finger-tip collision cylinders is 46.2 mm at opening 1.0 and 4.5 mm at 0.0.
 GRIPPER_GAP_OPEN_M = 0.0462
 GRIPPER_GAP_CLOSED_M = 0.0045
+FINGER_REACH_M = 0.045
+"""Measured likewise: from the grasp centre to the outer faces of the open fingers, 44 mm. Nothing
+else stands within it (plus `clearance_m`) of an object the gripper closes around."""
 FLOOR_MATERIAL = "plastic"
 """The floor (z = 0) is vinyl-like: what spilled grain and dropped objects land on beyond the table."""
 
@@ -365,19 +369,29 @@ def _from_dict(cls, data: dict):
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
+def keepout_radius(action: str, obj: ObjectSpec) -> float:
+    """Radius around `obj` that other objects keep `clearance_m` away from.
+
+    Its footprint; for an object the gripper closes around (the primaries of every action but
+    push, and the base block a block is released onto) at least `FINGER_REACH_M`.
+    """
+    gripped = (obj.role == "primary" and action != "push") or (action == "stack_tower" and obj.role == "target")
+    return max(obj.footprint_radius, FINGER_REACH_M) if gripped else obj.footprint_radius
+
+
 def nominal_path(spec: SceneSpec) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """The segments (start xy, end xy, half width) the moved objects sweep on the table.
 
-    The half width is the moved object's footprint radius; secondaries stay
-    `path_clearance_m` beyond it.
+    The half width is the moved object's keep-out radius (with the fingers around it);
+    secondaries stay `path_clearance_m` beyond it.
     """
     primaries = spec.by_role("primary")
     if spec.action in ("push", "pick_place"):
         obj, goal = primaries[0], spec.goal
         start = (goal.start_x, goal.start_y) if spec.action == "push" else (obj.x, obj.y)
-        return [(np.array(start), np.array((goal.x, goal.y)), obj.footprint_radius)]
+        return [(np.array(start), np.array((goal.x, goal.y)), keepout_radius(spec.action, obj))]
     target = spec.by_role("target")[0]
-    return [(np.array((o.x, o.y)), np.array((target.x, target.y)), o.footprint_radius) for o in primaries]
+    return [(np.array((o.x, o.y)), np.array((target.x, target.y)), keepout_radius(spec.action, o)) for o in primaries]
 
 
 # ============================================================================= sampler
@@ -481,8 +495,7 @@ class _Sampler:
         self.domain = domain
         self.made = 0  # objects drawn so far: the index `domain` draws are looked up by
         self.objects: list[ObjectSpec] = []
-        self.occupied: list[tuple[float, float, float]] = []  # (x, y, footprint radius) incl. goal areas
-        self.counts: dict[str, int] = {}
+        self.occupied: list[tuple[float, float, float]] = []  # (x, y, keep-out radius), goal areas included
 
     # --- draws -----------------------------------------------------------------------
     def u(self, bounds) -> float:
@@ -493,7 +506,7 @@ class _Sampler:
         jitter = self.rng.uniform(-self.c.color_jitter, self.c.color_jitter, 3)
         return (*np.clip(base + jitter, 0.0, 1.0).round(6).tolist(), 1.0)
 
-    def make(self, kind: str, role: str, name: str | None = None, source_cup: bool = False, base: bool = False) -> ObjectSpec:
+    def make(self, kind: str, role: str, name: str, source_cup: bool = False, base: bool = False) -> ObjectSpec:
         """Draw an object's size and surface (its pose comes later)."""
         c = self.c
         wall, n_walls = 0.0, 0
@@ -521,10 +534,6 @@ class _Sampler:
             color = (*self.domain.object_rgb(self.made, color[:3]), 1.0)
             size = self.cap_grasp_width(kind, size, source_cup, base)
         self.made += 1
-        if name is None:
-            index = self.counts.get(kind, 0)
-            self.counts[kind] = index + 1
-            name = f"{role}_{kind}_{index}"
         materials = c.materials[kind]
         return ObjectSpec(
             name=name, kind=kind, role=role, size=tuple(round(s, 6) for s in size), wall=round(wall, 6),
@@ -572,31 +581,34 @@ class _Sampler:
                 raise SceneError(f"SceneConfig.{name} = {(lo, hi)} is too small for {what} "
                                  f"{2 * r * 1000:.0f} mm across")
 
+    def keepout(self, obj: ObjectSpec) -> float:
+        return keepout_radius(self.action, obj)
+
     def place(self, obj: ObjectSpec, x: float, y: float, yaw: float) -> ObjectSpec:
         obj.x, obj.y, obj.yaw = round(x, 6), round(y, 6), round(yaw, 6)
         obj.z = round(self.table.top_z + 0.5 * obj.size[2], 6)
         self.objects.append(obj)
-        self.occupied.append((obj.x, obj.y, obj.footprint_radius))
+        self.occupied.append((obj.x, obj.y, self.keepout(obj)))
         return obj
 
-    def anywhere(self, obj: ObjectSpec, check=lambda x, y: True) -> tuple[float, float]:
-        """A free spot in the workspace for `obj` that also passes `check(x, y)`."""
+    def anywhere(self, obj: ObjectSpec) -> tuple[float, float]:
+        """A free spot in the workspace for `obj` (its footprint inside, its keep-out clear of the others)."""
         r = obj.footprint_radius
         self.fits_workspace(r, f"a {obj.kind}")
         c = self.c
         for _ in range(c.tries_per_object):
             x, y = self.u((c.workspace_x_m[0] + r, c.workspace_x_m[1] - r)), self.u((c.workspace_y_m[0] + r, c.workspace_y_m[1] - r))
-            if self.free(x, y, r) and check(x, y):
+            if self.free(x, y, self.keepout(obj)):
                 return x, y
         raise _Retry(f"no free spot for {obj.name}")
 
-    def near(self, anchor: tuple[float, float], distance: tuple[float, float], r: float, what: str,
+    def near(self, anchor: tuple[float, float], distance: tuple[float, float], obj: ObjectSpec, what: str,
              check=lambda x, y: True) -> tuple[float, float]:
-        """A free spot at a distance in `distance` from `anchor`, inside the workspace."""
+        """A free spot for `obj` at a distance in `distance` from `anchor`, inside the workspace."""
         for _ in range(self.c.tries_per_object):
             d, a = self.u(distance), self.u((-math.pi, math.pi))
             x, y = anchor[0] + d * math.cos(a), anchor[1] + d * math.sin(a)
-            if self.inside(x, y, r) and self.free(x, y, r) and check(x, y):
+            if self.inside(x, y, obj.footprint_radius) and self.free(x, y, self.keepout(obj)) and check(x, y):
                 return x, y
         raise _Retry(f"no free spot for {what}")
 
@@ -627,8 +639,9 @@ class _Sampler:
         obj = self.make(c.push_kinds[int(self.rng.integers(len(c.push_kinds)))], "primary", "object")
         r = obj.footprint_radius
         self.fits_workspace(r, f"the pushed {obj.kind}")
+        (x0, x1), (y0, y1) = c.workspace_x_m, c.workspace_y_m
         for _ in range(c.tries_per_object):
-            x, y = self.anywhere(obj)
+            x, y = self.u((x0 + r, x1 - r)), self.u((y0 + r, y1 - r))
             heading, d = self.u((-math.pi, math.pi)), self.u(c.push_distance_m)
             direction = np.array((math.cos(heading), math.sin(heading)))
             goal = np.array((x, y)) + d * direction
@@ -647,9 +660,8 @@ class _Sampler:
         obj = self.make(c.place_kinds[int(self.rng.integers(len(c.place_kinds)))], "primary", "object")
         x, y = self.anywhere(obj)
         self.place(obj, x, y, self.yaw())
-        r = obj.footprint_radius
-        gx, gy = self.near((x, y), c.place_distance_m, r, "the place target")
-        self.occupied.append((gx, gy, r))
+        gx, gy = self.near((x, y), c.place_distance_m, obj, "the place target")
+        self.occupied.append((gx, gy, self.keepout(obj)))
         return GoalSpec(x=round(gx, 6), y=round(gy, 6), z=obj.z, yaw=round(self.yaw(), 6), radius=c.goal_radius_m), None
 
     def _transfer(self, moved: list[ObjectSpec], target: ObjectSpec) -> None:
@@ -657,24 +669,20 @@ class _Sampler:
         x, y = self.anywhere(target)
         self.place(target, x, y, 0.0 if target.hollow else self.yaw())
         for obj in moved:
-            ox, oy = self.near((x, y), self.c.transfer_distance_m, obj.footprint_radius, obj.name,
-                               check=lambda px, py, o=obj: self.off_paths(px, py, o.footprint_radius, moved=True))
+            ox, oy = self.near((x, y), self.c.transfer_distance_m, obj, obj.name,
+                               check=lambda px, py, o=obj: self.off_paths(px, py, self.keepout(o)))
             self.place(obj, ox, oy, 0.0 if obj.hollow else self.yaw())
         # primaries first, in the order the action handles them
         self.objects.sort(key=lambda o: ROLES.index(o.role))
 
-    def off_paths(self, x: float, y: float, r: float, moved: bool = False) -> bool:
-        """Clear of every path segment drawn so far (for moved objects: of the other moved objects' paths)."""
-        target = next((o for o in self.objects if o.role == "target"), None)
-        if target is None:
-            return True
-        clearance = self.c.clearance_m if moved else self.c.path_clearance_m
+    def off_paths(self, x: float, y: float, r: float) -> bool:
+        """A moved object at (x, y) stays `clearance_m` off the paths of the objects moved before it."""
+        target = next(o for o in self.objects if o.role == "target")
         for obj in self.objects:
-            if obj.role != "primary":
-                continue
-            d = _segment_distance(np.array((x, y)), np.array((obj.x, obj.y)), np.array((target.x, target.y)))
-            if d < r + obj.footprint_radius + clearance:
-                return self.reject("path_clearance_m")
+            if obj.role == "primary":
+                d = _segment_distance(np.array((x, y)), np.array((obj.x, obj.y)), np.array((target.x, target.y)))
+                if d < r + self.keepout(obj) + self.c.clearance_m:
+                    return self.reject("clearance_m")
         return True
 
     def _pour(self):
@@ -741,7 +749,7 @@ class _Sampler:
             anchor = anchors[int(self.rng.integers(len(anchors)))]
             lo, hi = c.secondary_gap_m
             distance = (anchor.footprint_radius + r + lo, anchor.footprint_radius + r + hi)
-            x, y = self.near((anchor.x, anchor.y), distance, r, obj.name, check)
+            x, y = self.near((anchor.x, anchor.y), distance, obj, obj.name, check)
             self.place(obj, x, y, 0.0 if obj.hollow else self.yaw())
         spec.objects = self.objects
 

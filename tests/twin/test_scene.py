@@ -12,8 +12,8 @@ import pytest
 
 from twin.domain import DomainConfig, sample_domain
 from twin.robot import Baxter
-from twin.scene import (ACTIONS, GRIPPER_GAP_CLOSED_M, GRIPPER_GAP_OPEN_M, SceneConfig, SceneError, SceneSpec, build_scene,
-                        nominal_path, sample_scene)
+from twin.scene import (ACTIONS, FINGER_REACH_M, GRIPPER_GAP_CLOSED_M, GRIPPER_GAP_OPEN_M, SceneConfig, SceneError,
+                        SceneSpec, build_scene, keepout_radius, nominal_path, sample_scene)
 from twin.world import World
 
 SEEDS = range(30)
@@ -77,8 +77,13 @@ def test_objects_inside_workspace_and_apart() -> None:
             assert o.z == pytest.approx(t.top_z + o.size[2] / 2, abs=1e-6)
         for i, a in enumerate(spec.objects):
             for b in spec.objects[i + 1:]:
-                gap = math.hypot(a.x - b.x, a.y - b.y) - a.footprint_radius - b.footprint_radius
+                gap = math.hypot(a.x - b.x, a.y - b.y) - keepout_radius(spec.action, a) - keepout_radius(spec.action, b)
                 assert gap >= config.clearance_m - 1e-6, (spec.action, spec.seed, a.name, b.name, gap)
+        if spec.action != "push":  # nothing within the open fingers' reach of a grasped object
+            for p in spec.by_role("primary"):
+                for o in spec.objects:
+                    if o is not p:
+                        assert math.hypot(p.x - o.x, p.y - o.y) - o.footprint_radius >= FINGER_REACH_M
 
 
 def test_secondaries_near_primaries_and_off_the_path() -> None:
@@ -169,22 +174,28 @@ def test_sizes_masses_and_surfaces_within_ranges() -> None:
 def test_graspable_objects_are_narrower_than_the_measured_gripper_opening(world) -> None:
     robot = Baxter(world)
     c = world.client
+    fingers = robot.finger_links("right")[:2]
 
-    def finger_gap(opening: float) -> float:
-        """Gap between the finger collision shapes, probed from a 1 mm sphere between the tips."""
+    def distances(point) -> list[float]:
+        """Distance from `point` to each finger's collision shapes (probed with a 1 mm sphere)."""
+        probe = c.createMultiBody(0, c.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.001), -1, list(point))
+        found = [0.001 + min(q[8] for q in c.getClosestPoints(probe, robot.id, 1.0, -1, link)) for link in fingers]
+        c.removeBody(probe)
+        return found
+
+    def tips(opening: float) -> tuple[np.ndarray, np.ndarray]:
         robot.set_gripper("right", opening, teleport=True)
         world.step(1)
-        tips = [world.link_pose(robot.name, f"r_gripper_{s}_finger_tip")[0] for s in "lr"]
-        probe = c.createMultiBody(0, c.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.001), -1,
-                                  list((tips[0] + tips[1]) / 2))
-        gap = 0.002 + sum(min(point[8] for point in c.getClosestPoints(probe, robot.id, 1.0, -1, link))
-                          for link in robot.finger_links("right")[:2])
-        c.removeBody(probe)
-        return gap
+        left, right = (world.link_pose(robot.name, f"r_gripper_{s}_finger_tip")[0] for s in "lr")
+        return (left + right) / 2, (left - right) / np.linalg.norm(left - right)
 
-    gap = finger_gap(1.0)
+    middle, _ = tips(0.0)
+    assert sum(distances(middle)) == pytest.approx(GRIPPER_GAP_CLOSED_M, abs=1e-3)
+    middle, axis = tips(1.0)
+    gap = sum(distances(middle))
     assert gap == pytest.approx(GRIPPER_GAP_OPEN_M, abs=1e-3)
-    assert finger_gap(0.0) == pytest.approx(GRIPPER_GAP_CLOSED_M, abs=1e-3)
+    reach = max(0.1 - min(distances(middle + side * 0.1 * axis)) for side in (1, -1))
+    assert FINGER_REACH_M - 0.003 <= reach <= FINGER_REACH_M
     config = SceneConfig()
     assert config.max_grasp_width_m < gap - 0.006  # >= 3 mm to spare on each side
     domain_config = DomainConfig(object_size_scale=(1.2, 1.2))
