@@ -16,7 +16,7 @@ sound sources (in the manner of ThreeDWorld's PyImpact):
   per tick and per struck surface into one excitation track and rendered by one convolution;
 - ego-noise: Baxter's motor whine (harmonics whose pitch and level follow the summed joint
   speed) and broadband motor noise;
-- room noise: coloured noise at `snr_db` below a reference level.
+- room noise: 1/f^exponent noise at `snr_db` below a reference level.
 
 Every source except the robot's own noise is attenuated by 1/r from its contact point to the
 microphone and delayed by r / speed of sound. Tick k (ending at world time t_k) describes the
@@ -28,12 +28,13 @@ settled: a body that was created overlapping another is heard as it is pushed ou
 
 Impacts are synthesised as whole numpy vectors when they happen (they ring past the present
 into a tail); the continuous sources are rendered in blocks. The output is
-`tanh(output_gain x signal)`: a fixed gain, never data-dependent normalisation, so loud and quiet
-episodes stay comparable.
+`tanh(gain x signal)` with the config's fixed gain (`output_gain`, or the one `room_noise_dbfs`
+implies), never a data-dependent normalisation, so loud and quiet episodes stay comparable.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
@@ -44,14 +45,6 @@ from scipy import signal as sps
 from twin.materials import Material, Modes, material, sample_modes
 from twin.robot import Baxter, BaxterConfig
 from twin.world import World
-
-ROOM_NOISE_FILTERS = {
-    "white": ([1.0], [1.0]),
-    "pink": ([0.049922035, -0.095993537, 0.050612699, -0.004408786], [1.0, -2.494956002, 2.017265875, -0.522189400]),
-    "brown": ([1.0], [1.0, -0.995]),
-}
-"""(b, a) of each room-noise colour: pink is Paul Kellet's 3-pole 1/f approximation, brown a leaky integrator."""
-
 
 @dataclass
 class AudioConfig:
@@ -124,14 +117,17 @@ class AudioConfig:
     max_joint_speed_rad_s: float = 6.0
     """Summed joint speeds are clipped here for the ego-noise."""
     # --- room and output ------------------------------------------------------------------------
-    room_noise_colour: str = "pink"
-    """Spectrum of the room noise: white, pink (1/f) or brown (1/f^2)."""
+    room_noise_exponent: float = 1.0
+    """Colour of the room noise: power spectrum ~ 1/f^exponent (0 white, 1 pink, 2 brown), in [-2, 4]."""
     reference_level_rms: float = 0.1
     """The level `snr_db` is measured from (a reference impact's first 50 ms has an RMS of 0.13-0.23)."""
     snr_db: float = 30.0
     """Room noise RMS = reference_level_rms x 10^(-snr_db / 20); a Domain draw may override it."""
     output_gain: float = 0.5
     """Fixed gain before the tanh soft clip to [-1, 1] (tanh is linear to 1% below 0.17)."""
+    room_noise_dbfs: float | None = None
+    """If set, the gain is instead the one that puts the room noise at this RMS level (dB full scale), the
+    reference level then sitting `snr_db` above it: a per-episode microphone gain for domain randomisation."""
 
     def __post_init__(self) -> None:
         positive = ("sample_rate", "reference_distance_m", "min_distance_m", "block_s", "reference_speed_m_s",
@@ -149,9 +145,10 @@ class AudioConfig:
             raise ValueError(f"AudioConfig.whine_harmonics must be non-negative, got {self.whine_harmonics!r}")
         if not 0.0 <= self.scrape_resonance <= 1.0:
             raise ValueError(f"AudioConfig.scrape_resonance must be in [0, 1], got {self.scrape_resonance!r}")
-        if self.room_noise_colour not in ROOM_NOISE_FILTERS:
-            raise ValueError(f"AudioConfig.room_noise_colour {self.room_noise_colour!r} is not one of "
-                             f"{tuple(ROOM_NOISE_FILTERS)}")
+        if not -2.0 <= self.room_noise_exponent <= 4.0:
+            raise ValueError(f"AudioConfig.room_noise_exponent must be in [-2, 4], got {self.room_noise_exponent!r}")
+        if self.room_noise_dbfs is not None and not self.room_noise_dbfs < 0:
+            raise ValueError(f"AudioConfig.room_noise_dbfs must be below 0 dBFS, got {self.room_noise_dbfs!r}")
         low, high = self.motor_noise_band_hz
         if not 0 < low < high < self.sample_rate / 2:
             raise ValueError(f"AudioConfig.motor_noise_band_hz {self.motor_noise_band_hz} must satisfy "
@@ -161,7 +158,20 @@ class AudioConfig:
 
     @property
     def room_noise_rms(self) -> float:
+        """Room noise RMS at the microphone, before the gain."""
         return self.reference_level_rms * 10.0 ** (-self.snr_db / 20.0)
+
+    @property
+    def gain(self) -> float:
+        """The gain before the tanh: `output_gain`, or the one set by `room_noise_dbfs`."""
+        if self.room_noise_dbfs is None:
+            return self.output_gain
+        return 10.0 ** (self.room_noise_dbfs / 20.0) / self.room_noise_rms
+
+    def with_domain(self, domain) -> "AudioConfig":
+        """This config with a `twin.domain.Domain` draw's audio_snr_db, room_noise_dbfs and room_noise_exponent."""
+        return dataclasses.replace(self, snr_db=float(domain.audio_snr_db), room_noise_dbfs=float(domain.room_noise_dbfs),
+                                   room_noise_exponent=float(domain.room_noise_exponent))
 
 
 class SoundEvent(NamedTuple):
@@ -218,6 +228,19 @@ def slope_profile(rng: np.random.Generator, n: int, tilt_db_per_octave: float) -
     spectrum[0] = 0.0
     profile = np.fft.irfft(spectrum, n)
     return profile / profile.std()
+
+
+def power_law_sos(exponent: float, sample_rate: int, low_hz: float = 20.0, per_decade: int = 2) -> np.ndarray:
+    """A filter whose power response falls as 1/f^exponent above `low_hz` (flat below it).
+
+    First-order sections with poles log-spaced R = 10^(1/per_decade) apart, each with its zero
+    R^(exponent/2) above its pole: every section falls 20 dB/decade between the two, so the
+    cascade averages 10 x exponent dB/decade (within 10% up to ~4 kHz at 16 kHz).
+    """
+    n = math.ceil(math.log10(0.5 * sample_rate / low_hz) * per_decade)
+    poles_hz = low_hz * 10.0 ** (np.arange(n) / per_decade)
+    zeros_hz = np.minimum(poles_hz * 10.0 ** (exponent / (2 * per_decade)), 0.49 * sample_rate)
+    return sps.zpk2sos(np.exp(-2 * np.pi * zeros_hz / sample_rate), np.exp(-2 * np.pi * poles_hz / sample_rate), 1.0)
 
 
 class FilteredNoise:
@@ -305,6 +328,7 @@ class Microphone:
         self.material_of = material_of
         self.config = config or AudioConfig()
         self.sample_rate = self.config.sample_rate
+        self._gain = self.config.gain
         rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         # One stream per source, so that when a source renders never changes what another draws.
         self._rng_impact, self._rng_scrape, self._rng_grain, self._rng_ego, self._rng_room = rng.spawn(5)
@@ -322,7 +346,7 @@ class Microphone:
         self._pair_info: dict[tuple, tuple[_Part, _Part, bool]] = {}  # (part a, part b, either is grain)
         self._touching: set = set()
         self._kinematics: dict[tuple[int, int], tuple] = {}
-        self._room = FilteredNoise(sps.tf2sos(*ROOM_NOISE_FILTERS[self.config.room_noise_colour]), self._rng_room)
+        self._room = FilteredNoise(power_law_sos(self.config.room_noise_exponent, self.sample_rate), self._rng_room)
         # Ego-noise state: joint speed per pending tick, whine phase, motor-noise filter.
         self._joint_speeds: list[float] = []
         self._last_joint_speed = 0.0
@@ -656,7 +680,7 @@ class Microphone:
 
     # --- reading ------------------------------------------------------------------------------------
     def _output(self, start: int, end: int) -> np.ndarray:
-        return np.tanh(self.config.output_gain * self._buffer[start:end]).astype(np.float32)
+        return np.tanh(self._gain * self._buffer[start:end]).astype(np.float32)
 
     def read_all(self) -> np.ndarray:
         """Everything recorded so far, float32 in [-1, 1]; sample k is at `audio_t0 + k / sample_rate`."""

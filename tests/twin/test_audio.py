@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet
 import pytest
+import scipy.signal
 
 from twin.audio import AudioConfig, Microphone
 from twin.materials import MATERIAL_NAMES, MaterialMap, material, sample_modes
@@ -107,7 +108,7 @@ def test_silent_scene_is_quiet():
         mic = scene.listen()
         scene.world.step(240)
         audio = mic.read_all()
-        room = mic.config.output_gain * mic.config.room_noise_rms
+        room = mic.config.gain * mic.config.room_noise_rms
         assert float(np.sqrt(np.mean(audio.astype(float) ** 2))) < 2 * room
         assert np.abs(audio).max() < 0.02
         assert [e for e in mic.events if e.kind != "grain"] == []
@@ -126,7 +127,25 @@ def test_snr_sets_the_room_noise_level():
         finally:
             scene.close()
     assert levels[1] / levels[0] == pytest.approx(10.0, rel=0.1)  # 20 dB apart
-    assert levels[0] == pytest.approx(AudioConfig().output_gain * AudioConfig().room_noise_rms, rel=0.1)
+    assert levels[0] == pytest.approx(AudioConfig().gain * AudioConfig().room_noise_rms, rel=0.1)
+
+
+class DomainDraw:  # the audio fields of a twin.domain.Domain
+    audio_snr_db, room_noise_dbfs, room_noise_exponent = 20.0, -45.0, 2.0
+
+
+def test_domain_sets_room_noise_level_and_colour(scene):
+    config = AudioConfig().with_domain(DomainDraw())
+    assert (config.snr_db, config.room_noise_dbfs, config.room_noise_exponent) == (20.0, -45.0, 2.0)
+    mic = scene.listen(**{k: getattr(config, k) for k in ("snr_db", "room_noise_dbfs", "room_noise_exponent")})
+    scene.world.step(240)
+    audio = mic.read_all().astype(float)
+    assert 20 * np.log10(np.sqrt(np.mean(audio ** 2))) == pytest.approx(-45.0, abs=1.5)
+    # Brown noise: about 6 dB less power per octave.
+    f, power = scipy.signal.welch(audio, fs=SR, nperseg=2048)
+    octave = lambda lo: power[(f >= lo) & (f < 2 * lo)].mean()
+    slopes = [10 * np.log10(octave(2 * lo) / octave(lo)) for lo in (100, 200, 400, 800)]
+    assert np.mean(slopes) == pytest.approx(-6.0, abs=1.5)
 
 
 def test_drop_bursts_within_10_ms_of_first_contact(scene):
@@ -304,10 +323,10 @@ def test_smaller_objects_ring_higher():
 
 
 def test_bad_input_is_named(scene):
-    with pytest.raises(ValueError, match="snr_db|output_gain"):
+    with pytest.raises(ValueError, match="output_gain"):
         AudioConfig(output_gain=0.0)
-    with pytest.raises(ValueError, match="room_noise_colour"):
-        AudioConfig(room_noise_colour="purple")
+    with pytest.raises(ValueError, match="room_noise_exponent"):
+        AudioConfig(room_noise_exponent=9.0)
     with pytest.raises(ValueError, match="unknown material 'jelly'"):
         scene.materials.assign("table", "jelly")
     c = scene.world.client
