@@ -184,7 +184,7 @@ class SoundEvent(NamedTuple):
     bodies: tuple[int, ...]
     """PyBullet body ids involved."""
     amplitude: float
-    """Linear amplitude at the microphone, before the output gain."""
+    """Linear amplitude at the microphone, before the gain (scrape: level x speed; grain: RMS sum of the tick's clicks)."""
 
 
 # --- synthesis ----------------------------------------------------------------------------------
@@ -220,7 +220,7 @@ def struck_pair(a: "_Part", b: "_Part", rng: np.random.Generator, sample_rate: i
 
 
 def slope_profile(rng: np.random.Generator, n: int, tilt_db_per_octave: float) -> np.ndarray:
-    """A periodic random surface slope profile of unit RMS whose spectrum falls by `tilt` dB per octave."""
+    """A periodic random surface slope profile of unit RMS whose spectrum changes by `tilt` dB per octave (< 0: duller)."""
     spectrum = rng.standard_normal(n // 2 + 1) + 1j * rng.standard_normal(n // 2 + 1)
     k = np.arange(n // 2 + 1, dtype=float)
     k[0] = 1.0
