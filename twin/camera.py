@@ -14,9 +14,10 @@ centre at (u + 0.5, v + 0.5) in continuous image coordinates of the full 640x480
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, field
 import weakref
+from dataclasses import dataclass, field
 from contextlib import contextmanager, nullcontext
 from functools import lru_cache
 
@@ -118,6 +119,24 @@ class CameraConfig:
                              f"{self.clip_near_m}, {self.min_range_m}, {self.max_range_m}, {self.clip_far_m}")
         if self.rate_hz <= 0:
             raise ValueError(f"CameraConfig.rate_hz must be positive, got {self.rate_hz}")
+
+    def to_meta(self) -> dict:
+        """JSON-ready fields for the episode meta; `region` and `size` are what the stored frames cover."""
+        meta = dataclasses.asdict(self)
+        meta.update(region=list(self.render_region), size=list(self.render_size))
+        return meta
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> "CameraConfig":
+        """Inverse of `to_meta`."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(meta) - names)
+        if unknown:
+            raise ValueError(f"unknown CameraConfig field(s) {unknown}; valid: {sorted(names)}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in meta.items()}
+        if values.get("noise") is not None:
+            values["noise"] = DepthNoiseConfig(**values["noise"])
+        return cls(**values)
 
     @property
     def focal_px(self) -> float:
@@ -416,6 +435,8 @@ def boxes_outside_view(corners: np.ndarray, config: CameraConfig) -> np.ndarray:
     return ~valid.any(axis=1) | beyond | (u_max < x0) | (u_min > x1) | (v_max < y0) | (v_min > y1)
 
 
+_MESH_CELLS = 3  # grid cells per axis when boxing a mesh (more: tighter culling, more boxes to test)
+
 _VISUALS: "weakref.WeakKeyDictionary[World, dict[int, list]]" = weakref.WeakKeyDictionary()
 
 
@@ -430,9 +451,9 @@ def _original_visuals(world: World, body: int) -> list:
 def _bounding_boxes(visual) -> np.ndarray | None:
     """(K, 8, 3) corners, in the link frame, of boxes that together hold one visual shape (None: unknown extent).
 
-    A mesh gets up to 8 boxes: its triangles are split by the octant of their centroid in the mesh's
-    bounding box and each group gets the box of its vertices, which hugs long or L-shaped links far
-    better than one box does.
+    A mesh gets up to `_MESH_CELLS`^3 boxes: its triangles are grouped by the cell of a grid over its
+    bounding box that holds their centroid, and each group gets the box of its vertices, which hugs
+    long, curved or L-shaped links far better than one box does.
     """
     geometry, dims, filename, pos, orn = visual[2], np.asarray(visual[3]), visual[4], visual[5], visual[6]
     if geometry == pybullet.GEOM_MESH:
@@ -441,9 +462,10 @@ def _bounding_boxes(visual) -> np.ndarray | None:
             return None
         vertices = vertices * dims  # dims: the mesh scale
         lo, hi = vertices.min(0), vertices.max(0)
-        octant = (vertices[faces].mean(1) > (lo + hi) / 2) @ np.array([4, 2, 1])
-        ranges = [(vertices[faces[octant == k]].reshape(-1, 3).min(0), vertices[faces[octant == k]].reshape(-1, 3).max(0))
-                  for k in np.unique(octant)]
+        cell = np.clip(((vertices[faces].mean(1) - lo) / np.maximum(hi - lo, 1e-9) * _MESH_CELLS).astype(int),
+                       0, _MESH_CELLS - 1) @ np.array([_MESH_CELLS**2, _MESH_CELLS, 1])
+        groups = [vertices[faces[cell == k]].reshape(-1, 3) for k in np.unique(cell)]
+        ranges = [(group.min(0), group.max(0)) for group in groups]
     elif geometry == pybullet.GEOM_BOX:
         ranges = [(-dims / 2, dims / 2)]  # dims: full extents
     elif geometry == pybullet.GEOM_SPHERE:

@@ -270,6 +270,17 @@ def test_domain_lighting_and_mount_jitter_reach_the_camera(scene):
     assert np.degrees(np.arccos(np.clip(r0[:, 2] @ r1[:, 2], -1, 1))) == pytest.approx(1.0, abs=1e-3)
 
 
+def test_the_config_round_trips_through_the_episode_meta():
+    import json
+    config = CameraConfig(size=(64, 64), rate_hz=5.0, noise=DepthNoiseConfig(dropout=0.01))
+    meta = json.loads(json.dumps(config.to_meta()))
+    assert meta["region"] == [220, 160, 444, 384] and meta["size"] == [64, 64]
+    assert CameraConfig.from_meta(meta) == config
+    assert CameraConfig(full_frame=True).to_meta()["size"] == [640, 480]
+    with pytest.raises(ValueError, match="zoom"):
+        CameraConfig.from_meta({**meta, "zoom": 2})
+
+
 def test_bad_configuration_is_named(scene):
     with pytest.raises(ValueError, match="region"):
         CameraConfig(region=(600, 160, 700, 384))
