@@ -3,7 +3,7 @@
 The camera renders headless with PyBullet's TinyRenderer and only what is stored: by default
 the FINO-Net crop (220,160)-(444,384) of the 640x480 image, rendered directly through an
 off-centre frustum (the projection matrix of that sub-window), at the stored resolution.
-Robot links outside the view frustum are hidden while rendering (the image is unchanged;
+Robot visual shapes outside the view frustum are hidden while rendering (the image is unchanged;
 the decimated Baxter is most of the triangles). Depth is the optical-axis distance (like the
 Xtion's), converted to uint16 millimetres with a Kinect/Xtion-like noise model
 (`DepthNoiseConfig`). `SensorClock` keeps frames on the simulation clock: frame i at t0 + i/rate.
@@ -17,8 +17,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import weakref
-from dataclasses import dataclass, field
 from contextlib import contextmanager, nullcontext
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
