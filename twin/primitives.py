@@ -19,7 +19,8 @@ from twin.labels import check_action
 
 PHASES = ("approach", "manipulate", "retreat")
 TABLE_CLEARANCE_M = 0.006  # lowest the gripper frame (finger-tip ends) may go above a support surface
-FINGER_REACH_M = 0.033  # finger-tip pads extend this far up from the gripper frame
+FINGER_REACH_M = 0.033  # finger-tip pads extend this far back from the gripper frame (the tips' ends)
+PAD_CENTRE_M = 0.015  # centre of the finger pads, behind the gripper frame along its z axis
 
 
 @dataclass
@@ -147,21 +148,33 @@ class Primitive:
         yield from self.script()
 
     def _abort(self) -> Iterator:
-        """Safe retreat: brake within the limits, level the gripper, lift clear, return to ready."""
+        """Safe retreat: brake within the limits, level the gripper (a tilted cup comes upright), go home."""
         self._mark("retreat")
-        ctl, side = self.ctx.controller, self.ctx.side
-        yield from ctl.stop()
-        position, orientation = self.ctx.robot.gripper_pose(side)
+        yield from self.ctx.controller.stop()
+        position, orientation = self.ctx.kinematics_fk()
         level = level_orientation(orientation)
         if rotation_angle(orientation, level) > np.radians(5):
-            yield from ctl.move_pose(position, level, speed_scale=0.5)
-        lifted = position.copy()
-        lifted[2] = max(position[2] + 0.08, self.ctx.safe_height)
-        yield from self._line(lifted)
-        yield from ctl.move_joints(self.ctx.ready_q)
+            yield from self._rotate(level, np.radians(45.0))
+        yield from self._go_home(lift_m=0.08)
+
+    def _go_home(self, lift_m: float) -> Iterator:
+        """Lift straight up (at least to the safe height), turn the gripper to point down, joint-move to ready.
+
+        Free joint-space motions only happen high above the table, so they cannot sweep through it.
+        """
+        position, orientation = self.ctx.kinematics_fk()
+        up = position.copy()
+        up[2] = max(position[2] + lift_m, self.ctx.safe_height)
+        yield from self._line(up, orientation)
+        z_axis = Rotation.from_quat(orientation).apply([0.0, 0.0, 1.0])
+        if z_axis[2] > -0.9:  # not pointing down: turn to point down up here first
+            yield from self._move(up, down_orientation(np.arctan2(z_axis[1], z_axis[0])))
+        yield from self.ctx.controller.move_joints(self.ctx.ready_q, speed_scale=self.params.speed_scale)
 
     def _mark(self, phase: str | None) -> None:
         """Close the running phase and open `phase` at the current sim time."""
+        if phase is not None and phase == self.phase:
+            return
         now = self.ctx.world.time_s
         if self.phase is not None:
             self.phases[self.phase][1] = now
@@ -178,6 +191,19 @@ class Primitive:
         """Turn the gripper in place (a pure rotation on `move_line` turns at speed / 0.1 m rad/s)."""
         position = self.ctx.kinematics_fk()[0]
         yield from self.ctx.controller.move_line(position, orientation, speed_m_s=0.1 * speed_rad_s)
+
+    def _transit(self, position, orientation) -> Iterator:
+        """Up to the transit height, a free move above the goal there, then straight down to it.
+
+        Free joint-space motions that change the gripper's orientation a lot can dip by tens of cm;
+        high above the table that is harmless.
+        """
+        here = self.ctx.kinematics_fk()[0]
+        high = self.ctx.transit_height
+        if here[2] < high - 1e-3:
+            yield from self._line(np.r_[here[:2], high])
+        yield from self._move(np.r_[position[:2], high], orientation)
+        yield from self._line(position, orientation)
 
     def _move(self, position, orientation) -> Iterator:
         yield from self.ctx.controller.move_pose(
@@ -228,13 +254,9 @@ class Primitive:
         yield from self._gripper(1.0)
         return dest, place_q
 
-    def _retreat(self, orientation=None) -> Iterator:
+    def _retreat(self) -> Iterator:
         self._mark("retreat")
-        position, current = self.ctx.robot.gripper_pose(self.ctx.side)
-        up = position.copy()
-        up[2] = max(position[2] + self.params.approach_height_m, self.ctx.safe_height)
-        yield from self._line(up, orientation if orientation is not None else current)
-        yield from self.ctx.controller.move_joints(self.ctx.ready_q, speed_scale=self.params.speed_scale)
+        yield from self._go_home(lift_m=self.params.approach_height_m)
 
 
 class Push(Primitive):
@@ -270,7 +292,7 @@ class Push(Primitive):
         back = end.copy()
         back[:2] -= direction * 0.03  # step back before lifting so the fingers do not drag the object
         yield from self._line(back, orientation, speed=p.push_speed_m_s)
-        yield from self._retreat(orientation)
+        yield from self._retreat()
 
 
 class PickPlace(Primitive):
@@ -285,7 +307,7 @@ class PickPlace(Primitive):
         table_z = t.object_position[2] - t.object_size[2] / 2
         _, place_q = yield from self._carry_and_release(
             grasp, orientation, table_z, t.object_yaw, t.goal_position[:2], t.goal_yaw, table_z)
-        yield from self._retreat(place_q)
+        yield from self._retreat()
 
 
 class PutInContainer(Primitive):
@@ -301,7 +323,7 @@ class PutInContainer(Primitive):
         bottom_z = t.object_position[2] - t.object_size[2] / 2
         _, place_q = yield from self._carry_and_release(
             grasp, orientation, bottom_z, t.object_yaw, t.goal_position[:2], t.object_yaw, rim_z + 0.015)
-        yield from self._retreat(place_q)
+        yield from self._retreat()
 
 
 class StackTower(Primitive):
@@ -325,7 +347,7 @@ class StackTower(Primitive):
             if i + 1 < len(blocks):
                 up = self.ctx.robot.gripper_pose(self.ctx.side)[0] + [0, 0, self.params.approach_height_m]
                 yield from self._line(up, place_q)
-        yield from self._retreat(place_q)
+        yield from self._retreat()
 
 
 class Pour(Primitive):
@@ -340,43 +362,52 @@ class Pour(Primitive):
     def script(self) -> Iterator:
         t, p = self.targets, self.params
         cup = np.asarray(t.object_position, dtype=float)
+        target = np.asarray(t.goal_position, dtype=float)
         radius, height = t.object_size[0] / 2, t.object_size[2]
         bottom = cup[2] - height / 2
-        grasp_z = bottom + min(0.55 * height, height - 0.012)
-        toward = np.array([1.0, 0.0])  # approach the cup from the robot's side
-        grasp = np.r_[cup[:2] - toward * (radius - 0.006) + p.grasp_offset_m, grasp_z]
+        # High enough on the cup that the wrist (a 6 cm radius cylinder behind the gripper) clears the table.
+        grasp_z = min(max(bottom + 0.55 * height, bottom + self.ctx.side_grasp_clearance_m), bottom + height - 0.01)
+        # Approach along the line from the shoulder: the arm's most comfortable side grasp.
+        toward = self.ctx.radial(cup)
         side_q = side_orientation(np.arctan2(toward[1], toward[0]))
-        pre = np.r_[grasp[:2] - toward * 0.09, grasp_z]
+        grasp = np.r_[cup[:2] + toward * PAD_CENTRE_M + p.grasp_offset_m, grasp_z]  # pads on the cup's axis
+        pre = np.r_[grasp[:2] - toward * (radius + PAD_CENTRE_M + 0.06), grasp_z]
         self._mark("approach")
         yield from self._gripper(1.0)
-        yield from self._move(pre + [0, 0, 0.04], side_q)
-        yield from self._line(pre, side_q)
+        yield from self._transit(pre, side_q)
         yield from self._line(grasp, side_q)
         self._mark("manipulate")
         yield from self._gripper(0.0)
+        # Pour pose: beside the target, the cup's bottom `pour_height_m` above its rim. The wrist roll w2
+        # turns about the approach axis, so rolling it tilts the cup sideways and swings its mouth over the
+        # target; the roll direction is whichever the joint limit leaves room for.
+        u = self.ctx.radial(target)
+        v = np.array([-u[1], u[0]])  # the gripper's y axis: a roll of -a turns the mouth towards +v
+        pour_q = side_orientation(np.arctan2(u[1], u[0]))
         rim = t.goal_position[2] + t.goal_size[2]
-        held_below = grasp_z - bottom
-        # Pour pose: the cup's bottom `pour_height_m` above the target rim, beside the target centre on the
-        # side that lets the mouth turn over it.
-        target = np.asarray(t.goal_position, dtype=float)
-        side = 1.0 if cup[1] < target[1] else -1.0  # the cup comes from this side (y)
-        lateral = radius + 0.01 + p.pour_offset_m
-        pour_at = np.r_[target[0] - (radius - 0.006), target[1] - side * lateral, rim + p.pour_height_m + held_below]
-        lift = grasp.copy()
-        lift[2] = max(grasp[2] + 0.06, pour_at[2])
-        yield from self._line(lift, side_q)
-        yield from self._move(pour_at, side_q)
-        tilt = np.radians(p.pour_tilt_deg) * side
-        tilted = (Rotation.from_quat(side_q) * Rotation.from_rotvec([0, 0, -tilt])).as_quat()
-        yield from self._rotate(tilted, np.radians(p.pour_speed_deg_s))
-        yield from self.ctx.controller.hold(p.pour_hold_s)
-        yield from self._rotate(side_q, np.radians(max(p.pour_speed_deg_s, 60.0)))
-        yield from self._move(lift, side_q)
-        yield from self._line(grasp + [0, 0, 0.004], side_q, speed=p.line_speed_m_s * 0.7)
+        tilt = np.radians(p.pour_tilt_deg)
+
+        def pour_pose(direction: float) -> np.ndarray:
+            centre = target[:2] - direction * v * (radius + 0.01 + p.pour_offset_m)
+            return np.r_[centre + u * PAD_CENTRE_M, rim + p.pour_height_m + (grasp_z - bottom)]
+
+        ctl = self.ctx.controller
+        w2 = ctl.kinematics.ik(pour_pose(1.0), pour_q, ctl.reference()[0])[6]
+        direction = 1.0 if w2 - tilt >= ctl.kinematics.lower[6] else -1.0
+        yield from self._transit(pour_pose(direction), pour_q)
+        upright = ctl.reference()[0]
+        tilted = upright.copy()
+        tilted[6] -= direction * tilt
+        roll_speed = ctl.limits.velocity[6]
+        yield from ctl.move_joints(tilted, speed_scale=min(1.0, np.radians(p.pour_speed_deg_s) / roll_speed))
+        yield from ctl.hold(p.pour_hold_s)
+        yield from ctl.move_joints(upright, speed_scale=min(1.0, np.radians(60.0) / roll_speed))
+        # Put the cup back where it was.
+        yield from self._transit(grasp + [0, 0, 0.004], side_q)
         yield from self._gripper(1.0)
         self._mark("retreat")
         yield from self._line(pre, side_q)
-        yield from self._retreat(side_q)
+        yield from self._retreat()
 
 
 PRIMITIVES: dict[str, type[Primitive]] = {
@@ -398,10 +429,20 @@ class ActionContext:
     side: str = "right"
     safe_height: float = 0.80
     """Carrying height of the gripper frame, m (table top 0.626 + clearance over the tallest object)."""
+    transit_height: float = 0.92
+    """Height of free motions that turn the gripper between top-down and side grasps, m."""
+    side_grasp_clearance_m: float = 0.075
+    """Lowest side grasp above the object's bottom: the wrist cylinder behind the gripper clears the table."""
 
     def kinematics_fk(self) -> tuple[np.ndarray, np.ndarray]:
         """Gripper pose at the controller's reference configuration (where the arm is commanded to be)."""
         return self.controller.kinematics.fk(self.controller.reference()[0])
+
+    def radial(self, point) -> np.ndarray:
+        """Unit horizontal direction from the arm's shoulder to `point`."""
+        shoulder = self.world.link_pose(self.robot.name, f"{self.side}_upper_shoulder")[0]
+        d = np.asarray(point, dtype=float)[:2] - shoulder[:2]
+        return d / max(float(np.linalg.norm(d)), 1e-9)
 
     def heading_of(self, orientation) -> float:
         """Heading of the gripper's approach-orthogonal x axis projected on the table."""

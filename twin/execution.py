@@ -1,0 +1,147 @@
+"""One seeded action in the twin, from an empty world to a judged outcome.
+
+`Execution` wires the pieces together (world, Baxter, scene, kinematics, controller, the
+primitive) and is stepped one physics tick at a time, so that the episode recorder, the
+recovery environment and the CLI all drive the very same code; `run_action` is the
+blocking convenience.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin.kinematics import ArmKinematics
+from twin.labels import check_action
+from twin.motion import ArmController
+from twin.oracle import judge_success
+from twin.primitives import ActionContext, ActionParams, Primitive, Targets, make_primitive
+from twin.robot import Baxter, BaxterConfig
+from twin.scene import Scene, SceneConfig, build_scene, sample_scene
+from twin.world import PhysicsError, World, WorldConfig
+
+
+@dataclass
+class ExecutionConfig:
+    gui: bool = False
+    """Show the PyBullet GUI."""
+    world: WorldConfig = field(default_factory=WorldConfig)
+    baxter: BaxterConfig = field(default_factory=BaxterConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    params: ActionParams = field(default_factory=ActionParams)
+    """Nominal execution parameters (the failure engine perturbs a copy)."""
+    settle_before_s: float = 0.3
+    """Time the scene rests before the robot moves."""
+    settle_after_s: float = 1.0
+    """Time after the retreat before the outcome is judged (a tipping object finishes falling)."""
+    max_duration_s: float = 60.0
+    """An action still running after this much simulated time is a physics/controller fault."""
+    health_check_period_s: float = 0.25
+    """How often bodies are checked for NaN poses or leaving the world."""
+
+
+@dataclass
+class ActionResult:
+    action: str
+    seed: int
+    success: bool
+    detail: str
+    phases: dict[str, list[float]]
+    duration_s: float
+    stopped: bool
+    tracking: dict
+    final_poses: dict[str, list[float]]
+    targets: dict
+
+    def summary(self) -> dict:
+        """The JSON object `fino-twin act --json` prints."""
+        return {
+            "action": self.action, "seed": self.seed, "success": self.success, "detail": self.detail,
+            "phases": self.phases, "duration_s": round(self.duration_s, 4), "stopped": self.stopped,
+            "tracking_max_mm": round(1e3 * self.tracking.get("max_cartesian_error_m", 0.0), 2),
+            "tracking_rms_mm": round(1e3 * self.tracking.get("rms_cartesian_error_m", 0.0), 2),
+        }
+
+    def describe(self) -> str:
+        phases = ", ".join(f"{k} {v[0]:.2f}-{v[1]:.2f}s" for k, v in self.phases.items())
+        return (f"{self.action} seed {self.seed}: {'SUCCESS' if self.success else 'FAILURE'} ({self.detail})\n"
+                f"  phases: {phases}\n  duration {self.duration_s:.2f}s sim, tracking error max "
+                f"{1e3 * self.tracking.get('max_cartesian_error_m', 0.0):.1f} mm")
+
+
+def perceive(world: World, scene: Scene) -> Targets:
+    """Targets as a perfect perception system would report them, read from the simulation."""
+    return scene.targets(world)
+
+
+class Execution:
+    """A seeded action, advanced with `step()`; judge it with `result()` once `done`."""
+
+    def __init__(self, action: str, seed: int, config: ExecutionConfig | None = None,
+                 params: ActionParams | None = None, targets: Targets | None = None) -> None:
+        self.action = check_action(action)
+        self.seed = int(seed)
+        self.config = config or ExecutionConfig()
+        self.rng = np.random.default_rng(self.seed)
+        cfg = self.config
+        self.world = World(WorldConfig(**{**cfg.world.__dict__, "gui": cfg.gui}))
+        self.robot = Baxter(self.world, cfg.baxter)
+        self.scene = build_scene(self.world, sample_scene(action, cfg.scene, self.rng))
+        self.scene.settle(self.world, cfg.settle_before_s)
+        self.kinematics = ArmKinematics(self.robot.urdf, "right", cfg.baxter.base_position)
+        self.controller = ArmController(self.world, self.robot, self.kinematics)
+        self.context = ActionContext(self.world, self.robot, self.controller,
+                                     np.asarray(cfg.baxter.ready["right"], dtype=float))
+        self.targets = targets if targets is not None else perceive(self.world, self.scene)
+        self.primitive: Primitive = make_primitive(action, self.context, self.targets, params or cfg.params)
+        self.start_s = self.world.time_s
+        self._health_every = max(1, round(cfg.health_check_period_s / cfg.world.timestep_s))
+        self._settle_ticks = round(cfg.settle_after_s / cfg.world.timestep_s)
+        self.done = False
+
+    def step(self) -> bool:
+        """One physics tick of the action (then of the settling that follows it); False when done."""
+        if self.done:
+            return False
+        if not self.primitive.step():
+            if self._settle_ticks <= 0:
+                self.done = True
+                return False
+            self._settle_ticks -= 1
+            self.world.step()
+        if self.world.steps % self._health_every == 0:
+            self.world.check_health(self.scene.body_names)
+            if self.world.time_s - self.start_s > self.config.max_duration_s:
+                raise PhysicsError(f"{self.action} seed {self.seed} still running after "
+                                   f"{self.config.max_duration_s:.0f}s of simulated time")
+        return True
+
+    def run(self) -> "ActionResult":
+        while self.step():
+            pass
+        return self.result()
+
+    def result(self) -> ActionResult:
+        success, detail = judge_success(self.action, self.world, self.scene, self.targets)
+        stats = self.controller.stats.summary()
+        return ActionResult(
+            action=self.action, seed=self.seed, success=success, detail=detail,
+            phases={k: [round(v[0] - self.start_s, 4), round(v[1] - self.start_s, 4)]
+                    for k, v in self.primitive.phases.items()},
+            duration_s=self.world.time_s - self.start_s, stopped=self.primitive.stopped, tracking=stats,
+            final_poses={name: np.concatenate(self.world.pose(name)).round(6).tolist()
+                         for name in self.scene.body_names},
+            targets=self.targets.to_dict())
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def run_action(action: str, seed: int, config: ExecutionConfig | None = None) -> ActionResult:
+    """Run one nominal action to its end and judge it."""
+    execution = Execution(action, seed, config)
+    try:
+        return execution.run()
+    finally:
+        execution.close()
