@@ -140,19 +140,25 @@ class Domain:
     object_friction_scales: list[float] = field(default_factory=list)
     """Per-object friction factors; empty = 1."""
     light_direction: tuple[float, float, float] = (-0.25, -0.35, 0.9)
-    """Unit vector towards the light (world frame); the nominal light is overhead, behind and to the right."""
+    """Direction towards the light (world frame, the renderer normalises it); nominally high, behind and right."""
     light_color: RGB = (1.0, 1.0, 1.0)
     """Light colour (TinyRenderer `lightColor`)."""
     light_ambient: float = 0.6
+    """TinyRenderer `lightAmbientCoeff` (the nominal values are PyBullet's defaults)."""
     light_diffuse: float = 0.35
+    """TinyRenderer `lightDiffuseCoeff`."""
     light_specular: float = 0.05
+    """TinyRenderer `lightSpecularCoeff`."""
     camera_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Mount position offset of the head camera, m, in the mount link's frame."""
     camera_rotation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Mount (roll, pitch, yaw) offset of the head camera, deg."""
     audio_snr_db: float = 30.0
+    """Signal-to-noise ratio of the synthesised sound over the room noise, dB."""
     room_noise_dbfs: float = -50.0
+    """RMS level of the room noise floor, dBFS."""
     room_noise_exponent: float = 1.0
+    """Room noise power spectrum ~ 1/f^exponent."""
 
     def object_rgb(self, i: int, default: RGB) -> RGB:
         """Colour of scene object `i` (its nominal `default` when colours are not randomised)."""
