@@ -180,8 +180,9 @@ class SceneConfig:
     """Put-in-container: the object's footprint stays this far inside the container's inner wall."""
 
     # --- granular content ------------------------------------------------------------
-    particle_count: tuple[int, int] = (16, 20)
-    """Particles in the pouring cup, inclusive range (piled up, each costs ~6-10 ms per simulated second)."""
+    particle_count: tuple[int, int] = (12, 16)
+    """Particles in the pouring cup, inclusive range. Piled in the cup each costs ~7 ms of CPU per
+    simulated second at 50 solver iterations (~4 ms at 20); the default keeps the pour >= 5x real time."""
     particle_radius_m: Range = (0.004, 0.004)
     """Particle radius (8 mm spheres: chickpea-sized)."""
     particle_mass_kg: Range = (0.0004, 0.0008)
