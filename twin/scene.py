@@ -16,8 +16,8 @@ Layout rules (all footprints are bounding circles on the table):
   push: from the pre-push point behind the object to the goal; pick_place, pour,
   put_in_container, stack_tower: from each moved object to where it goes. Grasps and releases
   are vertical, so these segments are what the moved object (and the gripper) sweep;
-- secondary objects keep `path_clearance_m` plus the moved object's footprint from every
-  path segment (off the nominal motion), and lie within `secondary_gap_m` of a primary.
+- secondary objects keep `path_clearance_m` beyond the moved object's keep-out circle from
+  every path segment (off the nominal motion), and lie within `secondary_gap_m` of a primary.
 """
 
 from __future__ import annotations
@@ -176,6 +176,13 @@ class SceneConfig:
     """Distance from a moved object (cup to pour, object to put in, block to stack) to its target."""
     stack_count: tuple[int, int] = (1, 2)
     """Blocks to stack on the base block, inclusive range."""
+    shoulder_x_m: float = 0.064
+    """x of the right arm's shoulder on the table plane (the pour's side grasp comes from there)."""
+    shoulder_y_m: float = -0.259
+    """y of the right arm's shoulder."""
+    side_grasp_angle_rad: float = 1.4
+    """Pour: the angle at the source cup between the shoulder and the target is at least this, so the
+    wrist's approach corridor behind the cup stays clear of the target."""
     release_margin_m: float = 0.01
     """Put-in-container: the object's footprint stays this far inside the container's inner wall."""
 
@@ -396,9 +403,12 @@ def nominal_path(spec: SceneSpec) -> list[tuple[np.ndarray, np.ndarray, float]]:
 
 
 # ============================================================================= sampler
-def sample_scene(action: str, config: SceneConfig | None = None,
-                 rng_or_seed: int | np.random.Generator | None = 0, domain: Domain | None = None) -> SceneSpec:
-    """Draw the scene of one `action` from `config`; the same seed gives the same spec.
+def sample_scene(action: str, config: SceneConfig | None, rng_or_seed: int | np.random.Generator,
+                 domain: Domain | None = None) -> SceneSpec:
+    """Draw the scene of one `action` from `config` (None: the defaults); the same seed gives the same spec.
+
+    `rng_or_seed`: an int seed (stored in `SceneSpec.seed`) or a numpy Generator the caller
+    owns (the spec's seed is then None; store the spec itself to rebuild the scene).
 
     With a `domain` (twin.domain), object i (its index in `SceneSpec.objects`) takes
     `domain.object_rgb(i)` and its size, mass and friction are scaled by `domain.object_scales(i)`
@@ -665,16 +675,31 @@ class _Sampler:
         self.occupied.append((gx, gy, self.keepout(obj)))
         return GoalSpec(x=round(gx, 6), y=round(gy, 6), z=obj.z, yaw=round(self.yaw(), 6), radius=c.goal_radius_m), None
 
-    def _transfer(self, moved: list[ObjectSpec], target: ObjectSpec) -> None:
-        """Place `target` anywhere, then each moved object at `transfer_distance_m` from it."""
+    def _transfer(self, moved: list[ObjectSpec], target: ObjectSpec, side_grasp: bool = False) -> None:
+        """Place `target` anywhere, then each moved object at `transfer_distance_m` from it.
+
+        `side_grasp`: the moved object is grasped from the side, along the line from the arm's shoulder
+        (`SceneConfig.shoulder_x_m`, `shoulder_y_m`), so the target must not stand behind it on that line.
+        """
         x, y = self.anywhere(target)
         self.place(target, x, y, 0.0 if target.hollow else self.yaw())
         for obj in moved:
-            ox, oy = self.near((x, y), self.c.transfer_distance_m, obj, obj.name,
-                               check=lambda px, py, o=obj: self.off_paths(px, py, self.keepout(o)))
+            def check(px, py, o=obj):
+                return self.off_paths(px, py, self.keepout(o)) and (not side_grasp or self.beside(px, py, x, y))
+
+            ox, oy = self.near((x, y), self.c.transfer_distance_m, obj, obj.name, check=check)
             self.place(obj, ox, oy, 0.0 if obj.hollow else self.yaw())
         # primaries first, in the order the action handles them
         self.objects.sort(key=lambda o: ROLES.index(o.role))
+
+    def beside(self, x: float, y: float, tx: float, ty: float) -> bool:
+        """The target at (tx, ty) is not behind (x, y) as seen from the shoulder (angle >= side_grasp_angle_rad)."""
+        radial = np.array((x - self.c.shoulder_x_m, y - self.c.shoulder_y_m))
+        to_target = np.array((tx - x, ty - y))
+        cos = -(radial @ to_target) / (np.linalg.norm(radial) * np.linalg.norm(to_target) + 1e-12)
+        if cos > math.cos(self.c.side_grasp_angle_rad):
+            return self.reject("side_grasp_angle_rad")
+        return True
 
     def off_paths(self, x: float, y: float, r: float) -> bool:
         """A moved object at (x, y) stays `clearance_m` off the paths of the objects moved before it."""
@@ -701,7 +726,7 @@ class _Sampler:
         if count > c.target_fill_max * capacity:
             raise SceneError(f"SceneConfig.container_radius_m / container_height_m: the pour target holds {capacity} "
                              f"particles, under {count} / target_fill_max ({c.target_fill_max})")
-        self._transfer([source], target)
+        self._transfer([source], target, side_grasp=True)
         particles = ParticleSpec(
             container=source.name, count=count, radius=round(radius, 6), mass=round(self.u(c.particle_mass_kg), 7),
             lateral_friction=self.u(c.particle_friction), rolling_friction=self.u(c.particle_rolling_friction),
@@ -768,7 +793,7 @@ class Scene:
     def __init__(self, spec: SceneSpec, ids: dict[str, int], particles: list[int]) -> None:
         self.spec = spec
         self.ids = ids
-        """Body id of the table and of every object, by name."""
+        """Body id of the floor, the table and every object, by name."""
         self.particles = particles
         """Body ids of the granular content (not registered by name in the world)."""
         self.table = "table"

@@ -43,6 +43,10 @@ def test_same_seed_same_spec_and_json_round_trip() -> None:
         assert a.to_dict() == b.to_dict()
         text = json.dumps(a.to_dict())
         assert SceneSpec.from_dict(json.loads(text)) == a
+    broken = sample_scene("push", None, 7).to_dict()
+    broken["objects"][0]["colour"] = broken["objects"][0].pop("color")
+    with pytest.raises(ValueError, match="ObjectSpec has no field.*colour"):
+        SceneSpec.from_dict(broken)
 
 
 def test_different_seeds_differ() -> None:
