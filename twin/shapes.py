@@ -3,7 +3,9 @@
 Every body is one PyBullet base with a compound shape (`createCollisionShapeArray`), so a
 cup is a single rigid body (cheap to simulate, one contact island) rather than a chain of
 fixed links. Bodies use maximal coordinates: measured here, granular content inside a
-reduced-coordinate (btMultiBody) cup costs about twice as much to simulate.
+reduced-coordinate (btMultiBody) cup costs about twice as much to simulate. One PyBullet
+limit follows: such a body cannot be the *parent* of `createConstraint` (it is refused); as
+the child it works (e.g. a constraint from a finger link to a cup).
 
 Frames: a body's base frame (what `World.pose` returns) is the centre of its bounding box,
 and its centre of mass sits there too (PyBullet reports the inertial frame as the base pose,
