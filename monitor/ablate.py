@@ -56,6 +56,8 @@ class AblateConfig:
     """Variants to train (all five for the full table)."""
     model_overrides: dict = field(default_factory=dict)
     """FinoNetConfig fields to change from the preset in every variant."""
+    threads: int | None = None
+    """torch CPU threads (None: torch's default)."""
     progress: bool = True
     """Show progress bars."""
 
@@ -78,7 +80,7 @@ def ablate(cfg: AblateConfig) -> dict:
             tcfg = TrainConfig(
                 data=cfg.data, task=task, modalities=modalities, config=cfg.config, epochs=cfg.epochs,
                 out=out / f"{task}-{modalities}", seed=cfg.seed, batch_size=cfg.batch_size, patience=cfg.patience,
-                split=split_path, model_overrides=cfg.model_overrides, progress=cfg.progress,
+                split=split_path, model_overrides=cfg.model_overrides, threads=cfg.threads, progress=cfg.progress,
             )
             print(f"== {task} / {modalities} ==")
             m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 from monitor.labels import MODALITIES, TASKS
@@ -42,6 +43,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--cache", type=Path, default=None, help="feature cache folder (default <data>/.monitor_cache)")
     p.add_argument("--no-cache", action="store_true", help="decode recordings on every access instead of caching")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--workers", type=int, default=0, help="data-loading processes")
     p.add_argument("--quiet", action="store_true", help="no progress bar or per-epoch lines")
     p.set_defaults(func=_train)
 
@@ -58,6 +60,7 @@ def add_commands(subparsers) -> None:
                    help="for a cascade run: the detection run that gates it; also reports the whole cascade")
     p.add_argument("--samplings", type=int, default=50, help="random frame samplings per test recording")
     p.add_argument("--seed", type=int, default=0, help="seed of the random frame samplings")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object on the last line")
     p.set_defaults(func=_evaluate)
 
@@ -73,6 +76,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the split, the runs and the evaluations")
     p.add_argument("--patience", type=int, default=10, help="early-stopping patience, epochs")
     p.add_argument("--samplings", type=int, default=50, help="random frame samplings in each evaluation")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_ablate)
 
@@ -90,7 +94,8 @@ def _train(args: argparse.Namespace) -> int:
     run = train(TrainConfig(
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
-        split=args.split, cache=args.cache, use_cache=not args.no_cache, threads=args.threads, progress=not args.quiet,
+        split=args.split, cache=args.cache, use_cache=not args.no_cache, threads=args.threads, workers=args.workers,
+        progress=not args.quiet,
     ))
     print(f"run: {run}")
     return 0
@@ -99,9 +104,9 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from monitor.evaluate import EvalConfig, evaluate, print_summary
 
-    cfg = EvalConfig(run=args.run, data=args.data, detector=args.detector, samplings=args.samplings, seed=args.seed)
-    metrics = evaluate(cfg.run, cfg.data, detector=cfg.detector, samplings=cfg.samplings, seed=cfg.seed,
-                       use_cache=cfg.use_cache)
+    cfg = EvalConfig(run=args.run, data=args.data, detector=args.detector, samplings=args.samplings, seed=args.seed,
+                     threads=args.threads)
+    metrics = evaluate(**asdict(cfg))
     print_summary(metrics)
     if args.json:
         print(json.dumps(metrics))
@@ -112,7 +117,7 @@ def _ablate(args: argparse.Namespace) -> int:
     from monitor.ablate import AblateConfig, ablate
 
     ablate(AblateConfig(data=args.data, out=args.out, epochs=args.epochs, config=args.config, seed=args.seed,
-                        patience=args.patience, samplings=args.samplings, progress=not args.quiet))
+                        patience=args.patience, samplings=args.samplings, threads=args.threads, progress=not args.quiet))
     return 0
 
 

@@ -204,13 +204,14 @@ def _read_native(rec: Recording) -> Episode:
         raise ValueError(f"{rec.path} lacks array {exc}") from exc
     except (OSError, ValueError) as exc:
         raise ValueError(f"{rec.path} is not a readable episode .npz: {exc}") from exc
-    meta = json.loads(str(arrays["meta"]))
     try:
+        meta, phases = json.loads(str(arrays["meta"])), json.loads(str(arrays["phases"])) or None
         region = tuple(meta["camera"]["region"])
         sample_rate = int(meta["audio"]["sample_rate"])
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{rec.path}: meta or phases is not JSON ({exc})") from exc
     except (KeyError, TypeError) as exc:
         raise ValueError(f"{rec.path}: meta lacks camera.region or audio.sample_rate ({exc})") from exc
-    phases = json.loads(str(arrays["phases"])) or None
     frame_t = np.asarray(arrays["frame_t"], np.float64)
     if frame_t.shape != arrays["rgb"].shape[:1]:
         raise ValueError(f"{rec.path}: frame_t {frame_t.shape} does not match rgb {arrays['rgb'].shape}")
@@ -304,6 +305,8 @@ def _read_failure(rec: Recording) -> Episode:
             raise ValueError(f"cannot read frame {stem} of {rec.id} ({rec.path}, {rec.depth_dir})")
         if d.ndim == 3:  # some exporters write depth as 3 identical channels
             d = d[..., 0]
+        if d.dtype.kind == "f":  # ROS float depth (32FC1, metres) marks "no reading" with NaN (REP 118); ours is 0
+            d = np.nan_to_num(d, nan=0.0, posinf=0.0, neginf=0.0)
         if d.shape != image.shape[:2]:
             raise ValueError(f"{rec.depth_dir / stem}: depth {d.shape} and colour {image.shape[:2]} sizes differ")
         rgb.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
@@ -403,13 +406,19 @@ def frame_indices(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float |
                             phases=feat.phases, until=until, rng=rng)
 
 
-def audio_input(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, name: str = "recording") -> np.ndarray:
-    """(audio_windows, n_mfcc) network input from the audio heard up to `until` (default: all of it)."""
+def audio_windows_heard(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None,
+                        name: str = "recording") -> int:
+    """Complete MFCC windows of a recording's audio up to `until` (default: all of it)."""
     if feat.mfcc is None:
         raise ValueError(f"{name} has no audio, but the model needs it")
-    windows = feat.mfcc
-    if until is not None:
-        windows = windows[: F.windows_until(F.samples_until(until, feat.audio_t0, cfg.sample_rate), cfg)]
+    if until is None:
+        return len(feat.mfcc)
+    return min(len(feat.mfcc), F.windows_until(F.samples_until(until, feat.audio_t0, cfg.sample_rate), cfg))
+
+
+def audio_input(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, name: str = "recording") -> np.ndarray:
+    """(audio_windows, n_mfcc) network input from the audio heard up to `until` (default: all of it)."""
+    windows = feat.mfcc[: audio_windows_heard(feat, cfg, until=until, name=name)]
     return F.fit_windows(F.normalize_mfcc(windows, cfg), cfg.audio_windows)
 
 

@@ -53,6 +53,8 @@ class EvalConfig:
     """Seed of those random samplings."""
     use_cache: bool = True
     """Reuse the run's feature cache."""
+    threads: int | None = None
+    """torch CPU threads (None: torch's default; 1 is often faster on a busy machine)."""
 
 
 def resolve_run(run: Path) -> tuple[Path, Path]:
@@ -78,25 +80,34 @@ class SequencePredictor:
     def predict(self, feat: D.EpisodeFeatures, requests: list[tuple[float | None, np.random.Generator | None]],
                 name: str = "recording") -> np.ndarray:
         """requests: (until, rng) per sequence (until None: the whole execution; rng None: evenly spaced
-        frames) -> (len(requests), num_classes) probabilities."""
-        stems = mfcc = None
+        frames) -> (len(requests), num_classes) probabilities. Requests that come to the same frames and
+        the same audio are computed once."""
+        R = len(requests)
+        idx = np.zeros((R, 0), np.int64)
         if self.mcfg.uses_vision:
             try:
                 idx = np.stack([D.frame_indices(feat, self.features, until=u, rng=r) for u, r in requests])
             except ValueError as exc:
                 raise ValueError(f"{name}: {exc}") from exc
-            needed, position = np.unique(idx, return_inverse=True)
+        heard = np.zeros((R, 1), np.int64)
+        if self.mcfg.uses_audio:
+            heard[:, 0] = [D.audio_windows_heard(feat, self.features, until=u) for u, _ in requests]
+        _, first, inverse = np.unique(np.hstack([idx, heard]), axis=0, return_index=True, return_inverse=True)
+        stems = mfcc = None
+        if self.mcfg.uses_vision:
+            needed, position = np.unique(idx[first], return_inverse=True)
             frames = torch.from_numpy(np.asarray(feat.frames[needed], np.float32))[:, self.mcfg.vision_slice]
             per_frame = torch.cat([self.model.frame_stem(c) for c in frames.split(self.chunk)])
-            stems = per_frame[torch.from_numpy(position.reshape(idx.shape))]  # (R, T, *stem_shape)
+            stems = per_frame[torch.from_numpy(position.reshape(len(first), -1))]  # (U, T, *stem_shape)
         if self.mcfg.uses_audio:
-            mfcc = torch.from_numpy(np.stack([D.audio_input(feat, self.features, until=u, name=name) for u, _ in requests]))
+            mfcc = torch.from_numpy(np.stack([D.audio_input(feat, self.features, until=requests[i][0], name=name)
+                                              for i in first]))
         logits = []
-        for start in range(0, len(requests), self.chunk):
+        for start in range(0, len(first), self.chunk):
             part = slice(start, start + self.chunk)
             logits.append(self.model.forward_from_stem(None if stems is None else stems[part],
                                                        None if mfcc is None else mfcc[part]))
-        return torch.softmax(torch.cat(logits), dim=1).numpy()
+        return torch.softmax(torch.cat(logits), dim=1).numpy()[inverse.reshape(-1)]
 
 
 def summary(y_true, y_pred, labels: tuple[str, ...]) -> dict:
@@ -130,8 +141,11 @@ def calibration(probs: np.ndarray, y_true: np.ndarray, bins: int = 10) -> dict:
 
 
 def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = None, samplings: int = 50,
-             seed: int = 0, use_cache: bool = True) -> dict:
-    """Evaluate a run on its test split (see the module docstring); returns what metrics.json holds."""
+             seed: int = 0, use_cache: bool = True, threads: int | None = None) -> dict:
+    """Evaluate a run on its test split (see the module docstring and EvalConfig); returns what
+    metrics.json holds."""
+    if threads:
+        torch.set_num_threads(threads)
     if samplings < 1:
         raise ValueError(f"samplings must be >= 1, got {samplings}")
     run_dir, ckpt_path = resolve_run(run)
@@ -184,7 +198,10 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
     metrics["sampling"] = {"n": samplings, "seed": seed, **{
         k: {"mean": float(np.mean([m[k] for m in per_sampling])), "std": float(np.std([m[k] for m in per_sampling]))}
         for k in ("precision", "recall", "f1")}}
-    onsets = [r.onset_s for r in np.array(records, dtype=object)[task_mask] if r.onset_s is not None]
+    onsets = rows["onset_fraction"][task_mask]
+    onsets = onsets[np.isfinite(onsets)]
+    if onsets.size:  # where in the execution the failures' evidence appeared (native onset_s, FAILURE `start`)
+        metrics["onset_fraction"] = {"median": float(np.median(onsets)), "n": int(onsets.size)}
     if gate is not None:
         gate_rows = _predict_all(gate, D.FeatureCache(cache_root, gate.features), records, 0, seed)
         failed = gate_rows["full"].argmax(1) == 1
@@ -192,26 +209,30 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         truth = np.array([task_target("classify", r.label) for r in records])
         metrics["cascade_pipeline"] = {"detector": str(gate_dir), **summary(truth, predicted, CLASSES)}
 
-    metrics["plots"] = _plots(run_dir, metrics, per_sampling, onsets, rows["full"][task_mask], y_true)
+    metrics["plots"] = _plots(run_dir, metrics, per_sampling)
     D.atomic_write_text(run_dir / "metrics.json", json.dumps(metrics, indent=1))
     return metrics
 
 
 def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: list[D.Recording],
                  samplings: int, seed: int) -> dict[str, np.ndarray]:
-    """full (N, C); fractions (len(FRACTIONS), N, C); samplings (samplings, N, C)."""
+    """full (N, C); fractions (len(FRACTIONS), N, C); samplings (samplings, N, C); onset_fraction (N,) (NaN:
+    unknown)."""
     from tqdm import tqdm
 
-    full, fractions, sampled = [], [], []
+    full, fractions, sampled, onsets = [], [], [], []
     for i, rec in enumerate(tqdm(records, desc="evaluating", unit="rec", leave=False)):
         feat = cache.features(rec)
+        span = feat.frame_t[-1] - feat.frame_t[0]
+        onsets.append(np.nan if rec.onset_s is None or span <= 0 else (rec.onset_s - feat.frame_t[0]) / span)
         requests = [(None, None)] + [(D.until_fraction(feat, f), None) for f in FRACTIONS]
         requests += [(None, np.random.default_rng([seed, s, i])) for s in range(samplings)]
         probs = predictor.predict(feat, requests, name=rec.id)
         full.append(probs[0])
         fractions.append(probs[1:1 + len(FRACTIONS)])
         sampled.append(probs[1 + len(FRACTIONS):])
-    return {"full": np.stack(full), "fractions": np.stack(fractions, axis=1), "samplings": np.stack(sampled, axis=1)}
+    return {"full": np.stack(full), "fractions": np.stack(fractions, axis=1), "samplings": np.stack(sampled, axis=1),
+            "onset_fraction": np.array(onsets, np.float64)}
 
 
 def _test_records(run_dir: Path, recset: D.RecordSet) -> tuple[list[D.Recording], str]:
@@ -240,8 +261,7 @@ def _train_config(run_dir: Path) -> dict | None:
 
 # -- plots ------------------------------------------------------------------------------------------------------
 
-def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict], onsets: list[float], probs: np.ndarray,
-           y_true: np.ndarray) -> dict[str, str]:
+def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -262,6 +282,8 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict], onsets: list[
     ax.plot([100 * c["fraction"] for c in curve], [c["f1"] for c in curve], marker="o", label="weighted F1")
     ax.plot([100 * c["fraction"] for c in curve], [c["precision"] for c in curve], ls="--", alpha=0.6, label="precision")
     ax.plot([100 * c["fraction"] for c in curve], [c["recall"] for c in curve], ls=":", alpha=0.6, label="recall")
+    if "onset_fraction" in metrics:
+        ax.axvline(100 * metrics["onset_fraction"]["median"], color="tab:red", alpha=0.5, label="median failure onset")
     ax.set(xlabel="execution observed (%)", ylabel="score", ylim=(0, 1.02), title=f"{title}: on-demand prediction")
     ax.legend(loc="lower right")
     ax.grid(alpha=0.3)

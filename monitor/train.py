@@ -64,6 +64,9 @@ class TrainConfig:
     """Cache decoded, preprocessed recordings (decoding is slower than a training step)."""
     threads: int | None = None
     """torch CPU threads (None: torch's default)."""
+    workers: int = 0
+    """Data-loading processes (0: load in the training process; more helps a GPU run that decodes
+    large frames)."""
     model_overrides: dict = field(default_factory=dict)
     """FinoNetConfig fields to change from the preset (e.g. a tiny model in tests)."""
     feature_overrides: dict = field(default_factory=dict)
@@ -94,7 +97,7 @@ class TrainConfig:
 
 
 # What may change when a run is resumed; anything else would make a different run.
-_RESUMABLE = {"epochs", "patience", "threads", "progress", "cache", "use_cache", "data", "out"}
+_RESUMABLE = {"epochs", "patience", "threads", "workers", "progress", "cache", "use_cache", "data", "out"}
 
 
 def seed_everything(seed: int) -> None:
@@ -122,10 +125,15 @@ def collate(items: list[dict], mcfg: FinoNetConfig) -> tuple[torch.Tensor | None
     return frames, mfcc, torch.tensor([it["target"] for it in items], dtype=torch.long)
 
 
-def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | None = None):
+def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | None = None, workers: int = 0):
+    """Lists of dataset items, batch_size at a time, in `order` (default: dataset order)."""
     order = np.arange(len(dataset)) if order is None else order
-    for start in range(0, len(order), batch_size):
-        yield [dataset[int(i)] for i in order[start:start + batch_size]]
+    chunks = [order[start:start + batch_size].tolist() for start in range(0, len(order), batch_size)]
+    if workers == 0:
+        yield from ([dataset[i] for i in chunk] for chunk in chunks)
+        return
+    # an item's randomness depends on (seed, epoch, index) only, so worker processes change nothing
+    yield from torch.utils.data.DataLoader(dataset, batch_sampler=chunks, collate_fn=list, num_workers=workers)
 
 
 @torch.no_grad()
@@ -170,6 +178,8 @@ def prepare_data(cfg: TrainConfig) -> RunData:
         split = D.load_split(cfg.split)
         if not own.exists():  # keep a copy beside the run, so that evaluate finds its test set
             D.atomic_write_text(own, cfg.split.read_text())
+        elif D.load_split(own) != split:
+            raise ValueError(f"{own} (the run's split) differs from --split {cfg.split}; choose another --out")
     elif own.exists():
         split = D.load_split(own)
     else:
@@ -237,17 +247,12 @@ def train(cfg: TrainConfig) -> Path:
         model.train()
         total_loss, correct = 0.0, 0
         progress = _progress(cfg, epoch, len(train_set))
-        for items in batches(train_set, cfg.batch_size, order):
-            frames, mfcc, target = collate(items, mcfg)
-            logits = model(frames, mfcc)
-            loss = loss_fn(logits, target)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            total_loss += loss.item() * len(items)
-            correct += int((logits.argmax(1) == target).sum())
+        for items in batches(train_set, cfg.batch_size, order, cfg.workers):
+            loss, hits = train_step(model, optimizer, loss_fn, *collate(items, mcfg))
+            total_loss += loss * len(items)
+            correct += hits
             progress.update(len(items))
-            progress.set_postfix(loss=f"{loss.item():.3f}")
+            progress.set_postfix(loss=f"{loss:.3f}")
         progress.close()
         val_probs = predict_proba(model, val_set, cfg.batch_size)
         val_f1 = weighted_f1(val_set.targets, val_probs.argmax(1), len(labels))
@@ -275,6 +280,17 @@ def train(cfg: TrainConfig) -> Path:
             print(f"early stop: no better validation F1 for {cfg.patience} epochs")
             break
     return out
+
+
+def train_step(model: FinoNet, optimizer: torch.optim.Optimizer, loss_fn: nn.Module, frames: torch.Tensor | None,
+               mfcc: torch.Tensor | None, target: torch.Tensor) -> tuple[float, int]:
+    """One Adam step on a batch -> (mean loss, correct predictions)."""
+    logits = model(frames, mfcc)
+    loss = loss_fn(logits, target)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return loss.item(), int((logits.argmax(1) == target).sum())
 
 
 def _check_resume(cfg: TrainConfig) -> None:
