@@ -58,6 +58,8 @@ class AblateConfig:
     """FinoNetConfig fields to change from the preset in every variant."""
     threads: int | None = None
     """torch CPU threads (None: torch's default)."""
+    device: str = "auto"
+    """torch device of training and evaluation ("auto": CUDA when available)."""
     progress: bool = True
     """Show progress bars."""
 
@@ -80,10 +82,11 @@ def ablate(cfg: AblateConfig) -> dict:
             tcfg = TrainConfig(
                 data=cfg.data, task=task, modalities=modalities, config=cfg.config, epochs=cfg.epochs,
                 out=out / f"{task}-{modalities}", seed=cfg.seed, batch_size=cfg.batch_size, patience=cfg.patience,
-                split=split_path, model_overrides=cfg.model_overrides, threads=cfg.threads, progress=cfg.progress,
+                split=split_path, model_overrides=cfg.model_overrides, threads=cfg.threads, device=cfg.device,
+                progress=cfg.progress,
             )
             print(f"== {task} / {modalities} ==")
-            m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed)
+            m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed, threads=cfg.threads, device=cfg.device)
             results.setdefault(modalities, {})[task] = _scores(m) | {
                 "sampling_f1": m["sampling"]["f1"], "ece": m["ece"], "run": m["run"]}
         cache = D.FeatureCache(D.default_cache_root(cfg.data), _features(cfg))

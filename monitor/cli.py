@@ -44,6 +44,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--no-cache", action="store_true", help="decode recordings on every access instead of caching")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes")
+    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, cuda:1, ...")
     p.add_argument("--quiet", action="store_true", help="no progress bar or per-epoch lines")
     p.set_defaults(func=_train)
 
@@ -61,6 +62,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--samplings", type=int, default=50, help="random frame samplings per test recording")
     p.add_argument("--seed", type=int, default=0, help="seed of the random frame samplings")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object on the last line")
     p.set_defaults(func=_evaluate)
 
@@ -77,6 +79,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--patience", type=int, default=10, help="early-stopping patience, epochs")
     p.add_argument("--samplings", type=int, default=50, help="random frame samplings in each evaluation")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_ablate)
 
@@ -95,7 +98,7 @@ def _train(args: argparse.Namespace) -> int:
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
         split=args.split, cache=args.cache, use_cache=not args.no_cache, threads=args.threads, workers=args.workers,
-        progress=not args.quiet,
+        device=args.device, progress=not args.quiet,
     ))
     print(f"run: {run}")
     return 0
@@ -105,7 +108,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from monitor.evaluate import EvalConfig, evaluate, print_summary
 
     cfg = EvalConfig(run=args.run, data=args.data, detector=args.detector, samplings=args.samplings, seed=args.seed,
-                     threads=args.threads)
+                     threads=args.threads, device=args.device)
     metrics = evaluate(**asdict(cfg))
     print_summary(metrics)
     if args.json:
@@ -117,7 +120,8 @@ def _ablate(args: argparse.Namespace) -> int:
     from monitor.ablate import AblateConfig, ablate
 
     ablate(AblateConfig(data=args.data, out=args.out, epochs=args.epochs, config=args.config, seed=args.seed,
-                        patience=args.patience, samplings=args.samplings, threads=args.threads, progress=not args.quiet))
+                        patience=args.patience, samplings=args.samplings, threads=args.threads,
+                        device=args.device, progress=not args.quiet))
     return 0
 
 

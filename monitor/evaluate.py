@@ -32,6 +32,7 @@ from monitor import data as D
 from monitor.checkpoint import Checkpoint, load_checkpoint
 from monitor.features import FeatureConfig
 from monitor.labels import CLASSES, in_task, task_target
+from monitor.train import resolve_device
 
 FRACTIONS = tuple(round(0.1 * i, 1) for i in range(1, 11))
 
@@ -55,6 +56,8 @@ class EvalConfig:
     """Reuse the run's feature cache."""
     threads: int | None = None
     """torch CPU threads (None: torch's default; 1 is often faster on a busy machine)."""
+    device: str = "auto"
+    """torch device: "auto" (CUDA when available, else CPU), "cpu", "cuda", ..."""
 
 
 def resolve_run(run: Path) -> tuple[Path, Path]:
@@ -73,6 +76,7 @@ class SequencePredictor:
 
     def __init__(self, ckpt: Checkpoint, chunk: int = 64):
         self.ckpt, self.model, self.mcfg = ckpt, ckpt.model.eval(), ckpt.config
+        self.device = next(self.model.parameters()).device
         self.features = FeatureConfig.from_dict(ckpt.features)
         self.chunk = chunk
 
@@ -96,18 +100,18 @@ class SequencePredictor:
         stems = mfcc = None
         if self.mcfg.uses_vision:
             needed, position = np.unique(idx[first], return_inverse=True)
-            frames = torch.from_numpy(np.asarray(feat.frames[needed], np.float32))[:, self.mcfg.vision_slice]
+            frames = torch.from_numpy(np.asarray(feat.frames[needed], np.float32))[:, self.mcfg.vision_slice].to(self.device)
             per_frame = torch.cat([self.model.frame_stem(c) for c in frames.split(self.chunk)])
             stems = per_frame[torch.from_numpy(position.reshape(len(first), -1))]  # (U, T, *stem_shape)
         if self.mcfg.uses_audio:
             mfcc = torch.from_numpy(np.stack([D.audio_input(feat, self.features, until=requests[i][0], name=name)
-                                              for i in first]))
+                                              for i in first])).to(self.device)
         logits = []
         for start in range(0, len(first), self.chunk):
             part = slice(start, start + self.chunk)
             logits.append(self.model.forward_from_stem(None if stems is None else stems[part],
                                                        None if mfcc is None else mfcc[part]))
-        return torch.softmax(torch.cat(logits), dim=1).numpy()[inverse.reshape(-1)]
+        return torch.softmax(torch.cat(logits), dim=1).cpu().numpy()[inverse.reshape(-1)]
 
 
 def summary(y_true, y_pred, labels: tuple[str, ...]) -> dict:
@@ -141,7 +145,7 @@ def calibration(probs: np.ndarray, y_true: np.ndarray, bins: int = 10) -> dict:
 
 
 def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = None, samplings: int = 50,
-             seed: int = 0, use_cache: bool = True, threads: int | None = None) -> dict:
+             seed: int = 0, use_cache: bool = True, threads: int | None = None, device: str = "auto") -> dict:
     """Evaluate a run on its test split (see the module docstring and EvalConfig); returns what
     metrics.json holds."""
     if threads:
@@ -149,14 +153,15 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
     if samplings < 1:
         raise ValueError(f"samplings must be >= 1, got {samplings}")
     run_dir, ckpt_path = resolve_run(run)
-    ckpt = load_checkpoint(ckpt_path)
+    device = resolve_device(device)
+    ckpt = load_checkpoint(ckpt_path, map_location=device)
     predictor = SequencePredictor(ckpt)
     gate = None
     if detector is not None:
         if ckpt.task != "cascade":
             raise ValueError(f"--detector gates a cascade run, but {ckpt_path} is a {ckpt.task!r} run")
         gate_dir, gate_path = resolve_run(detector)
-        gate = SequencePredictor(load_checkpoint(gate_path))
+        gate = SequencePredictor(load_checkpoint(gate_path, map_location=device))
         if gate.ckpt.task != "detect":
             raise ValueError(f"detector {gate_path} is a {gate.ckpt.task!r} run, not a detection run")
         _same_test_split(run_dir, gate_dir)

@@ -64,6 +64,8 @@ class TrainConfig:
     """Cache decoded, preprocessed recordings (decoding is slower than a training step)."""
     threads: int | None = None
     """torch CPU threads (None: torch's default)."""
+    device: str = "auto"
+    """torch device: "auto" (CUDA when available, else CPU), "cpu", "cuda", "cuda:1", ..."""
     workers: int = 0
     """Data-loading processes (0: load in the training process; more helps a GPU run that decodes
     large frames)."""
@@ -97,7 +99,7 @@ class TrainConfig:
 
 
 # What may change when a run is resumed; anything else would make a different run.
-_RESUMABLE = {"epochs", "patience", "threads", "workers", "progress", "cache", "use_cache", "data", "out"}
+_RESUMABLE = {"epochs", "patience", "threads", "workers", "device", "progress", "cache", "use_cache", "data", "out"}
 
 
 def seed_everything(seed: int) -> None:
@@ -115,14 +117,21 @@ def model_config(cfg: TrainConfig) -> FinoNetConfig:
         raise ValueError(f"TrainConfig.model_overrides has a field FinoNetConfig lacks: {exc}") from exc
 
 
-def collate(items: list[dict], mcfg: FinoNetConfig) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def collate(items: list[dict], mcfg: FinoNetConfig, device: torch.device | str = "cpu"
+            ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
     """Dataset items -> (frames (B, T, C, S, S) of the variant's channels or None, mfcc (B, W, n) or None, targets)."""
     frames = mfcc = None
     if mcfg.uses_vision:
-        frames = torch.from_numpy(np.stack([it["frames"] for it in items]))[:, :, mcfg.vision_slice]
+        frames = torch.from_numpy(np.stack([it["frames"] for it in items]))[:, :, mcfg.vision_slice].to(device)
     if mcfg.uses_audio:
-        mfcc = torch.from_numpy(np.stack([it["mfcc"] for it in items]))
-    return frames, mfcc, torch.tensor([it["target"] for it in items], dtype=torch.long)
+        mfcc = torch.from_numpy(np.stack([it["mfcc"] for it in items])).to(device)
+    return frames, mfcc, torch.tensor([it["target"] for it in items], dtype=torch.long, device=device)
 
 
 def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | None = None, workers: int = 0):
@@ -140,7 +149,9 @@ def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | Non
 def predict_proba(model: FinoNet, dataset: D.SequenceDataset, batch_size: int = 16) -> np.ndarray:
     """(N, num_classes) class probabilities of every item, in eval mode (deterministic sampling)."""
     model.eval()
-    out = [torch.softmax(model(*collate(items, model.config)[:2]), dim=1) for items in batches(dataset, batch_size)]
+    device = next(model.parameters()).device
+    out = [torch.softmax(model(*collate(items, model.config, device)[:2]), dim=1).cpu()
+           for items in batches(dataset, batch_size)]
     return torch.cat(out).numpy() if out else np.zeros((0, model.config.num_classes), np.float32)
 
 
@@ -205,11 +216,12 @@ def train(cfg: TrainConfig) -> Path:
     run = prepare_data(cfg)
     mcfg = model_config(cfg)
     labels = task_labels(cfg.task)
+    device = resolve_device(cfg.device)
 
     state_path, last_path = out / "last_state.pt", out / "last.pt"
     resumed = last_path.exists() and state_path.exists()
     if resumed:
-        ckpt = load_checkpoint(last_path, expected=mcfg)
+        ckpt = load_checkpoint(last_path, map_location=device, expected=mcfg)
         model, features = ckpt.model, FeatureConfig.from_dict(ckpt.features)
         state = torch.load(state_path, weights_only=True)
     else:
@@ -218,7 +230,7 @@ def train(cfg: TrainConfig) -> Path:
             mean, std = mfcc_statistics(run.parts["train"], feature_cache(cfg, features))
             features = replace(features, mfcc_mean=mean, mfcc_std=std)
         torch.manual_seed(cfg.seed)
-        model = FinoNet(mcfg)
+        model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}
     cache = feature_cache(cfg, features)
     train_set = D.SequenceDataset(run.parts["train"], cfg.task, cfg.modalities, cache, train=True, seed=cfg.seed)
@@ -248,7 +260,7 @@ def train(cfg: TrainConfig) -> Path:
         total_loss, correct = 0.0, 0
         progress = _progress(cfg, epoch, len(train_set))
         for items in batches(train_set, cfg.batch_size, order, cfg.workers):
-            loss, hits = train_step(model, optimizer, loss_fn, *collate(items, mcfg))
+            loss, hits = train_step(model, optimizer, loss_fn, *collate(items, mcfg, device))
             total_loss += loss * len(items)
             correct += hits
             progress.update(len(items))
