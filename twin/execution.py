@@ -72,7 +72,11 @@ class ActionResult:
 
 def perceive(world: World, scene: Scene) -> Targets:
     """Targets as a perfect perception system would report them, read from the simulation."""
-    return scene.targets(world)
+    targets = scene.targets(world)
+    handled = set(scene.primaries)
+    targets.obstacles = [{"position": world.pose(o.name)[0].tolist(), "radius": o.footprint_radius}
+                         for o in scene.spec.objects if o.name not in handled]
+    return targets
 
 
 class Execution:

@@ -305,6 +305,8 @@ class ControllerConfig:
     """... or this long has passed."""
     line_step_m: float = 0.005
     """Spacing of the IK waypoints of a straight line."""
+    measure_every: int = 4
+    """Tracking error is measured every this many physics ticks (60 Hz at 240 Hz): FK costs as much as a tick."""
 
 
 class ArmController:
@@ -337,21 +339,24 @@ class ArmController:
 
     # --- motions -------------------------------------------------------------------------
     def follow(self, trajectory: JointTrajectory, name: str) -> Motion:
-        """Track `trajectory` one physics tick per yield; returns this motion's `TrackingStats`."""
+        """Track `trajectory` one physics tick per yield; returns this motion's `TrackingStats`.
+
+        The references of every tick are sampled in one vectorised call up front (the per-tick cost is
+        then one motor command), and tracking is measured every `config.measure_every` ticks.
+        """
         stats = TrackingStats(name)
         self.motions.append(stats)
         dt = self.world.config.timestep_s
         ticks = max(1, math.ceil(trajectory.duration_s / dt - 1e-9))
-        state = trajectory.sample(0.0)
-        for tick in range(1, ticks + 1):
-            # A position motor given (q, dq) of the step's start ends the step at the reference of its end:
-            # commanding the end state instead would lead the reference by one tick.
-            q, dq, _ = state
-            self.robot.command_arm(self.side, np.clip(q, self.kinematics.lower, self.kinematics.upper), dq)
+        qs, dqs, ddqs = trajectory.samples(np.minimum(np.arange(1, ticks + 1) * dt, trajectory.duration_s))
+        qs = np.clip(qs, self.kinematics.lower, self.kinematics.upper)
+        every = self.config.measure_every
+        for tick in range(ticks):
+            self._reference = (qs[tick], dqs[tick], ddqs[tick])
+            self.robot.command_arm(self.side, qs[tick], dqs[tick])
             self.world.step()
-            state = trajectory.sample(tick * dt)
-            self._reference = (np.clip(state[0], self.kinematics.lower, self.kinematics.upper), state[1], state[2])
-            self._measure(stats)
+            if tick % every == every - 1 or tick == ticks - 1:
+                self._measure(stats)
             yield
         return stats
 

@@ -41,6 +41,9 @@ class Targets:
     goal_yaw: float = 0.0
     extra: list[dict] = field(default_factory=list)
     """stack_tower: further blocks to stack, each {"position", "size", "yaw"}."""
+    obstacles: list[dict] = field(default_factory=list)
+    """Everything else perceived on the table, each {"position", "radius"} (a covering circle), so that a
+    primitive can choose an approach that clears it."""
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -163,11 +166,12 @@ class Primitive:
         Free joint-space motions only happen high above the table, so they cannot sweep through it.
         """
         position, orientation = self.ctx.kinematics_fk()
-        up = position.copy()
-        up[2] = max(position[2] + lift_m, self.ctx.safe_height)
-        yield from self._line(up, orientation)
         z_axis = Rotation.from_quat(orientation).apply([0.0, 0.0, 1.0])
-        if z_axis[2] > -0.9:  # not pointing down: turn to point down up here first
+        pointing_down = z_axis[2] < -0.9
+        up = position.copy()
+        up[2] = max(position[2] + lift_m, self.ctx.safe_height if pointing_down else self.ctx.transit_height)
+        yield from self._line(up, orientation)
+        if not pointing_down:  # turn to point down up here, where a dipping joint move is harmless
             yield from self._move(up, down_orientation(np.arctan2(z_axis[1], z_axis[0])))
         yield from self.ctx.controller.move_joints(self.ctx.ready_q, speed_scale=self.params.speed_scale)
 
@@ -367,8 +371,9 @@ class Pour(Primitive):
         bottom = cup[2] - height / 2
         # High enough on the cup that the wrist (a 6 cm radius cylinder behind the gripper) clears the table.
         grasp_z = min(max(bottom + 0.55 * height, bottom + self.ctx.side_grasp_clearance_m), bottom + height - 0.01)
-        # Approach along the line from the shoulder: the arm's most comfortable side grasp.
-        toward = self.ctx.radial(cup)
+        # Approach along the line from the shoulder (the arm's most comfortable side grasp), turned as
+        # little as needed for the wrist's corridor to clear the other objects.
+        toward = self._clear_heading(cup, radius)
         side_q = side_orientation(np.arctan2(toward[1], toward[0]))
         grasp = np.r_[cup[:2] + toward * PAD_CENTRE_M + p.grasp_offset_m, grasp_z]  # pads on the cup's axis
         pre = np.r_[grasp[:2] - toward * (radius + PAD_CENTRE_M + 0.06), grasp_z]
@@ -408,6 +413,27 @@ class Pour(Primitive):
         self._mark("retreat")
         yield from self._line(pre, side_q)
         yield from self._retreat()
+
+
+    def _clear_heading(self, cup: np.ndarray, radius: float, corridor_m: float = 0.30,
+                       half_width_m: float = 0.06) -> np.ndarray:
+        """Unit approach direction for the side grasp: the radial one, or the nearest that keeps the
+        gripper-and-wrist corridor (`corridor_m` behind the cup, `half_width_m` wide) clear."""
+        radial = self.ctx.radial(cup)
+        base = np.arctan2(radial[1], radial[0])
+        for turn in np.radians([0, -20, 20, -40, 40, -60, 60]):
+            u = np.array([np.cos(base + turn), np.sin(base + turn)])
+            clear = True
+            for obstacle in self.targets.obstacles:
+                d = np.asarray(obstacle["position"], float)[:2] - cup[:2]
+                along = -(d @ u)  # distance behind the cup, along the approach
+                across = abs(d[0] * u[1] - d[1] * u[0])
+                if -radius < along < corridor_m and across < half_width_m + obstacle["radius"]:
+                    clear = False
+                    break
+            if clear:
+                return u
+        return radial
 
 
 PRIMITIVES: dict[str, type[Primitive]] = {

@@ -42,7 +42,7 @@ def check_side(side: str) -> None:
 # Rest configurations (rad, in ARM_JOINTS order). `ready` holds the gripper over the table,
 # pointing down, clear of the head camera's view; `tucked` folds the idle arm out of the way.
 READY_RIGHT = (0.35, -0.55, 0.0, 1.45, 0.0, 0.65, 0.35)
-TUCKED_LEFT = (-1.0, -0.6, -1.2, 1.9, 0.7, 1.0, -0.5)
+TUCKED_LEFT = (0.5, -1.0, -1.19, 1.94, 0.67, 1.03, -0.50)  # folded beside the torso, out of the head camera
 
 
 @dataclass

@@ -79,9 +79,9 @@ class SceneConfig:
     """Lateral friction of the table top."""
 
     # --- workspace -------------------------------------------------------------------
-    workspace_x_m: Range = (0.50, 0.80)
+    workspace_x_m: Range = (0.50, 0.76)
     """x extent of the region where objects stand (the right arm's reach with the gripper down)."""
-    workspace_y_m: Range = (-0.50, 0.10)
+    workspace_y_m: Range = (-0.48, 0.04)
     """y extent of the region where objects stand."""
 
     # --- object sizes ----------------------------------------------------------------

@@ -1,5 +1,7 @@
 """ruckig motion: limits hold (finite differences), goals are reached, lines stay straight, stops are smooth."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -116,7 +118,7 @@ def test_controller_tracks_a_line_in_simulation(setup):
     run(controller.hold(0.2))
     assert np.linalg.norm(robot.gripper_pose("right")[0] - goal) < 1e-3
     line = next(s for s in controller.motions if s.name == "move_line")
-    assert line.ticks == len(deviations)
+    assert line.ticks == math.ceil(len(deviations) / controller.config.measure_every)  # measured at 60 Hz
     assert 0 < line.max_cartesian_error_m < 2e-3 and 0 < line.rms_joint_error_rad <= line.max_joint_error_rad < 5e-3
     assert controller.stats.ticks == sum(s.ticks for s in controller.motions)
     assert set(controller.stats.summary()) >= {"max_joint_error_rad", "rms_cartesian_error_m"}
