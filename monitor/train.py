@@ -172,11 +172,11 @@ def mfcc_statistics(records: list[D.Recording], cache: D.FeatureCache) -> tuple[
 
 @dataclass
 class RunData:
-    """The recordings, split and feature cache of a run."""
+    """The recordings of a run and its split."""
 
     recset: D.RecordSet
     parts: dict[str, list[D.Recording]]
-    split_path: Path
+    """train/val/test recordings."""
 
 
 def prepare_data(cfg: TrainConfig) -> RunData:
@@ -196,7 +196,7 @@ def prepare_data(cfg: TrainConfig) -> RunData:
     else:
         split = D.make_split(recset.records, cfg.seed)
         D.save_split(own, split, seed=cfg.seed, data=cfg.data)
-    return RunData(recset, D.apply_split(recset, split, cfg.split or own), cfg.split or own)
+    return RunData(recset, D.apply_split(recset, split, cfg.split or own))
 
 
 def feature_cache(cfg: TrainConfig, features: FeatureConfig) -> D.FeatureCache:
