@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from monitor import cli as monitor_cli
 from twin import cli as twin_cli
 
 
@@ -18,26 +19,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "and monitors them. Run `fino-twin COMMAND --help` for each command.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     twin_cli.add_commands(sub)
-    for module in _optional_command_modules():
-        module.add_commands(sub)
+    monitor_cli.add_commands(sub)
     return parser
-
-
-def _optional_command_modules() -> list:
-    """Command groups of the other packages (imported lazily: they may pull in torch)."""
-    import importlib.util
-
-    modules = []
-    for name in ("monitor.cli", "policies.recovery_cli"):
-        if importlib.util.find_spec(name) is not None:
-            modules.append(importlib.import_module(name))
-    return modules
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return int(args.handler(args) or 0)
+        return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

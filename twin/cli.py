@@ -1,10 +1,12 @@
-"""The twin's subcommands: `act` (one action) and `demo` (one of each, the outcome table)."""
+"""The twin's subcommands: `act` (one action), `demo` (one of each, the outcome table), `generate` (a data
+set), `show` (an episode's contact sheet) and `export-failure` (a data set in the real FAILURE layout)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from twin.labels import ACTIONS
 
@@ -28,14 +30,138 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     act.add_argument("--seed", type=int, default=0, help="scene and execution seed (default 0)")
     act.add_argument("--gui", action="store_true", help="watch it in the PyBullet GUI")
     act.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    act.set_defaults(handler=_act)
+    act.set_defaults(func=_act)
 
     demo = sub.add_parser(
         "demo", help="one episode of each action, headless, and the outcome table",
         description="Run each of the five actions once (seeds --seed ...) and print the outcome table.")
     demo.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     demo.add_argument("--json", action="store_true", help="print one JSON object per action")
-    demo.set_defaults(handler=_demo)
+    demo.set_defaults(func=_demo)
+    _add_data_commands(sub)
+
+
+def _action(value: str) -> str:
+    if value not in ACTIONS:
+        raise argparse.ArgumentTypeError(f"unknown action {value!r}; valid actions: {', '.join(ACTIONS)}")
+    return value
+
+
+def _add_data_commands(sub: argparse._SubParsersAction) -> None:
+    gen = sub.add_parser(
+        "generate", help="generate a labelled episode data set (resumable)",
+        description="Record N episodes (RGB-D frames, audio, joint states, label, onset, cause, seed, config) "
+                    "in parallel into the native format (docs/native-format.md). The plan is fixed by "
+                    "--mix, --actions and --seed: re-running the same command resumes (finished episodes are "
+                    "kept, missing or corrupt ones made again, nothing duplicated) and a larger --episodes "
+                    "extends the data set. Ctrl-C keeps every finished episode. With --json the last line "
+                    "printed is one JSON object: out, episodes, new, counts (action/label), agreement "
+                    "(intended x label), seconds, errors.")
+    gen.add_argument("--out", type=Path, required=True, help="data set folder (created, or resumed)")
+    gen.add_argument("--episodes", type=int, required=True, help="episodes in the plan")
+    gen.add_argument("--mix", choices=("paper", "balanced"), default="paper",
+                     help="paper (default): Table II's proportions of (action, label); balanced: every pair of Table II equally")
+    gen.add_argument("--actions", nargs="+", type=_action, default=list(ACTIONS), metavar="ACTION",
+                     help=f"actions to draw from (default all): {', '.join(ACTIONS)}")
+    gen.add_argument("--seed", type=int, default=0, help="plan seed, default 0 (episode i gets seed SEED*1000000+i)")
+    gen.add_argument("--workers", type=int, default=None, help="parallel workers (default: the number of CPUs)")
+    gen.add_argument("--backend", choices=("process", "ray"), default="process",
+                     help="process (default): local worker processes; ray: Ray tasks (local, or the cluster at $RAY_ADDRESS)")
+    gen.add_argument("--format", choices=("native", "failure"), default="native",
+                     help="native (default); failure: also export the FAILURE layout to OUT/failure")
+    gen.add_argument("--domain", type=Path, default=None,
+                     help="JSON/TOML file overriding domain-randomisation ranges (twin.domain.DomainConfig fields)")
+    gen.add_argument("--camera-size", type=int, default=None, metavar="PX",
+                     help="stored frame size of the FINO-Net crop, px square (default: the sensors' 64; 224 = paper)")
+    gen.add_argument("--json", action="store_true", help="end with the summary as one JSON line")
+    gen.add_argument("--no-progress", action="store_true", help="no progress bar")
+    gen.set_defaults(func=_generate)
+
+    show = sub.add_parser(
+        "show", help="contact sheet PNG (and GIF/MP4) of one episode",
+        description="Draw an episode: colour and depth frames across the execution with their time and phase, "
+                    "the audio waveform and spectrogram with phase bands and the failure onset, the label.")
+    show.add_argument("episode", type=Path, help="an episode .npz, or a data set folder (then give ID)")
+    show.add_argument("id", nargs="?", default=None, help="episode id, when EPISODE is a data set folder")
+    show.add_argument("--out", type=Path, default=None, help="PNG to write (default: <episode id>.png here)")
+    show.add_argument("--gif", type=Path, default=None, help="also write an animated GIF of the frames")
+    show.add_argument("--mp4", type=Path, default=None, help="also write an MP4 of the frames")
+    show.add_argument("--frames", type=int, default=8, help="frames on the contact sheet (default 8)")
+    show.set_defaults(func=_show)
+
+    export = sub.add_parser(
+        "export-failure", help="write a data set in the real FAILURE layout",
+        description="Export a native data set to rgb_imgs/, depth_imgs/ (uint16 mm TIFF), audio/ (16 kHz wav) and "
+                    "<action>_annotation.txt (name,label,type,start), with 640x480 frames holding the crop in place, "
+                    "so that tools written for the real FAILURE data read it unchanged. Unchanged recordings "
+                    "are skipped when re-exporting.")
+    export.add_argument("--data", type=Path, required=True, help="native data set folder")
+    export.add_argument("--out", type=Path, required=True, help="FAILURE-layout folder to write")
+    export.set_defaults(func=_export_failure)
+
+
+def _data_errors():
+    from twin.dataset import DatasetError
+
+    return DatasetError, ValueError, RuntimeError
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from twin.generate import GenerateConfig, generate
+
+    cfg = GenerateConfig(out=args.out, episodes=args.episodes, mix=args.mix, actions=tuple(args.actions),
+                         seed=args.seed, workers=args.workers, backend=args.backend, format=args.format,
+                         domain=args.domain, camera_size=args.camera_size, progress=not args.no_progress)
+    try:
+        summary = generate(cfg)
+    except _data_errors() as error:
+        print(f"fino-twin generate: {error}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary) if args.json else format_summary(summary))
+    return 130 if summary["interrupted"] else 0
+
+
+def format_summary(summary: dict) -> str:
+    lines = [f"{summary['out']}: {summary['episodes']} episodes ({summary['new']} new) in {summary['seconds']:.1f} s"]
+    lines += [f"  {key:<30} {n:>6}" for key, n in summary["counts"].items()]
+    labels = sorted({label for row in summary["agreement"].values() for label in row})
+    if labels:
+        lines.append("oracle agreement (rows: intended, columns: label)")
+        lines.append(" " * 12 + "".join(f"{label:>10}" for label in labels))
+        for intended, row in summary["agreement"].items():
+            lines.append(f"{intended:<12}" + "".join(f"{row.get(label, 0):>10}" for label in labels))
+    for error in summary["errors"]:
+        lines.append(f"failed: {error['id']}: {error['error']}")
+    if summary.get("failure_export"):
+        lines.append(f"FAILURE layout: {summary['failure_export']}")
+    if summary["interrupted"]:
+        lines.append("interrupted: re-run the same command to finish")
+    return "\n".join(lines)
+
+
+def _show(args: argparse.Namespace) -> int:
+    from twin.show import load_episode, show
+
+    try:
+        episode = load_episode(args.episode, args.id)
+        written = show(episode, args.out or Path(f"{episode.id}.png"), gif=args.gif, mp4=args.mp4, frames=args.frames)
+    except _data_errors() as error:
+        print(f"fino-twin show: {error}", file=sys.stderr)
+        return 2
+    print(" ".join(written.values()))
+    return 0
+
+
+def _export_failure(args: argparse.Namespace) -> int:
+    from twin.export import export_failure
+
+    try:
+        result = export_failure(args.data, args.out)
+    except _data_errors() as error:
+        print(f"fino-twin export-failure: {error}", file=sys.stderr)
+        return 2
+    print(json.dumps(result))
+    return 0
 
 
 def _act(args: argparse.Namespace) -> int:

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import copy
+
 import numpy as np
 
 from twin.kinematics import ArmKinematics
 from twin.labels import check_action
 from twin.motion import ArmController
-from twin.oracle import judge_success
+from twin.failures import FailureSpec
+from twin.oracle import Outcome, OutcomeOracle, judge_success
 from twin.primitives import ActionContext, ActionParams, Primitive, Targets, make_primitive
 from twin.robot import Baxter, BaxterConfig
 from twin.scene import Scene, SceneConfig, build_scene, sample_scene
@@ -83,22 +86,32 @@ class Execution:
     """A seeded action, advanced with `step()`; judge it with `result()` once `done`."""
 
     def __init__(self, action: str, seed: int, config: ExecutionConfig | None = None,
-                 params: ActionParams | None = None, targets: Targets | None = None) -> None:
+                 params: ActionParams | None = None, targets: Targets | None = None,
+                 domain=None, failure: FailureSpec | None = None) -> None:
+        """`domain`: a `twin.domain.Domain` draw (colours, sizes, ...; None: the nominal twin).
+        `failure`: the injected cause (None: nominal); it may edit the scene and perturbs the targets
+        and parameters the primitive gets; the oracle then judges what really happened."""
         self.action = check_action(action)
         self.seed = int(seed)
         self.config = config or ExecutionConfig()
-        self.rng = np.random.default_rng(self.seed)
+        self.failure = failure or FailureSpec()
         cfg = self.config
         self.world = World(WorldConfig(**{**cfg.world.__dict__, "gui": cfg.gui}))
         self.robot = Baxter(self.world, cfg.baxter)
-        self.scene = build_scene(self.world, sample_scene(action, cfg.scene, self.rng))
+        spec = sample_scene(action, cfg.scene, self.seed, domain=domain)
+        self.failure.prepare_scene(spec)
+        self.scene = build_scene(self.world, spec)
         self.scene.settle(self.world, cfg.settle_before_s)
         self.kinematics = ArmKinematics(self.robot.urdf, "right", cfg.baxter.base_position)
         self.controller = ArmController(self.world, self.robot, self.kinematics)
         self.context = ActionContext(self.world, self.robot, self.controller,
-                                     np.asarray(cfg.baxter.ready["right"], dtype=float))
-        self.targets = targets if targets is not None else perceive(self.world, self.scene)
-        self.primitive: Primitive = make_primitive(action, self.context, self.targets, params or cfg.params)
+                                     np.asarray(cfg.baxter.ready["right"], dtype=float), table_z=spec.table.top_z)
+        self.true_targets = perceive(self.world, self.scene)
+        self.targets = targets if targets is not None else copy.deepcopy(self.true_targets)
+        params = copy.deepcopy(params or cfg.params)
+        self.failure.perturb(action, self.targets, params)
+        self.oracle = OutcomeOracle(action, self.world, self.scene, self.robot)
+        self.primitive: Primitive = make_primitive(action, self.context, self.targets, params)
         self.start_s = self.world.time_s
         self._health_every = max(1, round(cfg.health_check_period_s / cfg.world.timestep_s))
         self._settle_ticks = round(cfg.settle_after_s / cfg.world.timestep_s)
@@ -108,6 +121,7 @@ class Execution:
         """One physics tick of the action (then of the settling that follows it); False when done."""
         if self.done:
             return False
+        self.oracle.observe()
         if not self.primitive.step():
             if self._settle_ticks <= 0:
                 self.done = True
@@ -126,8 +140,12 @@ class Execution:
             pass
         return self.result()
 
+    def outcome(self) -> Outcome:
+        """The oracle's label of what happened (judged against the true targets, not the perceived)."""
+        return self.oracle.outcome(self.true_targets, self.primitive.phases)
+
     def result(self) -> ActionResult:
-        success, detail = judge_success(self.action, self.world, self.scene, self.targets)
+        success, detail = judge_success(self.action, self.world, self.scene, self.true_targets)
         stats = self.controller.stats.summary()
         return ActionResult(
             action=self.action, seed=self.seed, success=success, detail=detail,

@@ -89,3 +89,173 @@ def judge_success(action: str, world, scene, targets, tol: SuccessTolerances | N
     if not is_upright(world, scene.target, tol):
         return False, f"the base {scene.target} tipped over"
     return True, f"tower of {len(scene.primaries) + 1} standing"
+
+
+# --- the outcome oracle ------------------------------------------------------------------------
+@dataclass
+class OracleConfig:
+    displaced_m: float = 0.01
+    """A secondary object that ends this far from where it stood (or tilted by `displaced_tilt_deg`) was hit."""
+    displaced_tilt_deg: float = 10.0
+    overturn_deg: float = 45.0
+    """A manipulated object whose tilt passes this (while not held) has overturned ..."""
+    overturn_onset_deg: float = 20.0
+    """... and its overturn began when the tilt first passed this."""
+    lifted_m: float = 0.02
+    """A grasped object counts as lifted once it rose this far above where it stood."""
+    touched_m: float = 0.01
+    """A pushed object that moved less than this and was never touched was missed."""
+    full_fraction: float = 0.85
+    """The target counts as full when it holds at least this fraction of what it can hold."""
+    period_s: float = 1.0 / 48.0
+    """How often the oracle looks at the simulation (its onset times are this precise)."""
+
+
+@dataclass
+class Outcome:
+    label: str
+    onset_s: float | None
+    """Sim time (world clock) at which the failure's evidence first appeared."""
+    evidence: dict
+
+
+class OutcomeOracle:
+    """Watches the simulation during an execution and labels what happened (the paper's classes).
+
+    Evidence, each with the first sim time it appeared:
+    - collision: a secondary object was touched by the robot or the manipulated object and ended
+      displaced or tilted (onset: the first such touch);
+    - miss: a grasped object never left the table (onset: the gripper rose above it without it), or a
+      pushed object was never touched and did not move (onset: the pusher's closest pass);
+    - overturn: a manipulated object tipped past `overturn_deg` while not held (onset: tilt passed
+      `overturn_onset_deg`);
+    - overflow / spill: content fell outside both containers below the target's rim (onset: the
+      first such particle); overflow if the target ended full, spill otherwise.
+    Only the failures the paper's Table II lists for the action are considered; of several, the
+    earliest wins. A failed success check with no evidence falls back to `miss` (`spill` for pour).
+    """
+
+    def __init__(self, action: str, world, scene, robot, config: OracleConfig | None = None) -> None:
+        from twin import shapes
+        from twin.labels import possible_labels
+
+        self.action, self.world, self.scene, self.robot = action, world, scene, robot
+        self.config = config or OracleConfig()
+        self.possible = set(possible_labels(action))
+        self.every = max(1, round(self.config.period_s / world.config.timestep_s))
+        self.moved = list(scene.primaries)
+        self.start = {name: world.pose(name) for name in scene.body_names}
+        self.first_touch: dict[str, float] = {}  # secondary -> first touch by robot/primary
+        self.robot_touched_primary: float | None = None
+        self.max_rise = {name: 0.0 for name in self.moved}
+        self.tilt_onset: dict[str, float] = {}
+        self.tipped: dict[str, float] = {}
+        self.miss_onset: float | None = None
+        self.closest_pass: tuple[float, float] = (np.inf, 0.0)  # push: (distance, time)
+        self.spill_onset: float | None = None
+        if scene.particles:
+            target = scene.spec.object(scene.target)
+            radius = scene.spec.particles.radius
+            self.capacity = len(shapes.pack_spheres_in_cylinder(target.inner_radius, target.inner_depth, radius))
+        self._ids = {name: world.body(name) for name in scene.body_names}
+        self._held = False
+
+    def observe(self) -> None:
+        """Look at the simulation now (call every tick; it acts every `period_s`)."""
+        world, c = self.world, self.world.client
+        if world.steps % self.every:
+            return
+        t = world.time_s
+        robot_id, ids = self.robot.id, self._ids
+        movers = {robot_id} | {ids[n] for n in self.moved}
+        for name in self.scene.secondary:
+            if name not in self.first_touch:
+                for point in c.getContactPoints(bodyA=ids[name]):
+                    if point[2] in movers:
+                        self.first_touch[name] = t
+                        break
+        grip = self.robot.gripper_pose("right")[0]
+        fingers = set(self.robot.finger_links("right"))
+        self._held = False
+        for name in self.moved:
+            pos, orn = world.pose(name)
+            z0 = self.start[name][0][2]
+            self.max_rise[name] = max(self.max_rise[name], pos[2] - z0)
+            touching = [p for p in c.getContactPoints(bodyA=robot_id, bodyB=ids[name])]
+            if touching and self.robot_touched_primary is None:
+                self.robot_touched_primary = t
+            held = len({p[3] for p in touching} & fingers) == 2
+            self._held |= held
+            tilt = tilt_deg(orn)
+            if not held and self.action != "pour":
+                if tilt > self.config.overturn_onset_deg and name not in self.tilt_onset:
+                    self.tilt_onset[name] = t
+                if tilt > self.config.overturn_deg and name not in self.tipped:
+                    self.tipped[name] = self.tilt_onset.get(name, t)
+                if tilt < self.config.overturn_onset_deg and name not in self.tipped:
+                    self.tilt_onset.pop(name, None)
+            if self.action == "push":
+                d = float(np.linalg.norm(grip[:2] - self.start[name][0][:2]))
+                if d < self.closest_pass[0]:
+                    self.closest_pass = (d, t)
+            elif self.miss_onset is None and self.max_rise[name] < self.config.lifted_m:
+                gripper_closed = self.robot.gripper_opening("right") < 0.5
+                top = z0 + 0.5 * self.scene.spec.object(name).size[2]
+                if gripper_closed and grip[2] > top + 0.04:
+                    self.miss_onset = t
+        if self.scene.particles and self.spill_onset is None:
+            spilled = self._spilled()
+            if spilled.any():
+                self.spill_onset = t
+
+    def _spilled(self) -> np.ndarray:
+        positions = self.scene.particle_positions(self.world)
+        in_target = self.scene.particles_inside(self.world, self.scene.target, positions)
+        in_source = self.scene.particles_inside(self.world, self.scene.primary, positions)
+        target = self.scene.spec.object(self.scene.target)
+        rim = self.world.pose(self.scene.target)[0][2] + 0.5 * target.size[2]
+        return ~in_target & ~in_source & (positions[:, 2] < rim)
+
+    def outcome(self, targets, phases: dict | None = None) -> Outcome:
+        """The label now (call once the execution and its settling are over)."""
+        world, cfg = self.world, self.config
+        success, detail = judge_success(self.action, world, self.scene, targets)
+        candidates: dict[str, float] = {}
+        displaced = {}
+        for name in self.scene.secondary:
+            (p0, _), (p1, o1) = self.start[name], world.pose(name)
+            shift = float(np.linalg.norm(p1[:2] - p0[:2]))
+            if shift > cfg.displaced_m or tilt_deg(o1) > cfg.displaced_tilt_deg:
+                displaced[name] = round(shift, 4)
+                if name in self.first_touch:
+                    candidates["collision"] = min(candidates.get("collision", np.inf), self.first_touch[name])
+        for name, t in self.tipped.items():
+            if tilt_deg(world.pose(name)[1]) > cfg.overturn_deg:
+                candidates["overturn"] = min(candidates.get("overturn", np.inf), t)
+        if self.action == "push":
+            moved = float(np.linalg.norm(world.pose(self.scene.primary)[0][:2] - self.start[self.scene.primary][0][:2]))
+            if self.robot_touched_primary is None and moved < cfg.touched_m:
+                candidates["miss"] = self.closest_pass[1]
+        elif self.action != "pour" and self.miss_onset is not None:
+            candidates["miss"] = self.miss_onset
+        evidence = {"displaced_secondaries": displaced, "tipped": {k: round(v, 4) for k, v in self.tipped.items()},
+                    "max_rise_m": {k: round(v, 4) for k, v in self.max_rise.items()}, "success_check": detail}
+        if self.scene.particles:
+            inside = int(self.scene.particles_inside(world, self.scene.target).sum())
+            spilled = int(self._spilled().sum())
+            full = inside >= cfg.full_fraction * self.capacity
+            evidence.update({"particles_in_target": inside, "particles_spilled": spilled,
+                             "target_capacity": self.capacity, "target_full": bool(full)})
+            if spilled:
+                candidates["overflow" if full else "spill"] = self.spill_onset if self.spill_onset is not None else world.time_s
+        candidates = {k: v for k, v in candidates.items() if k in self.possible}
+        if candidates:
+            label = min(candidates, key=candidates.get)
+            return Outcome(label, float(candidates[label]), evidence)
+        if success:
+            return Outcome("success", None, evidence)
+        fallback = "spill" if self.action == "pour" else "miss"
+        evidence["fallback"] = True
+        # No moment of evidence: the failure is known when the manipulation should have achieved its goal.
+        onset = phases["manipulate"][1] if phases and "manipulate" in phases else None
+        return Outcome(fallback, onset, evidence)

@@ -1,0 +1,220 @@
+"""Failure causes: seeded perturbations of what perception reports and of how a primitive executes.
+
+The paper's causes (Section I): misaligned grasp or push poses, wrong position or size
+estimates, pouring from too high or too fast, underestimated contents, a push contact too
+high on the object, a trajectory that sweeps through a secondary object, a release too high
+or off-centre. A cause never edits the physics: it changes the scene the robot meets (only
+where the cause is a property of the world, e.g. more content than the target holds) or the
+numbers the robot acts on. Whether the execution then fails, and how, is the oracle's call.
+
+A `FailureSpec` is pure data (cause + drawn parameters), stored with every episode, so an
+episode can be regenerated from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin.labels import TABLE_II, check_action, check_failure
+
+Range = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Cause:
+    name: str
+    summary: str
+    produces: str
+    """The failure type this cause is meant to produce (what the generator asks for)."""
+    actions: tuple[str, ...]
+    ranges: dict[str, Range]
+    """Parameter name -> (low, high), drawn uniformly; units in the names."""
+
+
+CAUSES: dict[str, Cause] = {c.name: c for c in (
+    Cause("misaligned_grasp", "the grasp pose is offset along the gripper's jaw so the fingers close beside the object",
+          "miss", ("pick_place", "put_in_container", "stack_tower"),
+          {"offset_m": (0.045, 0.07), "side": (-1.0, 1.0)}),
+    Cause("wrong_position_estimate", "perception places the object several centimetres from where it is",
+          "miss", ("push", "pick_place", "put_in_container", "stack_tower"),
+          {"error_m": (0.055, 0.08), "angle_rad": (-math.pi, math.pi)}),
+    Cause("wrong_size_estimate", "perception overestimates the object's height, so the fingers close above it",
+          "miss", ("pick_place", "put_in_container", "stack_tower"),
+          {"height_error_m": (0.06, 0.09)}),
+    Cause("push_contact_too_high", "the pusher meets a tall object near its top edge and tips it over",
+          "overturn", ("push",),
+          {"contact_fraction": (0.9, 1.0), "height_scale": (1.8, 2.3), "speed_m_s": (0.12, 0.2)}),
+    Cause("release_too_high", "a tall object, held askew (a wrong orientation estimate), is let go above the "
+          "surface and topples", "overturn", ("pick_place", "stack_tower"),
+          {"release_height_m": (0.03, 0.06), "height_scale": (2.0, 2.6), "tilt_deg": (28.0, 38.0)}),
+    Cause("sweep_through_secondary", "the carrying or pushing path runs low through a secondary object",
+          "collision", ("push", "pick_place", "put_in_container", "stack_tower"),
+          {"path_fraction": (0.4, 0.6), "carry_clearance_m": (0.005, 0.015)}),
+    Cause("pour_too_high", "the cup is tilted far above the target, so the stream scatters",
+          "spill", ("pour",), {"pour_height_m": (0.16, 0.24), "offset_m": (0.02, 0.04)}),
+    Cause("pour_too_fast", "the cup is flipped much faster than the content can flow into the target",
+          "spill", ("pour",), {"pour_speed_deg_s": (400.0, 600.0), "offset_m": (0.03, 0.05)}),
+    Cause("pour_misaligned", "the pour pose is offset from the target so the stream lands on its rim and beside it",
+          "spill", ("pour",), {"beyond_rim_m": (-0.01, 0.02)}),
+    Cause("contents_underestimated", "the source holds more content than the (smaller) target can take",
+          "overflow", ("pour",), {"fill_ratio": (1.6, 2.2)}),
+)}
+
+
+def causes_for(action: str, failure: str) -> list[Cause]:
+    """The causes that tend to produce `failure` during `action` (Table II decides what is possible)."""
+    check_failure(action, failure)
+    return [c for c in CAUSES.values() if c.produces == failure and action in c.actions]
+
+
+@dataclass
+class FailureSpec:
+    """An injected cause and its drawn parameters (`none`: the nominal execution)."""
+
+    cause: str = "none"
+    intended: str = "success"
+    parameters: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "FailureSpec":
+        unknown = set(data) - {"cause", "intended", "parameters"}
+        if unknown:
+            raise ValueError(f"failure spec has unknown fields {sorted(unknown)}")
+        spec = cls(**data)
+        if spec.cause != "none" and spec.cause not in CAUSES:
+            raise ValueError(f"unknown failure cause {spec.cause!r}; valid: {', '.join(CAUSES)}")
+        return spec
+
+    @property
+    def nominal(self) -> bool:
+        return self.cause == "none"
+
+    # --- effects --------------------------------------------------------------------------
+    def prepare_scene(self, spec) -> None:
+        """Change the scene spec where the cause is a property of the world (in place, before building)."""
+        p = self.parameters
+        if self.cause in ("push_contact_too_high", "release_too_high"):
+            _make_tall(spec, spec.by_role("primary")[-1], p["height_scale"])
+        elif self.cause == "sweep_through_secondary":
+            _block_the_path(spec, p["path_fraction"])
+        elif self.cause == "contents_underestimated":
+            _overfill(spec, p["fill_ratio"])
+
+    def perturb(self, action: str, targets, params) -> None:
+        """Perturb what the primitive is told (targets) and how it executes (params), in place."""
+        p = self.parameters
+        cause = self.cause
+        if cause == "misaligned_grasp":
+            params.grasp_offset_m = (0.0, p["side"] / abs(p["side"] or 1.0) * p["offset_m"])
+        elif cause == "wrong_position_estimate":
+            error = p["error_m"] * np.array([math.cos(p["angle_rad"]), math.sin(p["angle_rad"]), 0.0])
+            if action == "push":
+                # a push misses when the error is across the stroke
+                stroke = np.asarray(targets.goal_position[:2]) - np.asarray(targets.object_position[:2])
+                across = np.array([-stroke[1], stroke[0]]) / max(np.linalg.norm(stroke), 1e-9)
+                error = p["error_m"] * np.r_[across * np.sign(math.sin(p["angle_rad"]) or 1.0), 0.0]
+            targets.object_position = np.asarray(targets.object_position, float) + error
+        elif cause == "wrong_size_estimate":
+            size = np.asarray(targets.object_size, float).copy()
+            size[2] += p["height_error_m"]
+            position = np.asarray(targets.object_position, float).copy()
+            position[2] += p["height_error_m"] / 2  # the estimated box stands on the table too
+            targets.object_size, targets.object_position = size, position
+        elif cause == "push_contact_too_high":
+            params.push_contact_fraction = p["contact_fraction"]
+            params.push_speed_m_s = p["speed_m_s"]
+        elif cause == "release_too_high":
+            params.release_height_m, params.release_tilt_deg = p["release_height_m"], p["tilt_deg"]
+        elif cause == "sweep_through_secondary":
+            params.carry_clearance_m = p["carry_clearance_m"]
+        elif cause == "pour_too_high":
+            params.pour_height_m, params.pour_offset_m = p["pour_height_m"], p["offset_m"]
+        elif cause == "pour_too_fast":
+            params.pour_speed_deg_s, params.pour_offset_m = p["pour_speed_deg_s"], p["offset_m"]
+        elif cause == "pour_misaligned":  # relative to the target's rim, so every target size spills
+            params.pour_offset_m = 0.5 * float(np.asarray(targets.goal_size)[0]) + p["beyond_rim_m"]
+
+
+def sample_failure(action: str, intended: str, rng: np.random.Generator) -> FailureSpec:
+    """A cause for `intended` (`success`: none) with parameters drawn from its ranges."""
+    check_action(action)
+    if intended == "success":
+        return FailureSpec()
+    options = causes_for(action, intended)
+    if not options:
+        raise ValueError(f"no failure cause produces {intended!r} for {action} (Table II row: {TABLE_II[action]})")
+    cause = options[int(rng.integers(len(options)))]
+    parameters = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in sorted(cause.ranges.items())}
+    return FailureSpec(cause.name, intended, parameters)
+
+
+# --- scene edits ------------------------------------------------------------------------------
+def _make_tall(spec, obj, scale: float) -> None:
+    """A taller, narrower-footprint object of the same kind stands where the original stood."""
+    sx, sy, sz = obj.size
+    obj.size = (sx, sy, round(sz * scale, 6))
+    obj.z = round(obj.z + 0.5 * sz * (scale - 1.0), 6)
+    if spec.goal is not None:
+        spec.goal.z = round(spec.goal.z + 0.5 * sz * (scale - 1.0), 6)
+
+
+def _block_the_path(spec, fraction: float) -> None:
+    """Put the nearest secondary object on the primary's nominal path (or just past a push goal)."""
+    primary = spec.by_role("primary")[0]
+    secondaries = spec.by_role("secondary")
+    if not secondaries:  # the scene drew none: a block stands where the path will be
+        block = 0.03
+        secondaries = [dataclasses.replace(
+            primary, name="secondary_0_block", kind="block", role="secondary", size=(block, block, block),
+            wall=0.0, n_walls=0, z=round(spec.table.top_z + block / 2, 6), mass=0.08, color=(0.85, 0.55, 0.1, 1.0))]
+        spec.objects.append(secondaries[0])
+    start = np.array((primary.x, primary.y))
+    if spec.goal is not None:
+        end = np.array((spec.goal.x, spec.goal.y))
+    else:
+        target = spec.by_role("target")[0]
+        end = np.array((target.x, target.y))
+    direction = (end - start) / max(np.linalg.norm(end - start), 1e-9)
+    if spec.action == "push":  # overlapping the far edge of the goal: the pushed object runs into it
+        point = end + direction * (primary.footprint_radius + 0.5 * min(secondaries[0].size[:2]) - 0.035)
+    else:
+        point = start + fraction * (end - start)
+    chosen = min(secondaries, key=lambda o: np.hypot(o.x - point[0], o.y - point[1]))
+    chosen.x, chosen.y = round(float(point[0]), 6), round(float(point[1]), 6)
+    for other in secondaries:  # the others step aside if the moved one now overlaps them
+        if other is not chosen and np.hypot(other.x - chosen.x, other.y - chosen.y) < \
+                other.footprint_radius + chosen.footprint_radius + 0.01:
+            spec.objects.remove(other)
+
+
+def _overfill(spec, ratio: float) -> None:
+    """Shrink the target to a cup that holds `1 / ratio` of the source's content."""
+    from twin import shapes
+
+    particles = spec.particles
+    source = spec.object(particles.container)
+    target = spec.by_role("target")[0]
+    holds = len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, particles.radius))
+    particles.count = int(min(holds, max(particles.count, 24)))
+    capacity = max(4, int(particles.count / ratio))
+    radius = 0.5 * target.size[0]
+    height = target.size[2]
+    for _ in range(200):  # shrink the height first, then the radius, until it holds no more than `capacity`
+        inner = radius - target.wall
+        held = len(shapes.pack_spheres_in_cylinder(inner, height - target.wall, particles.radius))
+        if held <= capacity:
+            break
+        if height > 0.03:
+            height *= 0.95
+        else:
+            radius *= 0.95
+    bottom = target.z - 0.5 * target.size[2]
+    target.size = (round(2 * radius, 6), round(2 * radius, 6), round(height, 6))
+    target.z = round(bottom + 0.5 * height, 6)
