@@ -97,6 +97,8 @@ class OracleConfig:
     displaced_m: float = 0.01
     """A secondary object that ends this far from where it stood (or tilted by `displaced_tilt_deg`) was hit."""
     displaced_tilt_deg: float = 10.0
+    hit_m: float = 0.002
+    """A secondary object was hit when it first moved this far (the collision's onset)."""
     overturn_deg: float = 45.0
     """A manipulated object whose tilt passes this (while not held) has overturned ..."""
     overturn_onset_deg: float = 20.0
@@ -123,8 +125,8 @@ class OutcomeOracle:
     """Watches the simulation during an execution and labels what happened (the paper's classes).
 
     Evidence, each with the first sim time it appeared:
-    - collision: a secondary object was touched by the robot or the manipulated object and ended
-      displaced or tilted (onset: the first such touch);
+    - collision: a secondary object ended displaced or tilted (onset: when it first started to move;
+      only the robot and what it handles move in the scene, so whatever moved it was the action);
     - miss: a grasped object never left the table (onset: the gripper rose above it without it), or a
       pushed object was never touched and did not move (onset: the pusher's closest pass);
     - overturn: a manipulated object tipped past `overturn_deg` while not held (onset: tilt passed
@@ -167,13 +169,11 @@ class OutcomeOracle:
             return
         t = world.time_s
         robot_id, ids = self.robot.id, self._ids
-        movers = {robot_id} | {ids[n] for n in self.moved}
-        for name in self.scene.secondary:
+        for name in self.scene.secondary:  # only the action moves things: a secondary that starts moving was hit
             if name not in self.first_touch:
-                for point in c.getContactPoints(bodyA=ids[name]):
-                    if point[2] in movers:
-                        self.first_touch[name] = t
-                        break
+                p0, _ = self.start[name]
+                if np.linalg.norm(world.pose(name)[0] - p0) > self.config.hit_m:
+                    self.first_touch[name] = t
         grip = self.robot.gripper_pose("right")[0]
         fingers = set(self.robot.finger_links("right"))
         self._held = False
@@ -234,7 +234,7 @@ class OutcomeOracle:
                 candidates["overturn"] = min(candidates.get("overturn", np.inf), t)
         if self.action == "push":
             moved = float(np.linalg.norm(world.pose(self.scene.primary)[0][:2] - self.start[self.scene.primary][0][:2]))
-            if self.robot_touched_primary is None and moved < cfg.touched_m:
+            if self.robot_touched_primary is None and moved < cfg.touched_m and not self.tipped:
                 candidates["miss"] = self.closest_pass[1]
         elif self.action != "pour" and self.miss_onset is not None:
             candidates["miss"] = self.miss_onset

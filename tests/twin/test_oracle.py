@@ -1,0 +1,108 @@
+"""The outcome oracle on hand-built situations: the state of the simulation, not the cause, decides."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet
+import pytest
+
+from twin.oracle import OutcomeOracle, tilt_deg
+from twin.robot import Baxter
+from twin.scene import build_scene, sample_scene
+from twin.world import World
+
+
+@pytest.fixture
+def make():
+    worlds = []
+
+    def build(action: str, seed: int = 0):
+        world = World()
+        worlds.append(world)
+        robot = Baxter(world)
+        scene = build_scene(world, sample_scene(action, None, seed))
+        return world, robot, scene, OutcomeOracle(action, world, scene, robot)
+
+    yield build
+    for world in worlds:
+        world.close()
+
+
+def watch(world, oracle, seconds: float) -> None:
+    for _ in range(round(seconds / world.config.timestep_s)):
+        world.step()
+        oracle.observe()
+
+
+def test_untouched_scene_is_success_or_miss_never_a_collision(make) -> None:
+    world, robot, scene, oracle = make("pick_place")
+    watch(world, oracle, 0.5)
+    outcome = oracle.outcome(None)
+    assert outcome.label == "miss"  # nothing moved: the object never reached its target
+    assert outcome.evidence["displaced_secondaries"] == {}
+
+
+def test_a_tipped_box_is_overturn_with_its_onset(make) -> None:
+    world, robot, scene, oracle = make("push", 3)
+    watch(world, oracle, 0.2)
+    body = world.body(scene.primary)
+    pos, _ = world.pose(scene.primary)
+    tipped_at = world.time_s
+    size = scene.spec.object(scene.primary).size
+    world.client.resetBasePositionAndOrientation(
+        body, [pos[0], pos[1], scene.spec.table.top_z + 0.5 * min(size) + 0.01],
+        pybullet.getQuaternionFromEuler([np.pi / 2, 0, 0]))
+    watch(world, oracle, 0.5)
+    outcome = oracle.outcome(None)
+    assert tilt_deg(world.pose(scene.primary)[1]) > 45
+    assert outcome.label == "overturn"
+    assert tipped_at <= outcome.onset_s <= tipped_at + 0.05
+
+
+def test_a_displaced_neighbour_is_collision(make) -> None:
+    world, robot, scene, oracle = make("push", 0)
+    assert scene.secondary, "seed 0 has a secondary object"
+    neighbour = scene.secondary[0]
+    pos, _ = world.pose(neighbour)
+    primary = world.body(scene.primary)
+    size = scene.spec.object(scene.primary).size
+    # throw the manipulated object at its neighbour
+    world.client.resetBasePositionAndOrientation(primary, [pos[0] - 0.08, pos[1], scene.spec.table.top_z + 0.5 * size[2] + 0.002], [0, 0, 0, 1])
+    world.client.resetBaseVelocity(primary, [2.5, 0.0, 0.0])
+    hit_from = world.time_s
+    watch(world, oracle, 1.0)
+    outcome = oracle.outcome(None)
+    assert outcome.label == "collision"
+    assert neighbour in outcome.evidence["displaced_secondaries"]
+    assert hit_from < outcome.onset_s < hit_from + 0.3
+
+
+def _place_particles(world, scene, points) -> None:
+    for pid, point in zip(scene.particles, points):
+        world.client.resetBasePositionAndOrientation(pid, point.tolist(), [0, 0, 0, 1])
+        world.client.resetBaseVelocity(pid, [0, 0, 0], [0, 0, 0])
+
+
+@pytest.mark.parametrize("full, label", [(True, "overflow"), (False, "spill")])
+def test_particles_outside_the_target_are_overflow_when_full_else_spill(make, full: bool, label: str) -> None:
+    world, robot, scene, oracle = make("pour", 1)
+    target = scene.spec.object(scene.target)
+    tpos, _ = world.pose(scene.target)
+    r = scene.spec.particles.radius
+    n = len(scene.particles)
+    inside_n = n - 3 if full else 2
+    oracle.capacity = inside_n if full else n * 4  # what the target holds decides full or not
+    bottom = tpos[2] - 0.5 * target.size[2] + target.wall
+    ring = np.linspace(0, 2 * np.pi, inside_n, endpoint=False)
+    inside = np.column_stack([tpos[0] + 0.4 * target.inner_radius * np.cos(ring),
+                              tpos[1] + 0.4 * target.inner_radius * np.sin(ring),
+                              bottom + r + 0.001 + 2.2 * r * np.arange(inside_n) / max(inside_n, 1)])
+    table = scene.spec.table.top_z
+    outside = np.array([[tpos[0] + 0.5 * target.size[0] + 0.03 + 0.02 * k, tpos[1], table + r + 0.001]
+                        for k in range(n - inside_n)])
+    _place_particles(world, scene, np.vstack([inside, outside]))
+    watch(world, oracle, 0.3)
+    outcome = oracle.outcome(None)
+    assert outcome.evidence["particles_spilled"] == n - inside_n
+    assert outcome.label == label
+    assert outcome.onset_s is not None
