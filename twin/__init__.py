@@ -2,3 +2,5 @@
 
 This package never imports torch: it produces episodes and knows nothing of networks.
 """
+
+from twin import world as _world  # noqa: E402,F401  imports pybullet with its start-up banner silenced
