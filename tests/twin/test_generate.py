@@ -1,0 +1,209 @@
+"""Batch generation: the plan (determinism, Table II proportions, extension), the run loop (errors counted,
+Ctrl-C keeps what finished, settings guarded), and real runs: killed and interrupted runs resumed without
+duplicates, damaged files made again bit for bit, and the Ray backend on the same code path."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from monitor import data as monitor_data
+from twin import generate as gen
+from twin.dataset import Dataset, DatasetError, file_sha256, pack_episode
+from twin.generate import EpisodeFailure, GenerateConfig, generate, make_episode, plan
+from twin.labels import ACTIONS, TABLE_II
+
+from test_dataset import fake_episode
+
+REPO = Path(__file__).resolve().parents[2]
+REAL = dict(episodes=4, actions=("push",), camera_size=16, workers=2, progress=False)
+"""Real runs: four push episodes (~2 s of CPU each at 16 px)."""
+
+
+# -- the plan ---------------------------------------------------------------------------------------
+
+def test_plan_is_deterministic_extends_and_has_unique_ids():
+    first = plan(60, "paper", ACTIONS, seed=3)
+    assert first == plan(60, "paper", ACTIONS, seed=3)
+    assert plan(100, "paper", ACTIONS, seed=3)[:60] == first
+    assert len({r.id for r in first}) == 60 and [r.seed for r in first] == [3_000_000 + i for i in range(60)]
+    other = plan(60, "paper", ACTIONS, seed=4)
+    assert [(r.action, r.intended) for r in other] != [(r.action, r.intended) for r in first]
+    assert not {r.id for r in other} & {r.id for r in first}
+
+
+def test_paper_mix_follows_table_ii_and_balanced_is_even():
+    total = sum(sum(row.values()) for row in TABLE_II.values())  # 324 executions in the paper
+    for n in (total, 2 * total, 137):
+        counts = Counter((r.action, r.intended) for r in plan(n, "paper"))
+        for action, row in TABLE_II.items():
+            for label, paper in row.items():
+                assert abs(counts[(action, label)] - paper * n / total) < 1.0, (n, action, label)
+    counts = Counter((r.action, r.intended) for r in plan(90, "balanced", ("pour", "push")))
+    assert set(counts) == {("pour", "success"), ("pour", "overflow"), ("pour", "spill"), ("push", "success"),
+                           ("push", "collision"), ("push", "miss"), ("push", "overturn")}
+    assert max(counts.values()) - min(counts.values()) <= 1
+
+
+def test_bad_plan_arguments_are_named():
+    with pytest.raises(ValueError, match="unknown mix 'even'"):
+        plan(3, "even")
+    with pytest.raises(ValueError, match="unknown action 'wipe'"):
+        plan(3, "paper", ("wipe",))
+    with pytest.raises(ValueError, match="seed must be >= 0"):
+        plan(3, seed=-1)
+
+
+def test_a_failure_type_the_action_cannot_show_quotes_table_ii():
+    failure = make_episode(gen.Request(0, "push", "overflow", 0, "push-overflow-000000"), None)
+    assert isinstance(failure, EpisodeFailure) and "Table II" in failure.error and "push" in failure.error
+
+
+# -- the run loop, with an in-process backend of fake episodes ------------------------------------
+
+class FakeBackend:
+    """Finishes each request at once: a small fake episode, a recording error, or a Ctrl-C."""
+
+    def __init__(self, fail: set[int] = frozenset(), interrupt_at: int | None = None):
+        self.fail, self.interrupt_at, self.submitted, self.closed = fail, interrupt_at, [], None
+
+    def __call__(self, name, workers):
+        return self
+
+    def submit(self, request, config) -> cf.Future:
+        if request.index == self.interrupt_at:
+            raise KeyboardInterrupt
+        self.submitted.append(request.index)
+        future = cf.Future()
+        if request.index in self.fail:
+            future.set_result(EpisodeFailure(request.id, "PhysicsError: the scene blew up"))
+        else:
+            ep = fake_episode(request.action, request.seed, request.intended)
+            ep.label = "success" if request.index % 3 == 0 else request.intended  # the oracle disagrees now and then
+            future.set_result(pack_episode(ep))
+        return future
+
+    def close(self, abort=False):
+        self.closed = abort
+
+
+def test_run_counts_errors_resumes_and_summarises(tmp_path, monkeypatch):
+    cfg = GenerateConfig(out=tmp_path / "set", episodes=12, camera_size=16, progress=False)
+    backend = FakeBackend(fail={4})
+    monkeypatch.setattr(gen, "make_backend", backend)
+    summary = generate(cfg)
+    planned = plan(12)
+    assert (summary["episodes"], summary["new"], summary["interrupted"]) == (11, 11, False)
+    assert summary["errors"] == [{"id": planned[4].id, "error": "PhysicsError: the scene blew up"}]
+    assert sum(summary["counts"].values()) == 11
+    expected: dict[str, Counter] = {}
+    for r in planned[:4] + planned[5:]:
+        expected.setdefault(r.intended, Counter())["success" if r.index % 3 == 0 else r.intended] += 1
+    assert summary["agreement"] == {k: dict(v) for k, v in expected.items()}
+    assert any(label != intended for intended, row in summary["agreement"].items() for label in row)
+
+    backend.fail, backend.submitted = set(), []
+    summary = generate(cfg)  # resume: only the failed request again
+    assert backend.submitted == [4] and (summary["episodes"], summary["new"]) == (12, 1)
+    assert sorted(Dataset(cfg.out).finished_ids()) == sorted(r.id for r in planned)
+
+    with pytest.raises(DatasetError, match=r"other settings \(camera_size: folder has \[16, 16\], asked \[32, 32\]"):
+        generate(GenerateConfig(out=cfg.out, episodes=12, camera_size=32, progress=False))
+
+
+def test_ctrl_c_keeps_what_finished(tmp_path, monkeypatch):
+    backend = FakeBackend(interrupt_at=5)
+    monkeypatch.setattr(gen, "make_backend", backend)
+    summary = generate(GenerateConfig(out=tmp_path, episodes=9, workers=1, progress=False))
+    assert summary["interrupted"] and summary["new"] == summary["episodes"] == 5 and backend.closed is not None
+    assert sorted(Dataset(tmp_path).finished_ids()) == sorted(r.id for r in plan(5))
+
+
+# -- real runs --------------------------------------------------------------------------------------
+
+def _cli(out: Path) -> list[str]:
+    return [sys.executable, "-m", "policies.cli", "generate", "--out", str(out), "--episodes", str(REAL["episodes"]),
+            "--actions", *REAL["actions"], "--camera-size", str(REAL["camera_size"]),
+            "--workers", "1", "--json", "--no-progress"]  # one in flight: each signal lands mid-episode
+
+
+def _start_and_stop(out: Path, sig: int, after_lines: int, timeout_s: float = 90.0) -> subprocess.Popen:
+    """Run `fino-twin generate` and send `sig` once the manifest holds `after_lines` lines."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen(_cli(out), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    manifest, deadline = out / "manifest.jsonl", time.monotonic() + timeout_s
+    while not (manifest.exists() and len(manifest.read_text().splitlines()) >= after_lines):
+        assert proc.poll() is None, f"generate ended early: {proc.communicate()}"
+        assert time.monotonic() < deadline, "generate made no episode in time"
+        time.sleep(0.05)
+    if sig == signal.SIGKILL:
+        os.killpg(proc.pid, sig)  # the whole run dies at once, workers included, as on a crash
+    else:
+        proc.send_signal(sig)  # Ctrl-C to the generator
+    return proc
+
+
+@pytest.fixture(scope="module")
+def resumed(tmp_path_factory) -> dict:
+    """A data set made by a killed run, an interrupted run and a finishing run that also finds one of the
+    earlier files truncated: {"out", "summary" (the last run's), "damaged" id, "sha256" it had}."""
+    out = tmp_path_factory.mktemp("generate") / "set"
+    killed = _start_and_stop(out, signal.SIGKILL, after_lines=1)
+    killed.wait(30)
+    for entry in Dataset(out).entries.values():  # every line the kill left names a whole file
+        assert file_sha256(out / entry["file"]) == entry["sha256"]
+    after_kill = len(Dataset(out).entries)
+
+    interrupted = _start_and_stop(out, signal.SIGINT, after_lines=after_kill + 1)
+    stdout, stderr = interrupted.communicate(timeout=30)
+    assert interrupted.returncode == 130, stderr
+    summary = json.loads(stdout.strip().splitlines()[-1])  # --json: the last line is the summary
+    assert summary["interrupted"] and summary["new"] >= 1 and summary["episodes"] == after_kill + summary["new"]
+    assert not list((out / "episodes").glob(".tmp-*"))
+
+    damaged, entry = next(iter(Dataset(out).entries.items()))
+    path = out / entry["file"]
+    path.write_bytes(path.read_bytes()[:1000])
+    summary = generate(GenerateConfig(out=out, **REAL))
+    return {"out": out, "summary": summary, "damaged": damaged, "sha256": entry["sha256"]}
+
+
+def test_killed_and_interrupted_runs_resume_without_duplicates(resumed):
+    out, summary = resumed["out"], resumed["summary"]
+    ids = [json.loads(line)["id"] for line in (out / "manifest.jsonl").read_text().splitlines()]
+    assert sorted(ids) == sorted(r.id for r in plan(REAL["episodes"], actions=REAL["actions"]))  # all, once
+    assert summary["episodes"] == REAL["episodes"] and not summary["errors"] and not summary["interrupted"]
+    assert sum(summary["counts"].values()) == REAL["episodes"]
+    records = monitor_data.load_records(out)
+    assert len(records.records) == REAL["episodes"] and {r.action for r in records.records} == {"push"}
+
+
+def test_a_damaged_file_is_made_again_bit_for_bit(resumed):
+    out, summary, damaged = resumed["out"], resumed["summary"], resumed["damaged"]
+    assert summary["regenerated"] == [damaged]
+    entry = Dataset(out).entries[damaged]  # same seed and config, another process: the same bytes
+    assert entry["sha256"] == resumed["sha256"] == file_sha256(out / entry["file"])
+
+
+def test_ray_backend_makes_the_same_episodes(resumed, tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}})
+    try:
+        summary = generate(GenerateConfig(out=tmp_path / "ray", backend="ray", **{**REAL, "episodes": 1}))
+    finally:
+        ray.shutdown()
+    assert summary["new"] == 1 and not summary["errors"]
+    reference = Dataset(resumed["out"]).entries
+    for episode_id, entry in Dataset(tmp_path / "ray").entries.items():
+        assert entry["sha256"] == reference[episode_id]["sha256"]
