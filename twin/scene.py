@@ -433,10 +433,12 @@ def sample_scene(action: str, config: SceneConfig | None, rng_or_seed: int | np.
             return _Sampler(action, config, rng, seed, rejections, domain).sample()
         except _Retry as retry:
             last = retry.error
-    worst = max(rejections, key=rejections.get) if rejections else "workspace_x_m"
+    # Name every field that rejected about as often as the worst one: together they leave no room.
+    top = max(rejections.values(), default=0)
+    culprits = [f for f, n in sorted(rejections.items(), key=lambda kv: -kv[1]) if n >= 0.5 * top] or ["workspace_x_m"]
     raise SceneError(
-        f"SceneConfig.{worst} leaves no room for the {action} scene after {config.scene_tries} redraws "
-        f"({last}); rejections by field: {rejections}")
+        f"{' / '.join(f'SceneConfig.{f}' for f in culprits)} leave no room for the {action} scene after "
+        f"{config.scene_tries} redraws ({last}); rejections by field: {rejections}")
 
 
 class _Retry(Exception):
