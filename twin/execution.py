@@ -135,6 +135,24 @@ class Execution:
                                    f"{self.config.max_duration_s:.0f}s of simulated time")
         return True
 
+    def retry(self, failure: FailureSpec | None = None) -> None:
+        """Execute the action again on the same world once the current primitive has ended (e.g. its safe
+        retreat after `primitive.request_stop()`): perceive the targets again (the true ones, perturbed by
+        `failure` once more when the fault persists; None: the nominal perception and parameters) and start a
+        new primitive of the same action, with its own phases. The oracle is kept, so what earlier attempts
+        did (a displaced neighbour, spilled content) still counts in `outcome()`."""
+        if not self.primitive.done:
+            raise RuntimeError(f"{self.action} seed {self.seed}: retry() while the primitive is still running; "
+                               "request_stop() it and step until primitive.done first")
+        self.true_targets = perceive(self.world, self.scene)
+        self.targets = copy.deepcopy(self.true_targets)
+        params = copy.deepcopy(self.config.params)
+        if failure is not None:
+            failure.perturb(self.action, self.targets, params)
+        self.primitive = make_primitive(self.action, self.context, self.targets, params)
+        self._settle_ticks = round(self.config.settle_after_s / self.config.world.timestep_s)
+        self.done = False
+
     def run(self) -> "ActionResult":
         while self.step():
             pass
