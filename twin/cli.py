@@ -56,7 +56,9 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
                     "kept, missing or corrupt ones made again, nothing duplicated) and a larger --episodes "
                     "extends the data set. Ctrl-C keeps every finished episode. With --json the last line "
                     "printed is one JSON object: out, episodes, new, counts (action/label), agreement "
-                    "(intended x label), seconds, errors.")
+                    "(intended x label), seconds, errors. An episode whose recording fails is reported and listed "
+                    "under errors without ending the run. Exit status: 0, 130 after Ctrl-C, 2 for a bad argument "
+                    "or an unusable output folder.")
     gen.add_argument("--out", type=Path, required=True, help="data set folder (created, or resumed)")
     gen.add_argument("--episodes", type=int, required=True, help="episodes in the plan")
     gen.add_argument("--mix", choices=("paper", "balanced"), default="paper",

@@ -218,7 +218,14 @@ class Dataset:
 
     def check_settings(self, settings: dict) -> None:
         """Refuse to add episodes made with other settings than the folder's (they would not belong together)."""
-        differing = {k: (self.info.get(k), v) for k, v in _plain(settings).items() if self.info.get(k) != v}
+        differing = {}
+        for key, asked in _plain(settings).items():
+            held = self.info.get(key)
+            if isinstance(held, dict) and isinstance(asked, dict):  # name the fields, not two whole dicts
+                differing.update({f"{key}.{k}": (held.get(k), asked.get(k)) for k in sorted(set(held) | set(asked))
+                                  if held.get(k) != asked.get(k)})
+            elif held != asked:
+                differing[key] = (held, asked)
         if differing:
             detail = "; ".join(f"{k}: folder has {old!r}, asked {new!r}" for k, (old, new) in differing.items())
             raise DatasetError(f"{self.root} was generated with other settings ({detail}); "

@@ -37,11 +37,14 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from twin.dataset import Dataset, DatasetError, atomic_write, read_episode, to_json
-from twin.episode import Episode
+
+if TYPE_CHECKING:
+    from twin.episode import Episode
 
 FAILURE_FOLDERS = {"pick_place": "place", "pour": "pour", "push": "push", "put_in_container": "put_in",
                    "stack_tower": "put_on"}
@@ -62,6 +65,8 @@ def export_failure(native_root: str | os.PathLike, out_root: str | os.PathLike) 
     written = 0
     try:
         out.mkdir(parents=True, exist_ok=True)
+        for stale in out.glob("*_imgs/*/.tmp-*"):  # recordings a killed export left half-written
+            shutil.rmtree(stale, ignore_errors=True)
         if state_path.exists():
             exported = json.loads(state_path.read_text())
         rows: dict[str, list[list]] = {folder: [] for folder in FAILURE_FOLDERS.values()}

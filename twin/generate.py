@@ -162,6 +162,8 @@ class ProcessBackend:
     def __init__(self, workers: int):
         import multiprocessing
 
+        self.capacity = workers
+        """Episodes that can run at once."""
         self.pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                            initializer=_init_worker)
 
@@ -197,17 +199,22 @@ class RayBackend:
                 ray.init(runtime_env=env, log_to_driver=False)
             else:
                 ray.init(num_cpus=workers, runtime_env=env, log_to_driver=False, include_dashboard=False)
+        self.capacity = max(1, int(ray.cluster_resources().get("CPU", workers)))
+        """Episodes that can run at once: the CPUs of the local instance, or of the whole cluster."""
         self.task = ray.remote(num_cpus=1, max_retries=0)(make_episode)
-        self.refs: list = []
+        self.refs: dict[cf.Future, object] = {}
+        """Refs of the tasks not finished yet (a finished one is let go: its episode is in the object store)."""
 
     def submit(self, request: Request, config) -> cf.Future:
         ref = self.task.remote(request, config)
-        self.refs.append(ref)
-        return ref.future()
+        future = ref.future()
+        self.refs[future] = ref
+        future.add_done_callback(lambda f: self.refs.pop(f, None))
+        return future
 
     def close(self, abort: bool = False) -> None:
         if abort:
-            for ref in self.refs:
+            for ref in list(self.refs.values()):
                 try:
                     self.ray.cancel(ref, force=True)
                 except Exception:  # already finished
@@ -227,7 +234,7 @@ def make_backend(name: str, workers: int):
 def episode_config(cfg: GenerateConfig):
     """The EpisodeConfig a run records with (domain file and camera size applied)."""
     from twin.domain import load_domain_config
-    from twin.episode import EpisodeConfig, SensorConfig
+    from twin.episode import EpisodeConfig
 
     config = EpisodeConfig()
     if cfg.domain is not None:
@@ -258,27 +265,32 @@ def check_config(cfg: GenerateConfig) -> None:
 
 
 def generate(cfg: GenerateConfig) -> dict:
-    """Make the planned episodes the data set at `cfg.out` lacks; returns the run's summary."""
+    """Make the planned episodes the data set at `cfg.out` lacks; returns the run's summary:
+    out, episodes (in the data set after the run), new (made by this run), planned, counts
+    ({"action/label": n} over the data set), agreement ({intended: {label: n}} over the data set),
+    errors ([{id, error}] of requests whose recording raised), damaged (ids whose file was missing or
+    corrupt, dropped from the manifest and made again if planned), interrupted, backend, workers,
+    failure_export (with format "failure"), seconds."""
     start = time.perf_counter()
     check_config(cfg)
     requests = plan(cfg.episodes, cfg.mix, tuple(cfg.actions), cfg.seed)
     config = episode_config(cfg)
     settings = generation_settings(cfg, config)
-    dataset = Dataset(cfg.out, create=True, settings=settings)
-    dataset.check_settings(settings)
+    Dataset(cfg.out, create=True, settings=settings).check_settings(settings)
     workers = cfg.workers or os.cpu_count() or 1
-    with dataset.lock():
+    with Dataset(cfg.out).lock():
+        dataset = Dataset(cfg.out)  # read under the lock: what the last writer left
         dataset.remove_stale_temporaries()
         damaged = dataset.drop_damaged()
         for episode_id, problem in damaged.items():
-            print(f"{problem}: it will be made again", file=sys.stderr)
+            print(f"{problem}: dropped from the manifest (made again when planned)", file=sys.stderr)
         todo = [r for r in requests if r.id not in dataset.entries]
         new, errors, interrupted = _run(todo, config, dataset, cfg.backend, min(workers, max(1, len(todo))),
                                         cfg.progress)
     summary = {
         "out": str(cfg.out), "episodes": len(dataset.entries), "new": len(new), "planned": len(requests),
         "counts": dataset.counts(), "agreement": dataset.agreement(),
-        "errors": errors, "regenerated": sorted(damaged), "interrupted": interrupted,
+        "errors": errors, "damaged": sorted(damaged), "interrupted": interrupted,
         "backend": cfg.backend, "workers": workers,
     }
     if cfg.format == "failure" and not interrupted:
@@ -324,7 +336,7 @@ def _run(todo: list[Request], config, dataset: Dataset, backend_name: str, worke
 
     def submit_more() -> None:
         # A short queue: Ctrl-C then has little to cancel, and finished work is stored promptly.
-        while len(in_flight) < 2 * workers:
+        while len(in_flight) < 2 * backend.capacity:
             request = next(queue, None)
             if request is None:
                 return

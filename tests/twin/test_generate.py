@@ -75,6 +75,7 @@ class FakeBackend:
 
     def __init__(self, fail: set[int] = frozenset(), interrupt_at: int | None = None):
         self.fail, self.interrupt_at, self.submitted, self.closed = fail, interrupt_at, [], None
+        self.capacity = 1
 
     def __call__(self, name, workers):
         return self
@@ -118,6 +119,24 @@ def test_run_counts_errors_resumes_and_summarises(tmp_path, monkeypatch):
 
     with pytest.raises(DatasetError, match=r"other settings \(camera_size: folder has \[16, 16\], asked \[32, 32\]"):
         generate(GenerateConfig(out=cfg.out, episodes=12, camera_size=32, progress=False))
+
+
+def test_domain_file_and_failure_format(tmp_path, monkeypatch):
+    monkeypatch.setattr(gen, "make_backend", FakeBackend())
+    domain = tmp_path / "domain.json"
+    domain.write_text(json.dumps({"audio_snr_db": [5.0, 10.0]}))
+    out = tmp_path / "set"
+    summary = generate(GenerateConfig(out=out, episodes=5, domain=domain, format="failure", progress=False))
+    assert json.loads((out / "dataset.json").read_text())["domain"]["audio_snr_db"] == [5.0, 10.0]
+    exported = monitor_data.load_records(Path(summary["failure_export"]))
+    assert exported.kind == "failure" and len(exported.records) == 5
+
+    domain.write_text(json.dumps({"audio_snr_db": [30.0, 40.0]}))
+    with pytest.raises(DatasetError, match=r"domain.audio_snr_db: folder has \[5.0, 10.0\], asked \[30.0, 40.0\]"):
+        generate(GenerateConfig(out=out, episodes=5, domain=domain, progress=False))
+    domain.write_text(json.dumps({"audio_snr": 3}))
+    with pytest.raises(ValueError, match=f"domain config {domain}: unknown field"):
+        generate(GenerateConfig(out=out, episodes=5, domain=domain, progress=False))
 
 
 def test_ctrl_c_keeps_what_finished(tmp_path, monkeypatch):
@@ -190,7 +209,7 @@ def test_killed_and_interrupted_runs_resume_without_duplicates(resumed):
 
 def test_a_damaged_file_is_made_again_bit_for_bit(resumed):
     out, summary, damaged = resumed["out"], resumed["summary"], resumed["damaged"]
-    assert summary["regenerated"] == [damaged]
+    assert summary["damaged"] == [damaged] and summary["new"] >= 1
     entry = Dataset(out).entries[damaged]  # same seed and config, another process: the same bytes
     assert entry["sha256"] == resumed["sha256"] == file_sha256(out / entry["file"])
 
