@@ -9,6 +9,7 @@ failure engine perturbs the targets and the parameters, never the physics.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import asdict, dataclass, field
 from typing import Iterator
 
@@ -17,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from twin.kinematics import IKError
 from twin.labels import check_action
-from twin.motion import MotionLimits, plan_joint, plan_line
+from twin.motion import MotionLimits, PathTrajectory, plan_joint, plan_line
 
 PHASES = ("approach", "manipulate", "retreat")
 TABLE_CLEARANCE_M = 0.006  # lowest the gripper frame (finger-tip ends) may go above a support surface
@@ -88,7 +89,7 @@ class ActionParams:
     """Tilt of the held object about the jaw axis when it is set down (a wrong orientation estimate)."""
     release_offset_m: tuple[float, float] = (0.0, 0.0)
     """Release point offset from the perceived goal centre (x, y), m."""
-    pour_height_m: float = 0.05
+    pour_height_m: float = 0.02
     """Height of the source cup's bottom above the target container's rim while pouring."""
     pour_offset_m: float = 0.0
     """Extra lateral offset of the pour from the target centre (an alignment error)."""
@@ -382,30 +383,83 @@ class StackTower(Primitive):
 
 @dataclass
 class _PourPlan:
-    """The poses of one pour and the arm configuration (IK branch) it starts from."""
+    """One pour's route: its joint-space motions, each planned from where the previous one ends."""
 
-    grasp: np.ndarray
-    """Gripper frame at the grasp (pads on the cup's axis)."""
-    grasp_orientation: np.ndarray
-    """Side-grasp orientation at the cup."""
-    above: np.ndarray
-    """Above the grasp, the open fingers clear of the cup's rim: where the free approach move ends."""
-    lift: np.ndarray
-    """Above the grasp at the carrying height."""
-    carry: np.ndarray
-    """Above the pour pose at the carrying height (the same as `pour` unless something stands in the way)."""
-    pour: np.ndarray
-    """Gripper frame while pouring: the cup's bottom `pour_height_m` above the target's rim, beside its centre."""
-    pour_orientation: np.ndarray
-    """Side orientation pointing away from the shoulder over the target."""
+    motions: dict[str, object]
+    """Name -> `twin.motion` trajectory, in the order of `Pour.ROUTE`; lines of zero length are absent."""
     direction: float
-    """+1: the wrist roll w2 turns down to tilt the cup, -1: up (whichever its limits leave room for)."""
+    """+1: the cup tilts with the wrist roll w2 turning down, -1: up (whichever its limits leave room for)."""
     hang: tuple[float, float]
     """(depth below the gripper frame, radius) of the held cup's bottom."""
-    q_above: np.ndarray
-    """Arm configuration at `above`: the branch every straight line of the pour continues from."""
-    duration_s: float
-    """Planned duration of the approach, lift and carry (what the branch was chosen by)."""
+    cup_centre_below_m: float
+    """How far the held cup's centre lies below the gripper frame, along the gripper's x axis."""
+
+    @property
+    def duration_s(self) -> float:
+        return sum(m.duration_s for m in self.motions.values())
+
+
+@dataclass
+class _PourGeometry:
+    """The poses of one pour (world frame), from the perceived cup and target and the parameters."""
+
+    grasp: np.ndarray
+    """Gripper frame at the grasp: the pads on the cup's axis."""
+    grasp_orientation: np.ndarray
+    """Side grasp pointing away from the shoulder (or turned to clear the other objects)."""
+    above_z: float
+    """Height above the grasp where the fingers clear the cup's rim: where the free moves start and end."""
+    target_xy: np.ndarray
+    u: np.ndarray
+    """Unit horizontal direction from the shoulder to the target: where the gripper points while pouring."""
+    pour_orientation: np.ndarray
+    axis_offset: float
+    """Distance of the upright cup's axis from the target's centre at the pour pose, along the gripper's y."""
+    pour_z: float
+    """Gripper height at the pour pose (the cup's bottom `pour_height_m` above the target's rim)."""
+    over_all_z: float
+    """Gripper height that carries the cup and the wrist above every object."""
+    hang: tuple[float, float]
+    """(depth below the gripper frame, radius) of the held cup's bottom."""
+    centre_below: float
+    """How far the held cup's centre lies below the gripper frame."""
+    unpark: object
+    """Straight up from the arm's start to the transit height (None if it is there)."""
+    ready_up: object
+    """Straight up from the ready pose to the transit height."""
+
+    def pour_at(self, direction: float, z: float) -> np.ndarray:
+        """Gripper position of the pour pose on the target's -direction * v side (v: the gripper's y axis;
+        turning about u by -a tilts the cup's mouth towards +v), at height z."""
+        v = np.array([-self.u[1], self.u[0]])
+        return np.r_[self.target_xy - direction * v * self.axis_offset + self.u * PAD_CENTRE_M, z]
+
+
+class _Reversed:
+    """A trajectory played backwards: the same path and limits, velocities negated."""
+
+    def __init__(self, trajectory) -> None:
+        self.trajectory = trajectory
+        self.duration_s = trajectory.duration_s
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, dq, ddq = self.trajectory.sample(self.duration_s - t)
+        return q, -dq, ddq
+
+    def samples(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, dq, ddq = self.trajectory.samples(self.duration_s - np.asarray(times))
+        return q, -dq, ddq
+
+
+# Measured on the URDF's collision shapes with the gripper open (twin/robot.py's Baxter): up to 11 cm
+# behind the finger tips the hand is only the fingers (+-1.1 cm along the gripper's x, +-4.4 cm along
+# its y); the wrist, a cylinder of radius 6.3 cm about the gripper's z axis, begins 12 cm behind them.
+FINGERS_BEHIND_TIP_M = (0.0, 0.055, 0.11)
+FINGER_HALF_EXTENT_M = (0.011, 0.044)
+WRIST_BEHIND_TIP_M = ((0.13, 0.03), (0.17, 0.045), (0.22, 0.063), (0.28, 0.063), (0.34, 0.063))
+"""(distance behind the finger tips along the gripper's z, radius) of spheres covering the wrist."""
+W1_RADIUS_M = 0.10
+"""A sphere about the w1 joint covers the end of the forearm."""
 
 
 class Pour(Primitive):
@@ -413,127 +467,261 @@ class Pour(Primitive):
 
     The fingers come straight down past the cup's sides and close on it from behind (the
     gripper points away from the shoulder); the cup is lifted, carried upright in straight
-    lines to beside the target, and the wrist's roll w2 (about the approach axis) tilts it
-    sideways so its mouth turns over the target. Before moving, the primitive picks the IK
-    branch (a 7-DOF arm reaches a side grasp in many postures) whose lines are fast, whose
-    free approach move sweeps clear of the table and the objects, and whose wrist roll has
-    room for the tilt: near-singular postures turn a few cm of line into 10+ s of motion.
+    lines to beside the target and tilted sideways about its own centre (the wrist rolls about
+    the approach axis while the arm keeps the cup's centre in place), so its mouth comes down
+    over the target's centre and the content falls a short way; then it goes back the way it came.
+
+    A 7-DOF arm reaches a side grasp in many postures, and in some of them a few cm of
+    straight line take 10+ s (near-singular wrists) or a free move swings the hand through
+    the table. So before moving, the primitive plans the whole route from each IK branch of
+    the grasp (every motion from where the previous one ends) and follows the fastest one
+    whose free moves, carried cup and tilt sweep clear of the table and the objects.
     """
 
     action = "pour"
+    ROUTE = ("unpark", "approach", "descend", "lift", "carry", "lower", "tilt", "untilt", "raise", "back", "put_down",
+             "clear", "home", "park")
+    """The planned motions in order; the gripper closes after `descend`, the cup is held tilted after `tilt`,
+    the gripper opens after `put_down`."""
+    JOINT_MOVES = ("approach", "tilt", "untilt", "home", "park")
+    """Motions that are not straight lines (replanned as joint moves if the arm is not where the plan left it)."""
     above_rim_m = 0.045
     """The gripper frame stops this far above the cup's rim before coming down (fingers 1 cm below it)."""
     lip_gap_m = 0.01
-    """Horizontal gap between the source cup's wall and the target's centre at the pour pose."""
+    """Horizontal gap between the upright source cup's wall and the target's centre at the pour pose."""
     sweep_margin_m = 0.01
-    """Clearance the arm's free moves and the carried cup keep from the table and the objects' tops."""
-    branch_starts = 24
-    """Seeded random IK starts for the grasp (plus the ready pose): the branches the plan chooses from."""
+    """Clearance the arm's free moves, the carried cup and the tilt keep from the table and the objects' tops."""
+    branch_starts = 40
+    """Seeded random IK starts for the grasp (plus the current arm): the branches the plan chooses from."""
+    carry_tilt_deg = 10.0
+    """The held cup may lean this far from upright while carried by a joint move (the content stays in)."""
+    tilt_step_deg = 3.0
+    """Spacing of the IK waypoints of the tilt."""
+    untilt_speed_deg_s = 115.0
+    """Speed of turning the emptied cup back upright (the controller's wrist speed)."""
     _pour_plan: _PourPlan | None = None
 
     def script(self) -> Iterator:
-        p, ctl = self.params, self.ctx.controller
-        plan = self._pour_plan = self._plan()
+        self._pour_plan = self._plan()
+        go = self._follow
         self._mark("approach")
         yield from self._open()
-        yield from ctl.move_joints(plan.q_above, speed_scale=p.speed_scale)
-        yield from self._line(plan.grasp, plan.grasp_orientation)
+        yield from go("unpark")
+        yield from go("approach")
+        yield from go("descend")
         self._mark("manipulate")
         yield from self._gripper(0.0)
-        yield from self._line(plan.lift, plan.grasp_orientation)
-        yield from self._line(plan.carry, plan.pour_orientation)
-        if plan.carry[2] > plan.pour[2]:
-            yield from self._line(plan.pour, plan.pour_orientation)
-        upright = ctl.reference()[0]
-        tilted = upright.copy()
-        tilted[6] -= plan.direction * np.radians(p.pour_tilt_deg)
-        yield from ctl.follow(plan_joint(upright, tilted, self._tilt_limits()), "tilt")
-        yield from ctl.hold(p.pour_hold_s)
-        yield from ctl.move_joints(upright)  # back upright at the wrist's usual speed: the cup is empty
-        # Put the cup back where it was, along the way it came.
-        if plan.carry[2] > plan.pour[2]:
-            yield from self._line(plan.carry, plan.pour_orientation)
-        yield from self._line(plan.lift, plan.grasp_orientation)
-        yield from self._line(plan.grasp + [0, 0, p.release_height_m], plan.grasp_orientation)
+        for name in ("lift", "carry", "lower", "tilt"):
+            yield from go(name)
+        yield from self.ctx.controller.hold(self.params.pour_hold_s)
+        for name in ("untilt", "raise", "back", "put_down"):  # the cup goes back where it was
+            yield from go(name)
         yield from self._gripper(1.0)
         self._mark("retreat")
-        yield from self._line(plan.above, plan.grasp_orientation)  # straight up past the cup's sides
-        yield from self._go_home(lift_m=0.0)
+        yield from go("clear")  # straight up past the cup's sides
+        yield from go("home")
+        yield from go("park")
+
+    def _follow(self, name: str) -> Iterator:
+        """Track a planned motion; replan it from the arm's state if the arm is not where the plan left it."""
+        trajectory = self._pour_plan.motions.get(name)
+        if trajectory is None:
+            return
+        ctl = self.ctx.controller
+        start, end = trajectory.sample(0.0)[0], trajectory.sample(trajectory.duration_s)[0]
+        if np.abs(ctl.reference()[0] - start).max() < 1e-6 and not ctl.moving:
+            yield from ctl.follow(trajectory, name)
+        elif name in self.JOINT_MOVES:
+            yield from ctl.move_joints(end, speed_scale=self.params.speed_scale)
+        else:
+            yield from ctl.move_line(*ctl.kinematics.fk(end), speed_m_s=self.params.line_speed_m_s)
 
     # --- planning ------------------------------------------------------------------------
     def _plan(self) -> _PourPlan:
-        """The pour's poses, and the fastest IK branch whose motions all pass (see the class doc)."""
-        t, p, ctl = self.targets, self.params, self.ctx.controller
+        """The fastest route among the grasp's IK branches whose motions all pass (see the class doc)."""
+        g = self._geometry()
+        best: _PourPlan | None = None
+        for q_grasp in self._grasp_branches(g.grasp, g.grasp_orientation):
+            try:
+                plan = self._route(g, q_grasp, bound_s=np.inf if best is None else best.duration_s)
+            except IKError:  # a motion of this branch leaves the reach (or would jump)
+                continue
+            if plan is not None:
+                best = plan
+        if best is None:
+            raise IKError(f"pour: no arm posture reaches the side grasp at {np.round(g.grasp, 3).tolist()} and pours "
+                          f"beside {np.round(self.targets.goal_position, 3).tolist()} with its free moves, carry and "
+                          f"tilt clear of the objects", np.inf, np.inf, self.ctx.controller.reference()[0])
+        return best
+
+    def _geometry(self) -> _PourGeometry:
+        """The pour's poses, from the perceived cup and target and the parameters."""
+        t, p = self.targets, self.params
         cup = np.asarray(t.object_position, dtype=float)
         target = np.asarray(t.goal_position, dtype=float)
         radius, height = t.object_size[0] / 2, t.object_size[2]
         bottom = cup[2] - height / 2
         # High enough on the cup that the wrist (a 6 cm radius cylinder behind the gripper) clears the table.
         grasp_z = min(max(bottom + 0.55 * height, bottom + self.ctx.side_grasp_clearance_m), bottom + height - 0.01)
-        hang = grasp_z - bottom  # the held cup's bottom hangs this far below the gripper frame
         # Side grasp along the line from the shoulder (the arm's most comfortable one), turned as little as
-        # needed for the wrist to clear the other objects.
+        # needed for the wrist to clear the other objects; the pads on the cup's axis (plus a misalignment
+        # along the gripper's x, which points down, and along the jaw's closing axis).
         toward = self._clear_heading(cup, radius)
-        grasp_orientation = side_orientation(np.arctan2(toward[1], toward[0]))
-        grasp = np.r_[cup[:2] + toward * PAD_CENTRE_M + p.grasp_offset_m, grasp_z]  # pads on the cup's axis
-        above = np.r_[grasp[:2], bottom + height + self.above_rim_m]
-        # Pour pose: beside the target, the cup's axis `radius + lip_gap_m (+ pour_offset_m)` off its centre, so
-        # that tilted by the wrist roll (about the approach axis u) the cup's lip comes over the centre.
+        along, across = p.grasp_offset_m
+        grasp = np.r_[cup[:2] + toward * PAD_CENTRE_M + across * np.array([-toward[1], toward[0]]), grasp_z - along]
+        # Pour pose: the upright cup beside the target's centre, its axis `radius + lip_gap_m (+ pour_offset_m)`
+        # away along v, its bottom `pour_height_m` above the rim; the gripper points along u, away from the shoulder.
         u = self.ctx.radial(target)
-        v = np.array([-u[1], u[0]])  # the gripper's y axis: a roll of -a turns the mouth towards +v
-        pour_orientation = side_orientation(np.arctan2(u[1], u[0]))
         rim = target[2] + t.goal_size[2]
-        pour_z = max(rim + p.pour_height_m, bottom) + hang
+        hang = grasp_z - bottom
+        tallest = max([top for _, _, top, _ in self._obstacles()] + [rim])
+        return _PourGeometry(
+            grasp=grasp, grasp_orientation=side_orientation(np.arctan2(toward[1], toward[0])),
+            above_z=bottom + height + self.above_rim_m, target_xy=target[:2], u=u,
+            pour_orientation=side_orientation(np.arctan2(u[1], u[0])),
+            axis_offset=radius + self.lip_gap_m + p.pour_offset_m, pour_z=max(rim + p.pour_height_m, bottom) + hang,
+            over_all_z=tallest + self.sweep_margin_m + 0.01 + hang, hang=(hang, radius), centre_below=hang - height / 2,
+            unpark=self._raised(self.ctx.controller.reference()[0]), ready_up=self._raised(self.ctx.ready_q))
 
-        def pour_at(direction: float, z: float) -> np.ndarray:
-            centre = target[:2] - direction * v * (radius + self.lip_gap_m + p.pour_offset_m)
-            return np.r_[centre + u * PAD_CENTRE_M, z]
+    def _route(self, g: _PourGeometry, q_grasp: np.ndarray, bound_s: float) -> _PourPlan | None:
+        """The fastest route through one grasp branch, if it beats `bound_s`; None where no free move in or
+        out, carry or tilt sweeps clear. Every motion is planned from where the previous one ends."""
+        ctl, p = self.ctx.controller, self.params
 
-        obstacles = self._obstacles()
-        cup_obstacle = (cup[:2], radius, bottom + height)
-        tallest = max([top for _, _, top in obstacles] + [rim])
-        heights = [pour_z] + ([tallest + self.sweep_margin_m + hang] if tallest + self.sweep_margin_m + hang > pour_z else [])
-        k, limits, speed = ctl.kinematics, ctl.limits, p.line_speed_m_s
-        tilt = np.radians(p.pour_tilt_deg)
+        def line(q, position, orientation):
+            return plan_line(ctl.kinematics, q, position, orientation, ctl.limits, p.line_speed_m_s)
 
-        def fit(q_grasp: np.ndarray) -> _PourPlan | None:
-            """This branch's plan; None where a free move is not clear or the wrist roll has no room to tilt."""
-            up = plan_line(k, q_grasp, above, grasp_orientation, limits, speed)
-            approach = plan_joint(ctl.reference()[0], up.spline(1.0), limits.scaled(p.speed_scale))
-            if not self._sweep_clear(approach, obstacles + [cup_obstacle], hang=None):
-                return None
-            for z in heights:  # the lowest carrying height that works
-                lift = plan_line(k, q_grasp, np.r_[grasp[:2], z], grasp_orientation, limits, speed)
-                options = []
-                for direction in (1.0, -1.0):
-                    carry = plan_line(k, lift.spline(1.0), pour_at(direction, z), pour_orientation, limits, speed)
-                    if not self._sweep_clear(carry, obstacles, hang=(hang, radius)):
-                        continue
-                    drop = plan_line(k, carry.spline(1.0), pour_at(direction, pour_z), pour_orientation, limits, speed)
-                    w2 = drop.spline(1.0)[6]
-                    if (w2 - k.lower[6] if direction > 0 else k.upper[6] - w2) < tilt:
-                        continue
-                    options.append(_PourPlan(
-                        grasp, grasp_orientation, above, np.r_[grasp[:2], z], pour_at(direction, z),
-                        pour_at(direction, pour_z), pour_orientation, direction, (hang, radius), up.spline(1.0),
-                        sum(m.duration_s for m in (approach, up, lift, carry, drop))))
-                if options:
-                    return min(options, key=lambda o: o.duration_s)
+        inbound = self._free_in(g, q_grasp)
+        if inbound is None:
             return None
-
-        plans = []
-        for q_grasp in self._grasp_branches(grasp, grasp_orientation):
-            try:
-                plan = fit(q_grasp)
-            except IKError:  # a line of this branch leaves the reach (or would jump)
+        descend = line(end_of(inbound["approach"]), g.grasp, g.grasp_orientation)
+        if (sum(m.duration_s for m in inbound.values()) + descend.duration_s >= bound_s
+                or not self._sweep_clear(descend, self._obstacles(), table=False)):
+            return None
+        best: _PourPlan | None = None
+        for carry_z in (g.pour_z, g.over_all_z)[: 1 if g.over_all_z <= g.pour_z else 2]:  # as low as is clear
+            lift = line(end_of(descend), np.r_[g.grasp[:2], carry_z], g.grasp_orientation)
+            if not self._sweep_clear(lift, self._obstacles(), hang=g.hang, table=False):
                 continue
-            if plan is not None:
-                plans.append(plan)
-        if not plans:
-            raise IKError(f"pour: no arm posture reaches the side grasp at {np.round(grasp, 3).tolist()} and the pour "
-                          f"pose beside {np.round(target, 3).tolist()} with room for a {p.pour_tilt_deg:.0f} deg tilt "
-                          f"and free moves clear of the objects", np.inf, np.inf, ctl.reference()[0])
-        return min(plans, key=lambda o: o.duration_s)
+            outbound: list = []  # put down and out, the same for either side: planned once, when first needed
+            for direction in (1.0, -1.0):
+                try:
+                    plan = self._pour_leg(g, {**inbound, "descend": descend, "lift": lift}, direction, carry_z,
+                                          min(bound_s, np.inf if best is None else best.duration_s), outbound)
+                except IKError:  # the carry, the tilt or the way back leaves the reach on this side
+                    continue
+                if plan is not None:
+                    best = plan
+            if best is not None:
+                break
+        return best
+
+    def _pour_leg(self, g: _PourGeometry, motions: dict, direction: float, carry_z: float, bound_s: float,
+                  outbound: list):
+        """`motions` (in to the lift) continued: carry to the `direction` side of the target, tilt, back, out
+        (`outbound` caches the way out from the lift). None where the carry, every tilt or the way out is not
+        clear, or where the route is not faster than `bound_s`."""
+        ctl, p = self.ctx.controller, self.params
+        k, obstacles, axis = ctl.kinematics, self._obstacles(), np.r_[g.u, 0.0]
+
+        def line(q, position, orientation):
+            return plan_line(k, q, position, orientation, ctl.limits, p.line_speed_m_s)
+
+        lift = motions["lift"]
+        motions["carry"] = carry = self._carry(end_of(lift), g.pour_at(direction, carry_z), g.pour_orientation, g)
+        if carry is None or sum(m.duration_s for m in motions.values()) >= bound_s:
+            return None
+        q = end_of(carry)
+        if carry_z > g.pour_z:
+            motions["lower"] = line(q, g.pour_at(direction, g.pour_z), g.pour_orientation)
+            q = end_of(motions["lower"])
+        # Tilt about the cup's centre (its mouth comes down over the target's centre); where that lowers the
+        # wrist into something behind the target (or leaves the reach), about a point higher up the cup's axis.
+        position = k.fk(q)[0]
+        for fraction in (1.0, 0.5, 0.0):
+            pivot = position - PAD_CENTRE_M * axis - np.r_[0.0, 0.0, fraction * g.centre_below]
+            try:
+                tilt, untilt = self._tilt_paths(q, axis, pivot, -direction * np.radians(p.pour_tilt_deg))
+            except IKError:
+                continue
+            if self._sweep_clear(tilt, obstacles, hang=g.hang):
+                motions["tilt"], motions["untilt"] = tilt, untilt
+                break
+        else:
+            return None
+        if "lower" in motions:
+            motions["raise"] = _Reversed(motions["lower"])
+        motions["back"] = _Reversed(carry)
+        if sum(m.duration_s for m in motions.values()) >= bound_s:
+            return None  # slower than a route already found before even leaving
+        if not outbound:
+            put_down = line(end_of(lift), g.grasp + [0.0, 0.0, p.release_height_m], g.grasp_orientation)
+            out = self._free_out(g, end_of(put_down))
+            outbound.append(None if out is None else {"put_down": put_down, **out})
+        if outbound[0] is None:
+            return None
+        motions.update(outbound[0])
+        plan = _PourPlan({name: motions[name] for name in self.ROUTE if name in motions}, direction, g.hang, g.centre_below)
+        return plan if plan.duration_s < bound_s else None
+
+    def _carry(self, q: np.ndarray, position: np.ndarray, orientation: np.ndarray, g: _PourGeometry):
+        """The held cup from above its place to above the pour pose: a joint move where it keeps the cup within
+        `carry_tilt_deg` of upright (the fastest way), else a straight line; None where neither sweeps clear."""
+        ctl, obstacles = self.ctx.controller, self._obstacles()
+        try:
+            move = plan_joint(q, ctl.kinematics.ik(position, orientation, q, restarts=0), ctl.limits.scaled(self.params.speed_scale))
+            times = np.r_[np.arange(0.0, move.duration_s, 0.04), move.duration_s]
+            tilts = [np.degrees(np.arccos(min(1.0, -ctl.kinematics.placement(qt).rotation[2, 0]))) for qt in move.samples(times)[0]]
+            if max(tilts) <= self.carry_tilt_deg and self._sweep_clear(move, obstacles, hang=g.hang):
+                return move
+        except IKError:
+            pass
+        line = plan_line(ctl.kinematics, q, position, orientation, ctl.limits, self.params.line_speed_m_s)
+        return line if self._sweep_clear(line, obstacles, hang=g.hang) else None
+
+    def _free_in(self, g: _PourGeometry, q_grasp: np.ndarray) -> dict | None:
+        """The free move to above the grasp (or higher, where that sweeps through something), straight from
+        the arm or after rising from it, whichever is clear first: from the ready pose (pointing down, 15 cm
+        above the table) a joint move to a low side grasp can swing the finger tips through the table."""
+        ctl = self.ctx.controller
+        start = ctl.reference()[0]
+        for z in (g.above_z, max(g.above_z, self.ctx.transit_height)):
+            q_in = ctl.kinematics.ik(np.r_[g.grasp[:2], z], g.grasp_orientation, q_grasp, restarts=0)
+            for unpark in (None, g.unpark):
+                approach = self._free_move(start if unpark is None else end_of(unpark), q_in)
+                if approach is not None:
+                    return {"approach": approach} if unpark is None else {"unpark": unpark, "approach": approach}
+        return None
+
+    def _free_out(self, g: _PourGeometry, q_down: np.ndarray) -> dict | None:
+        """Straight up past the cup's sides, then the free move home (likewise, descending into the ready pose
+        last where a direct move is not clear)."""
+        ctl = self.ctx.controller
+        ready = self.ctx.ready_q
+        for z in (g.above_z, max(g.above_z, self.ctx.transit_height)):
+            clear = plan_line(ctl.kinematics, q_down, np.r_[g.grasp[:2], z], g.grasp_orientation, ctl.limits,
+                              self.params.line_speed_m_s)
+            for raised_ready in (None, g.ready_up):
+                home = self._free_move(end_of(clear), ready if raised_ready is None else end_of(raised_ready))
+                if home is not None and raised_ready is None:
+                    return {"clear": clear, "home": home}
+                if home is not None and (park := self._free_move(end_of(raised_ready), ready)) is not None:
+                    return {"clear": clear, "home": home, "park": park}
+        return None
+
+    def _raised(self, q: np.ndarray):
+        """Straight up from `q` to the transit height, keeping the orientation (None if already there)."""
+        ctl = self.ctx.controller
+        position = ctl.kinematics.fk(q)[0]
+        if position[2] >= self.ctx.transit_height - 1e-3:
+            return None
+        return plan_line(ctl.kinematics, q, np.r_[position[:2], self.ctx.transit_height], None, ctl.limits,
+                         self.params.line_speed_m_s)
+
+    def _free_move(self, q_from: np.ndarray, q_to: np.ndarray):
+        """A joint move (at `speed_scale`) if it sweeps clear of the table, the objects and the cup; else None."""
+        move = plan_joint(q_from, q_to, self.ctx.controller.limits.scaled(self.params.speed_scale))
+        return move if self._sweep_clear(move, self._obstacles(with_cup=True)) else None
 
     def _grasp_branches(self, grasp: np.ndarray, orientation: np.ndarray) -> list[np.ndarray]:
         """Distinct IK solutions of the grasp pose: from the current arm and from seeded random starts."""
@@ -550,57 +738,95 @@ class Pour(Primitive):
                 branches.append(q)
         return branches
 
-    def _sweep_clear(self, trajectory, obstacles, hang: tuple[float, float] | None, dt: float = 0.04) -> bool:
-        """Whether the wrist, the hand and (with `hang` = (depth, radius)) the held cup's bottom stay
-        `sweep_margin_m` above the table and above every obstacle (xy, radius, top) they pass over."""
-        table_z = self._table_z()
+    def _arc(self, q0: np.ndarray, axis: np.ndarray, pivot: np.ndarray, angle: float) -> np.ndarray:
+        """IK waypoints (every `tilt_step_deg`, warm-started one after another) turning the gripper by `angle`
+        about the world `axis` through `pivot`; `IKError` where one fails or the arm would jump."""
+        k = self.ctx.controller.kinematics
+        position, orientation = k.fk(q0)
+        waypoints = [np.asarray(q0, dtype=float)]
+        for a in np.linspace(0.0, angle, max(2, int(np.ceil(abs(angle) / np.radians(self.tilt_step_deg)))) + 1)[1:]:
+            turn = Rotation.from_rotvec(axis * a)
+            goal = pivot + turn.apply(position - pivot)
+            q = k.ik(goal, (turn * Rotation.from_quat(orientation)).as_quat(), waypoints[-1], restarts=0)
+            if np.abs(q - waypoints[-1]).max() > 0.3:
+                raise IKError(f"turning about {np.round(pivot, 3).tolist()} needs a joint jump at {np.degrees(a):.0f} deg",
+                              0.0, 0.0, q)
+            waypoints.append(q)
+        return np.array(waypoints)
+
+    def _tilt_paths(self, q0: np.ndarray, axis: np.ndarray, pivot: np.ndarray, angle: float):
+        """The tilt (at `pour_speed_deg_s`, up to the wrist's URDF speed) and its reverse back upright."""
+        waypoints = self._arc(q0, axis, pivot, angle)
+        ctl, p = self.ctx.controller, self.params
+        limits = ctl.limits
+        velocity, acceleration, jerk = (np.array(x, dtype=float) for x in (limits.velocity, limits.acceleration, limits.jerk))
+        velocity[4:] = ctl.kinematics.velocity_limits[4:]  # the wrist at its full speed: a fast flip is possible
+        acceleration[4:] = 4.0 * velocity[4:]  # ... reached in a quarter of a second
+        jerk[4:] = 4.0 * acceleration[4:]
+        tilt = PathTrajectory(waypoints, MotionLimits(tuple(velocity), tuple(acceleration), tuple(jerk)),
+                              max_path_speed=np.radians(p.pour_speed_deg_s) / abs(angle))
+        untilt = PathTrajectory(waypoints[::-1], limits, max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(angle))
+        return tilt, untilt
+
+    # --- clearance -------------------------------------------------------------------------
+    def _sweep_clear(self, trajectory, obstacles, hang: tuple[float, float] | None = None, table: bool = True,
+                     dt: float = 0.04) -> bool:
+        """Whether the hand, the wrist and (with `hang` = (depth, radius)) the held upright cup's bottom stay
+        `sweep_margin_m` above the table (unless `table` is False: the lines at the grasp, where the wrist
+        clears it by design) and above every obstacle (xy, radius, top, opening) they pass over (a point may
+        go down into an obstacle's opening)."""
         times = np.r_[np.arange(0.0, trajectory.duration_s, dt), trajectory.duration_s]
-        for q in trajectory.samples(times)[0]:
-            for point, r_xy, r_z in self._arm_points(q, hang):
-                low = point[2] - r_z - self.sweep_margin_m
-                if low < table_z:
-                    return False
-                for xy, radius, top in obstacles:
-                    if low < top and np.hypot(*(point[:2] - xy)) < radius + r_xy:
-                        return False
+        shapes = [self._arm_points(q, hang) for q in trajectory.samples(times)[0]]
+        points = np.array([s[0] for shape in shapes for s in shape])
+        r_xy = np.array([s[1] for shape in shapes for s in shape])
+        low = points[:, 2] - np.array([s[2] for shape in shapes for s in shape]) - self.sweep_margin_m
+        if table and np.any((low < self._table_z()) & (points[:, 0] + r_xy > self.ctx.table_front_x)):
+            return False
+        for xy, radius, top, opening in obstacles:
+            distance = np.hypot(*(points[:, :2] - xy).T)
+            if np.any((low < top) & (distance < radius + r_xy) & (distance + r_xy > opening)):
+                return False
         return True
 
     def _table_z(self) -> float:
         """Height of the surface the source cup stands on."""
         return float(self.targets.object_position[2] - self.targets.object_size[2] / 2)
 
-    def _obstacles(self) -> list[tuple[np.ndarray, float, float]]:
-        """The other objects as upright cylinders (centre xy, covering radius, top z)."""
+    def _obstacles(self, with_cup: bool = False) -> list[tuple[np.ndarray, float, float, float]]:
+        """The other objects (and with `with_cup` the source cup where it stands) as upright cylinders:
+        (centre xy, covering radius, top z, radius of the opening: the target container's, else 0)."""
+        t = self.targets
         table_z = self._table_z()
-        return [(np.asarray(o["position"], float)[:2], float(o["radius"]), table_z + 2 * (float(o["position"][2]) - table_z))
-                for o in self.targets.obstacles]
+        target_xy = np.asarray(t.goal_position, dtype=float)[:2]
+        opening = 0.5 * float(t.goal_size[0]) - 0.006  # inside its walls (at most 5 mm thick)
+        obstacles = []
+        for o in t.obstacles:
+            xy = np.asarray(o["position"], float)[:2]
+            hollow = opening if np.hypot(*(xy - target_xy)) < 1e-3 else 0.0
+            obstacles.append((xy, float(o["radius"]), table_z + 2 * (float(o["position"][2]) - table_z), hollow))
+        if with_cup:
+            cup = np.asarray(t.object_position, dtype=float)
+            obstacles.append((cup[:2], 0.5 * float(t.object_size[0]), cup[2] + 0.5 * float(t.object_size[2]), 0.0))
+        return obstacles
 
     def _arm_points(self, q: np.ndarray, hang: tuple[float, float] | None) -> list[tuple[np.ndarray, float, float]]:
-        """Spheres (centre, horizontal radius, vertical radius) covering the forearm's end, the wrist and the
-        hand down to the finger tips; with a held cup, a flat disc at its bottom."""
+        """(centre, horizontal radius, vertical half extent) of shapes covering the fingers, the wrist and the
+        forearm's end (see `WRIST_BEHIND_TIP_M`); with a held upright cup, a flat disc at its bottom."""
         k = self.ctx.controller.kinematics
-        placement = k.placement(q)  # also runs the forward kinematics for the joint placements below
-        joints = [(k.base * k.data.oMi[k.model.getJointId(f"{self.ctx.side}_{name}")]).translation for name in ("w1", "w2")]
-        tip = placement.translation
-        points = [(joints[0], 0.07, 0.07), (joints[1], 0.06, 0.06)]
-        points += [(joints[1] + f * (tip - joints[1]), 0.05, 0.05) for f in (1 / 3, 2 / 3)]
-        points.append((tip, 0.025, 0.025))
-        if hang is not None:
+        placement = k.placement(q)  # also runs the forward kinematics for the joint placement below
+        tip, rotation = placement.translation, placement.rotation  # columns: the gripper's x, y, z axes
+        # The fingers: a flat box, as wide as the open fingers or (holding) as the cup between them.
+        half_x, half_y = FINGER_HALF_EXTENT_M[0], FINGER_HALF_EXTENT_M[1] if hang is None else min(FINGER_HALF_EXTENT_M[1], hang[1] + 0.012)
+        finger_z = abs(rotation[2, 0]) * half_x + abs(rotation[2, 1]) * half_y
+        finger_xy = np.hypot(*rotation[:2, 0]) * half_x + np.hypot(*rotation[:2, 1]) * half_y
+        points = [(tip - d * rotation[:, 2], finger_xy, finger_z) for d in FINGERS_BEHIND_TIP_M]
+        points += [(tip - d * rotation[:, 2], r, r) for d, r in WRIST_BEHIND_TIP_M]
+        w1 = (k.base * k.data.oMi[k.model.getJointId(f"{self.ctx.side}_w1")]).translation
+        points.append((w1, W1_RADIUS_M, W1_RADIUS_M))
+        if hang is not None and rotation[2, 0] < -0.95:  # an upright cup: its bottom
             depth, radius = hang
-            rotation = placement.rotation  # columns: the gripper's x (down in a side grasp), y, z axes
-            bottom = tip - PAD_CENTRE_M * rotation[:, 2] + depth * rotation[:, 0]
-            points.append((bottom, radius, 0.0))
+            points.append((tip - PAD_CENTRE_M * rotation[:, 2] + depth * rotation[:, 0], radius, 0.0))
         return points
-
-    def _tilt_limits(self) -> MotionLimits:
-        """The controller's limits with the wrist roll at `pour_speed_deg_s` (up to its URDF limit), reached in 0.25 s."""
-        ctl = self.ctx.controller
-        velocity, acceleration, jerk = (np.array(x, dtype=float) for x in (ctl.limits.velocity, ctl.limits.acceleration,
-                                                                           ctl.limits.jerk))
-        velocity[6] = min(np.radians(self.params.pour_speed_deg_s), ctl.kinematics.velocity_limits[6])
-        acceleration[6] = max(acceleration[6], 4.0 * velocity[6])
-        jerk[6] = max(jerk[6], 4.0 * acceleration[6])
-        return MotionLimits(tuple(velocity), tuple(acceleration), tuple(jerk))
 
     # --- motions ---------------------------------------------------------------------------
     def _open(self) -> Iterator:
@@ -609,6 +835,31 @@ class Pour(Primitive):
             yield from self._gripper(1.0)
         self.ctx.robot.set_gripper(self.ctx.side, 1.0)
         self._grasped = False
+
+    def _abort(self) -> Iterator:
+        """Brake; a tilted cup turns back upright about its centre (as it was tilted); then lift and go home."""
+        plan = self._pour_plan
+        if plan is None or not self.holding:
+            yield from super()._abort()
+            return
+        self._mark("retreat")
+        ctl = self.ctx.controller
+        yield from ctl.stop()
+        q = ctl.reference()[0]
+        position, orientation = ctl.kinematics.fk(q)
+        rotation = Rotation.from_quat(orientation)
+        z_axis, x_axis = rotation.apply([0.0, 0.0, 1.0]), rotation.apply([1.0, 0.0, 0.0])
+        level_y = np.array([-z_axis[1], z_axis[0], 0.0]) / max(np.hypot(z_axis[0], z_axis[1]), 1e-9)
+        roll = np.arctan2(x_axis @ level_y, -x_axis[2])  # about the gripper's z; 0 when its x points down
+        if abs(roll) > np.radians(5.0) and abs(z_axis[2]) < 0.3:
+            pivot = position - PAD_CENTRE_M * z_axis + plan.cup_centre_below_m * x_axis
+            try:
+                back = PathTrajectory(self._arc(q, z_axis, pivot, -roll), ctl.limits,
+                                      max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(roll))
+                yield from ctl.follow(back, "untilt")
+            except IKError:
+                yield from self._rotate(level_orientation(orientation), np.radians(45.0))
+        yield from self._go_home(lift_m=0.08)
 
     def _go_home(self, lift_m: float) -> Iterator:
         """Lift, then one joint move to the ready pose if it sweeps clear of the table and the objects;
@@ -619,14 +870,11 @@ class Pour(Primitive):
             yield from self._line(position + [0.0, 0.0, lift_m], orientation)
         q, dq, ddq = ctl.reference()
         home = plan_joint(q, self.ctx.ready_q, ctl.limits.scaled(self.params.speed_scale), dq, ddq)
-        t, plan = self.targets, self._pour_plan
-        obstacles = self._obstacles()
-        if self.holding and plan is not None:  # an aborted pour carries the cup home
-            clear = self._sweep_clear(home, obstacles, hang=plan.hang)
+        plan = self._pour_plan
+        if plan is not None and self.holding:  # an aborted pour carries the cup home
+            clear = self._sweep_clear(home, self._obstacles(), hang=plan.hang)
         else:  # the cup stands where it was put back (or was never taken)
-            cup = np.asarray(t.object_position, dtype=float)
-            clear = self._sweep_clear(home, obstacles + [(cup[:2], t.object_size[0] / 2, cup[2] + t.object_size[2] / 2)],
-                                      hang=None)
+            clear = self._sweep_clear(home, self._obstacles(with_cup=True))
         if clear:
             yield from ctl.move_joints(self.ctx.ready_q, speed_scale=self.params.speed_scale)
         else:
@@ -674,6 +922,9 @@ class ActionContext:
     """Carrying height of the gripper frame, m (table top 0.626 + clearance over the tallest object)."""
     table_z: float = 0.626
     """Height of the table top, m (the scene's)."""
+    table_front_x: float = 0.44
+    """x of the table's edge on the robot's side, m (the scene's; 0.44 is the nearest `SceneConfig` allows):
+    in front of it the forearm may hang below the table top."""
     transit_height: float = 0.92
     """Height of free motions that turn the gripper between top-down and side grasps, m."""
     side_grasp_clearance_m: float = 0.075
@@ -737,6 +988,11 @@ def level_orientation(orientation) -> np.ndarray:
 
 def rotation_angle(a, b) -> float:
     return float((Rotation.from_quat(a).inv() * Rotation.from_quat(b)).magnitude())
+
+
+def end_of(trajectory) -> np.ndarray:
+    """The joint configuration a trajectory ends at."""
+    return trajectory.sample(trajectory.duration_s)[0]
 
 
 def half_extent_along(size, yaw: float, direction) -> float:

@@ -57,6 +57,9 @@ class BaxterConfig:
     """Force cap of each finger under position control, N."""
     finger_friction: float = 1.5
     """Lateral friction of the finger links (rubber-like tips)."""
+    finger_spinning_friction: float = 0.02
+    """Torsional friction of the finger pads, m: real pads touch over ~1 cm^2 of rubber, PyBullet's point
+    contacts alone let a cup held near its rim pivot between the fingers while it is tilted."""
     ready: dict[str, tuple[float, ...]] = field(
         default_factory=lambda: {"right": READY_RIGHT, "left": TUCKED_LEFT})
     """Initial arm configurations."""
@@ -86,7 +89,8 @@ class Baxter:
         self.upper = {s: np.array([c.getJointInfo(self.id, j)[9] for j in self.arm_ids[s]]) for s in SIDES}
         for side in SIDES:
             for j in self.finger_ids[side]:
-                c.changeDynamics(self.id, j, lateralFriction=self.config.finger_friction)
+                c.changeDynamics(self.id, j, lateralFriction=self.config.finger_friction,
+                                 spinningFriction=self.config.finger_spinning_friction)
         self._grip_target = {s: FINGER_STROKE_M for s in SIDES}
         self.reset()
 

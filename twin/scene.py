@@ -183,6 +183,11 @@ class SceneConfig:
     side_grasp_angle_rad: float = 1.4
     """Pour: the angle at the source cup between the shoulder and the target is at least this, so the
     wrist's approach corridor behind the cup stays clear of the target."""
+    side_grasp_corridor_m: tuple[float, float] = (0.08, 0.32)
+    """Pour: secondary objects keep clear of the line from the source cup towards the shoulder between
+    these distances behind the cup: the side grasp's wrist and forearm come down there."""
+    side_grasp_corridor_radius_m: float = 0.07
+    """Pour: half width of that corridor (the wrist is a cylinder of radius 6.3 cm)."""
     release_margin_m: float = 0.01
     """Put-in-container: the object's footprint stays this far inside the container's inner wall."""
 
@@ -729,6 +734,12 @@ class _Sampler:
             raise SceneError(f"SceneConfig.container_radius_m / container_height_m: the pour target holds {capacity} "
                              f"particles, under {count} / target_fill_max ({c.target_fill_max})")
         self._transfer([source], target, side_grasp=True)
+        # The wrist's corridor behind the cup, as circles the secondaries (placed next) keep clear of.
+        radial = np.array((source.x - c.shoulder_x_m, source.y - c.shoulder_y_m))
+        radial /= np.linalg.norm(radial)
+        near, far = c.side_grasp_corridor_m
+        for d in np.linspace(near, far, max(2, math.ceil((far - near) / c.side_grasp_corridor_radius_m) + 1)):
+            self.occupied.append((source.x - d * radial[0], source.y - d * radial[1], c.side_grasp_corridor_radius_m))
         particles = ParticleSpec(
             container=source.name, count=count, radius=round(radius, 6), mass=round(self.u(c.particle_mass_kg), 7),
             lateral_friction=self.u(c.particle_friction), rolling_friction=self.u(c.particle_rolling_friction),
