@@ -8,6 +8,7 @@ import argparse
 import sys
 
 from monitor import cli as monitor_cli
+from policies import recovery_cli
 from twin import cli as twin_cli
 
 
@@ -20,6 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     twin_cli.add_commands(sub)
     monitor_cli.add_commands(sub)
+    recovery_cli.add_commands(sub)
     return parser
 
 

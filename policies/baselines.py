@@ -1,0 +1,137 @@
+"""Recovery policies: small classes with `reset(seed)` and `act(obs) -> action` for BaxterRecoveryEnv.
+
+- `OpenLoop`: always continue (the robot of today);
+- `Oracle`: acts on the oracle's live evidence (`BaxterRecoveryEnv.peek`), the upper bound of what a
+  monitor could achieve with these three actions;
+- `Rule`: maps the monitor's verdict to an action per failure type, with thresholds.
+The learned policy lives in `policies.learned`; `make_policy` builds any of them by name.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from policies import POLICIES
+from policies.env import ACTION_NAMES, CONTINUE, RETRY, STOP
+from twin.labels import ACTIONS, LABELS, possible_labels
+POUR_FAILURES = ("overflow", "spill")
+
+
+class Policy:
+    """Base class: `act` maps an observation of the env to one of CONTINUE, STOP, RETRY."""
+
+    name = ""
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode (seeded, for policies that draw random numbers)."""
+        random.seed(seed)
+        np.random.seed(None if seed is None else seed % 2**32)
+
+    def act(self, obs: dict) -> int:
+        raise NotImplementedError  # each policy decides its own way
+
+
+class OpenLoop(Policy):
+    """Always continue: the scripted execution as it is, whatever happens."""
+
+    name = "open_loop"
+
+    def act(self, obs: dict) -> int:
+        return CONTINUE
+
+
+class Oracle(Policy):
+    """Acts on what really happens: stops a pour at the first spilled particle or once the target is full,
+    retries a miss, and on a collision or an object starting to tip retries when the scene allows it (else
+    stops). `peek` returns the env's live evidence (`BaxterRecoveryEnv.peek`)."""
+
+    name = "oracle"
+
+    def __init__(self, peek: Callable[[], dict]) -> None:
+        self.peek = peek
+
+    def act(self, obs: dict) -> int:
+        evidence = self.peek()
+        if evidence["phase"] == "idle":
+            return CONTINUE
+        recover = RETRY if evidence["can_retry"] else STOP
+        if evidence["action"] == "pour":
+            full = evidence["target_full"] and evidence["in_target"] < evidence["particles"]
+            return STOP if evidence["spilled"] > 0 or full else CONTINUE
+        if evidence["tipped"]:
+            return STOP
+        if evidence["hit"] or evidence["tilting"] or evidence["missed"]:
+            return recover
+        return CONTINUE
+
+
+@dataclass
+class RuleConfig:
+    """Thresholds of the rule policy on the monitor's probabilities."""
+
+    pour_stop: float = 0.5
+    """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either)."""
+    failure: float = 0.5
+    """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
+    patience: int = 1
+    """Consecutive decisions over the threshold before acting (1: at once)."""
+    min_progress: float = 0.0
+    """No reaction before this fraction of the action has run (a verdict on the first frames is a guess)."""
+
+
+class Rule(Policy):
+    """The monitor's verdict -> an action per failure type: stop a pour at the first sign of overflow or
+    spill; retry a miss; on a collision or an overturn retry when the scene still allows it, else stop."""
+
+    name = "rule"
+
+    def __init__(self, config: RuleConfig | None = None) -> None:
+        self.config = config or RuleConfig()
+        self._over = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._over = 0
+
+    def act(self, obs: dict) -> int:
+        cfg = self.config
+        probs = np.asarray(obs["probs"], dtype=float)
+        action = ACTIONS[int(obs["action_id"])]
+        kinds = [label for label in possible_labels(action) if label != "success"]
+        p = {label: probs[LABELS.index(label)] for label in kinds}
+        if action == "pour":
+            alarm = sum(p[k] for k in POUR_FAILURES) >= cfg.pour_stop
+        else:
+            alarm = 1.0 - probs[0] >= cfg.failure
+        self._over = self._over + 1 if alarm and float(obs["progress"][0]) >= cfg.min_progress else 0
+        if self._over < cfg.patience:
+            return CONTINUE
+        if action == "pour":  # the cup is in the gripper: no retry, the pour ends here
+            return STOP
+        return RETRY if obs["can_retry"] else STOP  # a miss, a collision, an object starting to tip
+
+
+def make_policy(name: str, env=None, *, rule: RuleConfig | None = None, learned_path=None) -> Policy:
+    """The policy called `name`; the oracle needs the (unwrapped) env it peeks into, `learned` its file."""
+    if name == "open_loop":
+        return OpenLoop()
+    if name == "rule":
+        return Rule(rule)
+    if name == "oracle":
+        if env is None:
+            raise ValueError("the oracle policy needs the env whose evidence it reads")
+        return Oracle(env.unwrapped.peek)
+    if name == "learned":
+        from policies.learned import QPolicy
+
+        if learned_path is None:
+            raise ValueError("the learned policy needs its file (fino-twin train-policy writes one)")
+        return QPolicy.load(learned_path)
+    raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
+
+
+__all__ = ["ACTION_NAMES", "POLICIES", "OpenLoop", "Oracle", "Policy", "Rule", "RuleConfig", "make_policy"]

@@ -1,0 +1,765 @@
+"""`fino_twin/BaxterRecovery-v0`: Baxter executes tabletop actions while a FINO-Net monitor watches, and a
+recovery policy decides every decision interval whether to continue, stop or retry.
+
+Task
+    One action of the paper (push, pick_place, pour, put_in_container, stack_tower), or the compound
+    sequence pour -> put_in_container -> push (`task="compound"`; each action in its own twin scene, since
+    a twin scene holds one action). The robot runs the scripted primitive; every `decision_interval_s` of
+    simulated time the streaming monitor is fed the head camera's frames and the microphone's audio of the
+    interval and the observation carries its verdict.
+Actions (Discrete(3))
+    0 continue; 1 stop: abort into the safe retreat (brake, level the gripper, go home), the action ends
+    there; 2 retry: stop, retreat, set a held object back down where it stood, perceive again and execute
+    the action again (the injected fault persists with probability `fault_persist_prob`, else the nominal
+    perception and parameters are used). A retry the scene does not allow (`can_retry` 0: a pour with the
+    cup in the gripper, a tipped object, no retries left) acts as a stop.
+Randomisations
+    From the env's seed (`reset(seed=)`): the action and the outcome asked for (the generator's mix: paper
+    or balanced), the injected cause and its parameters, the scene, the domain (colours, light, sizes,
+    sensor noise), whether a fault persists on each retry.
+Success
+    Per action, judged by the outcome oracle on the final attempt: the attempt itself neither failed nor
+    did damage (a recovered miss or collision counts; what earlier attempts did is damage). A pour also
+    succeeds when it was stopped with the target full and nothing spilled (an overflow that never happened).
+    The compound task succeeds when all its actions do.
+Failures
+    The paper's: collision, miss, overflow, spill, overturn (Table II decides which an action can show).
+    `info` carries the oracle's label of the whole episode (earlier attempts included), the injected cause,
+    the damage terms, the failure onset and the first time the monitor's failure probability passed
+    `detect_threshold`.
+
+The reward comes from the oracle only, never from the monitor (weights in `EnvConfig`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from policies import ENV_IDS, TASKS, register_envs
+from twin.audio import AudioConfig, Microphone
+from twin.camera import CameraConfig, Frame, HeadCamera
+from twin.domain import Domain, DomainConfig, sample_domain
+from twin.execution import Execution, ExecutionConfig
+from twin.failures import FailureSpec, sample_failure
+from twin.generate import MIXES, mix_weights
+from twin.kinematics import IKError
+from twin.labels import ACTIONS, LABELS, TABLE_II, check_action, possible_labels
+from twin.materials import MaterialMap
+from twin.oracle import OutcomeOracle, tilt_deg
+from twin.primitives import Primitive
+
+CONTINUE, STOP, RETRY = 0, 1, 2
+ACTION_NAMES = ("continue", "stop", "retry")
+PHASES = ("approach", "manipulate", "retreat", "idle")
+COMPOUND = ("pour", "put_in_container", "push")
+"""The paper's compound scenario, in order."""
+OBS_MODES = ("state", "sensors")
+SENSORS = ("rgbd", "rgbda")
+NOMINAL_DURATION_S = {"push": 9.5, "pick_place": 11.9, "pour": 19.3, "put_in_container": 11.5, "stack_tower": 17.0}
+"""Typical duration of each nominal primitive, s of simulated time (start to the arm back at ready), measured
+on the twin's seeds 0-2; the observation's `progress` is the attempt's elapsed time over this."""
+RETRY_TILT_DEG = 20.0
+"""A manipulated object tilted more than this (the oracle's overturn onset) rules a retry out."""
+DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
+"""The shipped monitor checkpoint (trained on twin data; see the README for the command that makes it)."""
+
+
+@dataclass
+class EnvConfig:
+    """Everything the recovery environment does; `gymnasium.make(ENV_ID, **fields)` overrides fields."""
+
+    task: str = "mix"
+    """"mix": the action and the outcome drawn from the mix; an action name: that action, its outcome from its
+    row of the mix; "compound": pour, put_in_container, push in a row, each outcome from its row."""
+    mix: str = "paper"
+    """"paper": Table II's proportions of (action, outcome); "balanced": every pair of Table II equally."""
+    monitor: str | None = None
+    """FINO-Net checkpoint (monitor.checkpoint) that watches the execution; None: no monitor (`probs` then stays
+    at the no-verdict value, success 1)."""
+    decision_interval_s: float = 0.5
+    """Simulated time between two decisions."""
+    obs_mode: str = "state"
+    """"state": the monitor's verdict and the execution's state; "sensors": also the last RGB and depth frame
+    and the interval's audio."""
+    sensors: str = "rgbda"
+    """What the robot senses: "rgbda" (head RGB-D camera and torso microphone) or "rgbd" (no microphone; a
+    checkpoint that needs audio is refused)."""
+    camera_size: int | None = None
+    """Side of the square head-camera frames (the FINO-Net crop), px; None: the monitor's input size (64 without
+    a monitor). A checkpoint trained on another size is refused."""
+    camera_rate_hz: float = 10.0
+    """Head-camera frame rate (the rate the monitor's training episodes were recorded at)."""
+    detect_threshold: float = 0.5
+    """The monitor's failure probability (1 - p(success)) at which it counts as a confident failure verdict."""
+    fault_persist_prob: float = 0.25
+    """Probability that the injected fault is present again on a retry (else the retry perceives and executes
+    nominally)."""
+    max_retries: int = 2
+    """Retries allowed per action."""
+    time_limit_s: float = 150.0
+    """Simulated time after which the episode is truncated."""
+    randomise_domain: bool = True
+    """Draw colours, light, camera jitter, sizes and audio noise (twin.domain); False: the nominal twin."""
+    domain: DomainConfig = field(default_factory=DomainConfig)
+    """Ranges of the domain randomisation."""
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    """The twin's execution settings (physics, scene, nominal action parameters)."""
+    audio: AudioConfig = field(default_factory=AudioConfig)
+    """The microphone."""
+    monitor_threads: int | None = 1
+    """torch CPU threads of the monitor (one per env: vector envs and evaluation workers fill the cores)."""
+    record: bool = False
+    """Keep every head-camera frame with the verdict of the moment (`recording`, for episode GIFs)."""
+    render_size: tuple[int, int] = (320, 240)
+    """(W, H) of `render()`'s third-person view."""
+    # --- reward weights (the oracle's evidence only) ---------------------------------------------------------
+    success_reward: float = 1.0
+    """Paid when the task ends successfully (a compound task pays each action its share)."""
+    spill_cost: float = 1.0
+    """Per fraction of the content that ended outside both containers."""
+    displaced_cost: float = 0.5
+    """Per secondary object displaced (moved > 1 cm or tilted > 10 deg from where it stood)."""
+    tipped_cost: float = 0.5
+    """Per manipulated object that overturned."""
+    collision_cost: float = 0.25
+    """Per secondary object the robot (or what it carries) hit at all (moved > 2 mm)."""
+    time_cost: float = 0.005
+    """Per simulated second."""
+    retry_cost: float = 0.1
+    """Per retry."""
+
+    def check(self) -> None:
+        for name, value, allowed in (("task", self.task, TASKS), ("mix", self.mix, MIXES),
+                                     ("obs_mode", self.obs_mode, OBS_MODES), ("sensors", self.sensors, SENSORS)):
+            if value not in allowed:
+                raise ValueError(f"EnvConfig.{name} {value!r} is not one of {', '.join(allowed)}")
+        positive = ("decision_interval_s", "camera_rate_hz", "time_limit_s")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"EnvConfig.{name} must be positive, got {getattr(self, name)}")
+        for name in ("detect_threshold", "fault_persist_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"EnvConfig.{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.max_retries < 0:
+            raise ValueError(f"EnvConfig.max_retries must be >= 0, got {self.max_retries}")
+        if self.camera_size is not None and self.camera_size < 8:
+            raise ValueError(f"EnvConfig.camera_size must be at least 8 px, got {self.camera_size}")
+
+
+def env_config(config: EnvConfig | None = None, **overrides) -> EnvConfig:
+    """`config` (default EnvConfig()) with fields replaced; an unknown field is named with the valid ones."""
+    config = config or EnvConfig()
+    names = {f.name for f in dataclasses.fields(EnvConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"unknown EnvConfig field(s) {unknown}; valid: {', '.join(sorted(names))}")
+    config = dataclasses.replace(config, **overrides)
+    if config.monitor is not None:
+        config.monitor = str(config.monitor)
+    config.check()
+    return config
+
+
+def make_env(env_id: str = "fino_twin/BaxterRecovery-v0", **kwargs) -> gym.Env:
+    """`gymnasium.make` for this package's ids; an unknown id is answered with the valid ones."""
+    if env_id not in ENV_IDS:
+        raise ValueError(f"unknown environment id {env_id!r}; valid: {', '.join(ENV_IDS)}")
+    return gym.make(env_id, **kwargs)
+
+
+# --- the monitor, as the env feeds it ------------------------------------------------------------------------
+
+class MonitorLink:
+    """A FINO-Net checkpoint checked against what the env senses, fed frame by frame, read as six-class
+    probabilities. A detection checkpoint's failure probability is shared out evenly among the failure types
+    the running action can show (Table II); a cascade checkpoint needs a detector and is refused."""
+
+    def __init__(self, ckpt, path: str | Path, camera: CameraConfig, has_audio: bool, sample_rate: int,
+                 threads: int | None = 1) -> None:
+        import torch
+
+        from monitor.streaming import StreamingMonitor
+
+        if threads:
+            torch.set_num_threads(threads)
+        self.path = Path(path)
+        check_monitor(ckpt, self.path, camera, has_audio, sample_rate)
+        self.task, self.labels = ckpt.task, tuple(ckpt.labels)
+        self.stream = StreamingMonitor(ckpt, region=camera.render_region)
+
+    def probs(self, action: str) -> np.ndarray:
+        """(6,) float32 probabilities over LABELS from what was seen since the last reset."""
+        p = self.stream.predict()
+        out = np.zeros(len(LABELS), np.float32)
+        if self.task == "classify":
+            for label, value in p.items():
+                out[LABELS.index(label)] = value
+        else:  # detect: the type of a failure is unknown; spread it over what this action can show
+            kinds = [label for label in possible_labels(action) if label != "success"]
+            out[0] = p["success"]
+            for label in kinds:
+                out[LABELS.index(label)] = p["failure"] / len(kinds)
+        return out
+
+
+def check_monitor(ckpt, path: Path, camera: CameraConfig, has_audio: bool, sample_rate: int) -> None:
+    """Refuse a checkpoint the env cannot feed, naming the file and what differs."""
+    from monitor.features import FeatureConfig, crop_box
+
+    cfg = ckpt.config
+    if ckpt.task == "cascade":
+        raise ValueError(f"monitor {path} is a cascade checkpoint (failure type given a failure); the env needs a "
+                         "detect or classify checkpoint")
+    if cfg.uses_audio and not has_audio:
+        raise ValueError(f"monitor {path} is FinoNet-{cfg.modalities}, which needs audio, but the env senses "
+                         "rgbd only (EnvConfig.sensors); use sensors='rgbda' or a checkpoint without audio")
+    features = FeatureConfig.from_dict(ckpt.features)
+    if cfg.uses_vision:
+        size = (features.image_size, features.image_size)
+        if tuple(camera.size) != size:
+            raise ValueError(f"monitor {path} was trained on {size[0]}x{size[1]} frames, but the env's camera "
+                             f"renders {camera.size[0]}x{camera.size[1]} (EnvConfig.camera_size)")
+        try:
+            crop_box(features.region, camera.render_region, camera.render_size)
+        except ValueError as exc:
+            raise ValueError(f"monitor {path}: {exc} (the env's camera region)") from None
+    if cfg.uses_audio and features.sample_rate != sample_rate:
+        raise ValueError(f"monitor {path} expects {features.sample_rate} Hz audio, the env's microphone records "
+                         f"{sample_rate} Hz (EnvConfig.audio.sample_rate)")
+
+
+# --- putting a held object back ------------------------------------------------------------------------------
+
+class PutBack(Primitive):
+    """Carry the object in the gripper above where it stood, set it down there and go home: what a stopped
+    pick-up does before the action is tried again (a retry starts from an empty gripper)."""
+
+    def __init__(self, action: str, ctx, targets, world, obj: str, size, dest_xy, surface_z: float) -> None:
+        self.action = action  # the script is the same for every action that carries an object
+        self._world, self._obj, self._size = world, obj, np.asarray(size, float)
+        self._dest_xy, self._surface_z = np.asarray(dest_xy, float), float(surface_z)
+        super().__init__(ctx, targets)
+
+    def script(self):
+        self._grasped = True
+        position, orientation = self.ctx.kinematics_fk()
+        obj_position, obj_orientation = self._world.pose(self._obj)
+        yaw = float(np.arctan2(*_yaw_vector(obj_orientation)[::-1]))
+        self._mark("manipulate")
+        yield from self._carry_and_release(position, orientation, obj_position[2] - self._size[2] / 2, yaw,
+                                           self._dest_xy, yaw, self._surface_z)
+        yield from self._retreat()
+
+
+def _yaw_vector(orientation) -> np.ndarray:
+    """The body's x axis projected on the table, (x, y)."""
+    x, y, z, w = orientation
+    return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z)])
+
+
+# --- one action of an episode --------------------------------------------------------------------------------
+
+@dataclass
+class ActionRun:
+    """The state of one action of the episode while it runs, and its record once it ended."""
+
+    action: str
+    intended: str
+    failure: FailureSpec
+    seed: int
+    domain: Domain
+    execution: Execution
+    camera: HeadCamera
+    microphone: Microphone | None
+    start_s: float
+    """Episode time at which this action began."""
+    attempt_oracle: OutcomeOracle
+    """Judges the current attempt alone (the execution's own oracle judges the whole action)."""
+    attempt_start: float
+    """World time at which the current attempt began."""
+    retries: int = 0
+    stopped: bool = False
+    retry_refused: bool = False
+    planner_errors: list[str] = field(default_factory=list)
+    """What the arm's planner could not do (each made the primitive abort into its safe retreat)."""
+    first_alarm_s: float | None = None
+    """Time (from the action's start) the monitor's failure probability first reached the threshold."""
+    last_frame_t: float = 0.0
+    frame: Frame | None = None
+    ended: bool = False
+    success: bool = False
+    summary: dict = field(default_factory=dict)
+
+
+class BaxterRecoveryEnv(gym.Env):
+    """See the module docstring. `peek()` reveals the oracle's live evidence (for the oracle policy only)."""
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
+        self.config = cfg = env_config(config, **overrides)
+        self.render_mode = render_mode
+        self.execution_config = dataclasses.replace(
+            cfg.execution, gui=render_mode == "human",
+            max_duration_s=cfg.execution.max_duration_s * (1 + cfg.max_retries))  # every attempt gets its budget
+        checkpoint = None
+        if cfg.monitor is not None:
+            from monitor.checkpoint import load_checkpoint
+
+            checkpoint = load_checkpoint(cfg.monitor)
+        size = cfg.camera_size or (checkpoint.config.image_size if checkpoint is not None else 64)
+        self.camera_config = CameraConfig(size=(size, size), rate_hz=cfg.camera_rate_hz)
+        self.monitor: MonitorLink | None = None
+        if checkpoint is not None:  # checked against the sensors before any episode runs
+            self.monitor = MonitorLink(checkpoint, cfg.monitor, self.camera_config, cfg.sensors == "rgbda",
+                                       cfg.audio.sample_rate, cfg.monitor_threads)
+        self.audio_samples = round(cfg.decision_interval_s * cfg.audio.sample_rate)
+        self.action_space = spaces.Discrete(len(ACTION_NAMES))
+        self.observation_space = self._observation_space()
+        self.runs: list[ActionRun] = []
+        self.recording: list[tuple[float, np.ndarray, np.ndarray]] = []
+        """(episode time, rgb, probs) of every head-camera frame of the episode when `config.record`."""
+        self._plan: list[tuple[str, str]] = []
+        self._k = 0
+        self._probs = _no_verdict()
+        self._interval_audio: list[np.ndarray] = []
+        self._time_s = 0.0
+        self._damage_cost = 0.0
+
+    # --- spaces ------------------------------------------------------------------------------------------------
+    def _observation_space(self) -> spaces.Dict:
+        cfg = self.config
+        obs = {
+            "probs": spaces.Box(0.0, 1.0, (len(LABELS),), np.float32),
+            "action_id": spaces.Discrete(len(ACTIONS)),
+            "phase": spaces.Discrete(len(PHASES)),
+            "progress": spaces.Box(0.0, 1.0, (1,), np.float32),
+            "retries": spaces.Discrete(cfg.max_retries + 1),
+            "can_retry": spaces.Discrete(2),
+        }
+        if cfg.obs_mode == "sensors":
+            w, h = self.camera_config.size
+            obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+            obs["depth"] = spaces.Box(0, np.iinfo(np.uint16).max, (h, w), np.uint16)
+            if cfg.sensors == "rgbda":
+                obs["audio"] = spaces.Box(-1.0, 1.0, (self.audio_samples,), np.float32)
+        return spaces.Dict(obs)
+
+    # --- the gymnasium API -------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._close_runs()
+        self._plan = self._draw_plan(options or {})
+        self._k = 0
+        self._time_s = 0.0
+        self._damage_cost = 0.0
+        self._interval_audio = []
+        self.recording = []
+        self._start_action()
+        return self._observation(), self._info()
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise AssertionError(f"{action!r} ({type(action).__name__}) invalid: the action space is {self.action_space}")
+        if not self.runs or self.runs[-1].ended:
+            raise RuntimeError("step() after the episode ended; call reset()")
+        run = self.runs[-1]
+        action = int(action)
+        reward = 0.0
+        before = self._time_s
+        if action == RETRY and not self._can_retry(run):
+            run.retry_refused = True
+            action = STOP
+        if action == CONTINUE:
+            self._advance(run, self.config.decision_interval_s, feed=True)
+        elif action == STOP:
+            run.stopped = True
+            run.execution.primitive.request_stop()
+            self._advance(run, np.inf, feed=False)
+        elif self._retry(run):
+            reward -= self.config.retry_cost
+        else:  # the retry could not be set up: the action ends as stopped, where the arm is
+            run.stopped = run.retry_refused = True
+            self._advance(run, np.inf, feed=False)
+        terminated = truncated = False
+        if run.execution.done:
+            reward += self._end_action(run, finished=True)
+            terminated = self._k + 1 >= len(self._plan)
+            if not terminated:
+                self._k += 1
+                self._start_action()
+        if not terminated and self._time_s >= self.config.time_limit_s - 1e-9:
+            truncated = True
+            self._end_action(self.runs[-1], finished=False)
+        reward -= self.config.time_cost * (self._time_s - before)
+        damage_cost = self._total_damage_cost()
+        reward -= damage_cost - self._damage_cost
+        self._damage_cost = damage_cost
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), float(reward), terminated, truncated, self._info(over=terminated or truncated)
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self._third_person_view()
+        return None  # human: the PyBullet GUI shows the world itself
+
+    def close(self) -> None:
+        self._close_runs()
+
+    # --- the oracle's view (for the oracle policy, never for the reward's sake) --------------------------------
+    def peek(self) -> dict:
+        """The live evidence of the current attempt: what the oracle has seen happen so far."""
+        run = self.runs[-1]
+        oracle, execution = run.attempt_oracle, run.execution
+        evidence = oracle.outcome(execution.true_targets, execution.primitive.phases).evidence
+        particles = len(execution.scene.particles)
+        return {
+            "action": run.action, "phase": self._phase(run),
+            "hit": sorted(oracle.first_touch), "tilting": sorted(oracle.tilt_onset), "tipped": sorted(oracle.tipped),
+            "missed": self._missed(run), "spilled": int(evidence.get("particles_spilled", 0)),
+            "in_target": int(evidence.get("particles_in_target", 0)), "particles": particles,
+            "target_full": bool(evidence.get("target_full", False)),
+            "holding": self._held_object(run) is not None, "can_retry": self._can_retry(run),
+        }
+
+    # --- episodes ----------------------------------------------------------------------------------------------
+    def _draw_plan(self, options: dict) -> list[tuple[str, str]]:
+        """[(action, intended outcome)] of the episode: from `options` ("action", "intended", or "tasks") or drawn."""
+        unknown = sorted(set(options) - {"action", "intended", "tasks"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; valid: action, intended, tasks")
+        if "tasks" in options:
+            plan = [(check_action(a), i) for a, i in options["tasks"]]
+        elif self.config.task == "compound":
+            plan = [(a, self._draw_outcome(a)) for a in COMPOUND]
+        else:
+            action = options.get("action")
+            if action is None:
+                if self.config.task == "mix":
+                    weights = mix_weights(self.config.mix)
+                    pairs = list(weights)
+                    k = int(self.np_random.choice(len(pairs), p=np.array(list(weights.values()))))
+                    action, intended = pairs[k]
+                    plan = [(action, options.get("intended", intended))]
+                    return self._checked(plan)
+                action = self.config.task
+            plan = [(check_action(action), options.get("intended") or self._draw_outcome(action))]
+        return self._checked(plan)
+
+    @staticmethod
+    def _checked(plan: list[tuple[str, str]]) -> list[tuple[str, str]]:
+        for action, intended in plan:
+            if intended not in TABLE_II[action]:
+                raise ValueError(f"{action} cannot be asked for {intended!r}; Table II has {', '.join(TABLE_II[action])}")
+        return plan
+
+    def _draw_outcome(self, action: str) -> str:
+        weights = mix_weights(self.config.mix, (action,))
+        labels = [label for _, label in weights]
+        return labels[int(self.np_random.choice(len(labels), p=np.array(list(weights.values()))))]
+
+    def _start_action(self) -> None:
+        """Build the twin for the plan's next action (every draw from the env's generator)."""
+        cfg = self.config
+        action, intended = self._plan[self._k]
+        seed = int(self.np_random.integers(2**31 - 1))
+        rng_domain, rng_failure, rng_sensors = (np.random.default_rng([seed, k]) for k in (1, 2, 3))
+        domain = sample_domain(cfg.domain, rng_domain) if cfg.randomise_domain else Domain()
+        failure = sample_failure(action, intended, rng_failure)
+        execution = Execution(action, seed, self.execution_config, domain=domain, failure=failure)
+        camera_rng, mic_rng = rng_sensors.spawn(2)
+        camera = HeadCamera(execution.world, execution.robot, self.camera_config, camera_rng, domain)
+        microphone = None
+        if cfg.sensors == "rgbda":
+            audio = cfg.audio.with_domain(domain) if cfg.randomise_domain else cfg.audio
+            materials = MaterialMap(execution.world, fallback=execution.scene.material_of).assign_robot(execution.robot)
+            microphone = Microphone(execution.world, execution.robot, materials, audio, mic_rng)
+        now = execution.world.time_s
+        run = ActionRun(action, intended, failure, seed, domain, execution, camera, microphone, self._time_s,
+                        self._attempt_oracle(execution), now)
+        self.runs.append(run)
+        self._begin_attempt(run)
+
+    def _attempt_oracle(self, execution: Execution) -> OutcomeOracle:
+        return OutcomeOracle(execution.action, execution.world, execution.scene, execution.robot,
+                             execution.oracle.config)
+
+    def _begin_attempt(self, run: ActionRun) -> None:
+        """Start watching an attempt: the monitor forgets, the camera takes a frame now."""
+        run.attempt_start = run.execution.world.time_s
+        run.camera.start_clock()
+        run.last_frame_t = run.attempt_start
+        if self.monitor is not None:
+            self.monitor.stream.reset()
+        self._probs = _no_verdict()
+        self._take_frames(run, feed=True)
+
+    def _advance(self, run: ActionRun, duration_s: float, feed: bool) -> None:
+        """Run the execution for `duration_s` of simulated time (or until it ends, or the time limit); with
+        `feed`, the monitor sees the frames and gives its verdict at the end."""
+        world = run.execution.world
+        end = world.time_s + min(duration_s, self.config.time_limit_s - self._time_s)
+        while world.time_s < end - 1e-9:
+            if not self._step_execution(run):
+                break
+            run.attempt_oracle.observe()
+            self._tick_time(run)
+            if run.camera.due():
+                self._take_frames(run, feed)
+        if feed:
+            self._update_verdict(run)
+
+    def _tick_time(self, run: ActionRun) -> None:
+        self._time_s = run.start_s + run.execution.world.time_s - run.execution.start_s
+
+    def _take_frames(self, run: ActionRun, feed: bool) -> None:
+        """Capture the due frame; feed it, with the audio since the previous frame, to the monitor."""
+        frame = run.camera.capture()
+        run.frame = frame
+        chunk = None
+        if run.microphone is not None:
+            chunk = run.microphone.read_chunk(run.last_frame_t, frame.t)
+        self._interval_audio.append(chunk if chunk is not None else np.zeros(0, np.float32))
+        if feed and self.monitor is not None:
+            self.monitor.stream.update(frame.rgb, frame.depth, chunk, frame.t - run.attempt_start)
+        run.last_frame_t = frame.t
+        if self.config.record:
+            self.recording.append((self._time_s, frame.rgb, self._probs.copy()))
+
+    def _update_verdict(self, run: ActionRun) -> None:
+        if self.monitor is None:
+            return
+        try:
+            self._probs = self.monitor.probs(run.action)
+        except ValueError:  # no visible frame yet (the arm in front of the camera): no verdict
+            self._probs = _no_verdict()
+        if run.first_alarm_s is None and 1.0 - self._probs[0] >= self.config.detect_threshold:
+            run.first_alarm_s = self._time_s - run.start_s
+
+    def _step_execution(self, run: ActionRun) -> bool:
+        """One tick of `Execution.step`. Where the arm's planner finds no way (an IKError: a perceived target out
+        of reach), the primitive is aborted into its safe retreat, as a robot's executive would; if the retreat
+        finds none either, the arm stays where it is and the action ends."""
+        try:
+            return run.execution.step()
+        except IKError as exc:
+            self._planner_gave_up(run, exc)
+            return True
+
+    def _planner_gave_up(self, run: ActionRun, exc: IKError) -> None:
+        primitive = run.execution.primitive
+        run.planner_errors.append(str(exc))
+        if primitive.stopped:
+            primitive.done = True
+        else:
+            primitive.request_stop()
+
+    def _run_primitive(self, run: ActionRun, primitive: Primitive) -> bool:
+        """Step a primitive to its end outside `Execution.step` (a retreat, a put-back); False where its planner
+        gave up (the primitive then counts as done where it stopped)."""
+        try:
+            while primitive.step():
+                run.execution.oracle.observe()
+                self._after_side_tick(run)
+        except IKError as exc:
+            run.planner_errors.append(str(exc))
+            primitive.done = True
+            return False
+        return True
+
+    def _retry(self, run: ActionRun) -> bool:
+        """Stop, retreat, put a held object back, perceive again and start the action over; False where the
+        retreat or the put-back could not be planned (the action then ends as stopped)."""
+        execution = run.execution
+        primitive = execution.primitive
+        if not primitive.done:
+            primitive.request_stop()
+            if not self._run_primitive(run, primitive):
+                return False
+        held = self._held_object(run)
+        if held is not None:
+            start_position = run.attempt_oracle.start[held][0]
+            size = execution.scene.spec.object(held).size
+            put_back = PutBack(run.action, execution.context, execution.targets, execution.world, held, size,
+                               start_position[:2], start_position[2] - size[2] / 2)
+            if not self._run_primitive(run, put_back) or self._held_object(run) is not None:
+                return False
+        persists = not run.failure.nominal and self.np_random.random() < self.config.fault_persist_prob
+        execution.retry(run.failure if persists else None)
+        run.retries += 1
+        run.attempt_oracle = self._attempt_oracle(execution)
+        self._begin_attempt(run)
+        return True
+
+    def _after_side_tick(self, run: ActionRun) -> None:
+        """Bookkeeping of a physics tick stepped outside `Execution.step` (a retreat or a put-back)."""
+        self._tick_time(run)
+        if run.camera.due():
+            self._take_frames(run, feed=False)
+
+    def _end_action(self, run: ActionRun, finished: bool) -> float:
+        """Judge the action (`finished` False: cut off by the time limit, never a success); its reward share."""
+        run.ended = True
+        execution = run.execution
+        outcome = execution.outcome()
+        attempt = run.attempt_oracle.outcome(execution.true_targets, execution.primitive.phases)
+        run.success = finished and (attempt.label == "success" or _pour_stopped_full(run.action, attempt.evidence))
+        t0 = execution.start_s
+        run.summary = {
+            "action": run.action, "intended": run.intended, "cause": run.failure.cause, "seed": run.seed,
+            "label": outcome.label, "success": bool(run.success), "finished": finished,
+            "onset_s": None if outcome.onset_s is None else round(outcome.onset_s - t0, 4),
+            "first_alarm_s": None if run.first_alarm_s is None else round(run.first_alarm_s, 4),
+            "retries": run.retries, "stopped": run.stopped, "retry_refused": run.retry_refused,
+            "planner_errors": list(run.planner_errors), "duration_s": round(execution.world.time_s - t0, 4), "damage": self._damage(run),
+            "evidence": outcome.evidence,
+        }
+        if run.microphone is not None:
+            run.microphone.close()
+        return self.config.success_reward / len(self._plan) if run.success else 0.0
+
+    def _close_runs(self) -> None:
+        for run in self.runs:
+            run.execution.close()
+        self.runs = []
+
+    # --- observation and info ----------------------------------------------------------------------------------
+    def _observation(self) -> dict:
+        run = self.runs[-1]
+        obs = {
+            "probs": self._probs.copy(),
+            "action_id": ACTIONS.index(run.action),
+            "phase": PHASES.index(self._phase(run)),
+            "progress": np.array([self._progress(run)], np.float32),
+            "retries": run.retries,
+            "can_retry": int(self._can_retry(run)),
+        }
+        if self.config.obs_mode == "sensors":
+            obs["rgb"] = run.frame.rgb.copy()
+            obs["depth"] = run.frame.depth.astype(np.uint16, copy=True)
+            if self.config.sensors == "rgbda":
+                chunk = np.concatenate(self._interval_audio)[-self.audio_samples:] if self._interval_audio else []
+                audio = np.zeros(self.audio_samples, np.float32)
+                audio[self.audio_samples - len(chunk):] = chunk
+                obs["audio"] = np.clip(audio, -1.0, 1.0)
+        self._interval_audio = []
+        return obs
+
+    def _info(self, over: bool = False) -> dict:
+        """What happened so far (the oracle's, never shown to a policy as an observation); when the episode is
+        `over`, also its success and one summary per action."""
+        run = self.runs[-1]
+        if run.ended:
+            label, onset = run.summary["label"], run.summary["onset_s"]
+        else:
+            outcome = run.execution.outcome()
+            label = outcome.label
+            onset = None if outcome.onset_s is None else outcome.onset_s - run.execution.start_s
+        info = {
+            "action": run.action, "intended": run.intended, "cause": run.failure.cause, "label": label,
+            "onset_s": np.nan if onset is None else onset + run.start_s,
+            "first_alarm_s": np.nan if run.first_alarm_s is None else run.first_alarm_s + run.start_s,
+            "time_s": self._time_s, "retries": sum(r.retries for r in self.runs),
+            "stopped": any(r.stopped for r in self.runs), "damage": self._episode_damage(),
+        }
+        if over:
+            info["success"] = len(self.runs) == len(self._plan) and all(r.success for r in self.runs)
+            info["episode"] = [r.summary for r in self.runs]
+        return info
+
+    def _phase(self, run: ActionRun) -> str:
+        primitive = run.execution.primitive
+        if primitive.done or run.ended:
+            return "idle"
+        return primitive.phase or "approach"
+
+    def _progress(self, run: ActionRun) -> float:
+        if run.execution.primitive.done or run.ended:
+            return 1.0
+        elapsed = run.execution.world.time_s - run.attempt_start
+        return float(np.clip(elapsed / NOMINAL_DURATION_S[run.action], 0.0, 1.0))
+
+    # --- the scene's state -------------------------------------------------------------------------------------
+    def _held_object(self, run: ActionRun) -> str | None:
+        """The manipulated object both fingers touch, if any."""
+        execution = run.execution
+        robot, world = execution.robot, execution.world
+        fingers = set(robot.finger_links("right"))
+        for name in execution.scene.primaries:
+            touching = world.client.getContactPoints(bodyA=robot.id, bodyB=world.body(name))
+            if len({p[3] for p in touching} & fingers) == 2:
+                return name
+        return None
+
+    def _can_retry(self, run: ActionRun) -> bool:
+        """Whether a retry is possible now: retries left, nothing tipped, no pour cup in the gripper."""
+        if run.ended or run.retries >= self.config.max_retries:
+            return False
+        execution = run.execution
+        if run.action == "pour" and self._held_object(run) is not None:
+            return False  # an aborted pour carries the cup home; the twin has no way to set it down again
+        held = self._held_object(run)
+        return all(name == held or tilt_deg(execution.world.pose(name)[1]) <= RETRY_TILT_DEG
+                   for name in execution.scene.primaries)
+
+    def _missed(self, run: ActionRun) -> bool:
+        """The attempt has missed its object: a grasp rose without it, or a push stroke ended untouched."""
+        oracle = run.attempt_oracle
+        if run.action == "push":
+            return self._phase(run) in ("retreat", "idle") and oracle.robot_touched_primary is None
+        return oracle.miss_onset is not None
+
+    def _damage(self, run: ActionRun) -> dict:
+        evidence = run.execution.outcome().evidence
+        particles = len(run.execution.scene.particles)
+        return {
+            "spilled_fraction": evidence.get("particles_spilled", 0) / particles if particles else 0.0,
+            "displaced": len(evidence["displaced_secondaries"]),
+            "tipped": len(evidence["tipped"]),
+            "collisions": len(run.execution.oracle.first_touch),
+        }
+
+    def _episode_damage(self) -> dict:
+        terms = [r.summary["damage"] if r.ended else self._damage(r) for r in self.runs]
+        return {k: float(sum(t[k] for t in terms)) for k in ("spilled_fraction", "displaced", "tipped", "collisions")}
+
+    def _total_damage_cost(self) -> float:
+        d, c = self._episode_damage(), self.config
+        return (c.spill_cost * d["spilled_fraction"] + c.displaced_cost * d["displaced"] + c.tipped_cost * d["tipped"]
+                + c.collision_cost * d["collisions"])
+
+    def _third_person_view(self) -> np.ndarray:
+        """(H, W, 3) uint8: the workspace seen from the front right, over the table."""
+        world = self.runs[-1].execution.world
+        w, h = self.config.render_size
+        view = world.client.computeViewMatrix([1.75, -1.05, 1.45], [0.65, -0.2, 0.7], [0, 0, 1])
+        projection = world.client.computeProjectionMatrixFOV(45.0, w / h, 0.05, 6.0)
+        import pybullet
+
+        _, _, rgba, _, _ = world.client.getCameraImage(w, h, view, projection, renderer=pybullet.ER_TINY_RENDERER,
+                                                       flags=pybullet.ER_NO_SEGMENTATION_MASK)
+        return np.asarray(rgba, np.uint8).reshape(h, w, 4)[..., :3].copy()
+
+
+def _no_verdict() -> np.ndarray:
+    """The probabilities before the monitor has said anything: all on success."""
+    p = np.zeros(len(LABELS), np.float32)
+    p[0] = 1.0
+    return p
+
+
+def _pour_stopped_full(action: str, evidence: dict) -> bool:
+    """A pour that ended with the target full and nothing spilled did all a too-small target allows."""
+    return action == "pour" and evidence.get("particles_spilled", 1) == 0 and bool(evidence.get("target_full"))
+
+
+register_envs()

@@ -1,0 +1,194 @@
+"""The learned recovery policy: tabular Q-learning on a discretised observation of the recovery env.
+
+Tabular, not PPO: an episode of the closed loop costs seconds of wall time (physics, rendering and the
+monitor), so the tens of thousands of steps a PPO learner needs are out of reach here, while a table over a
+few hundred states learns from a few hundred episodes; stable-baselines3 is also not a dependency.
+
+State: (action, phase, failure-probability bin, the action's most likely failure type, can_retry), read from
+the observation alone (never from the oracle). A state the table has not seen is answered with continue.
+The file is JSON: the table, the discretisation and how it was trained (written atomically).
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from policies.baselines import Policy
+from policies.env import ACTION_NAMES, CONTINUE, PHASES
+from twin.labels import ACTIONS, LABELS, possible_labels
+
+FORMAT = "fino-twin/q-table"
+P_FAIL_BINS = (0.2, 0.4, 0.6, 0.8)
+"""Edges of the failure-probability (1 - p(success)) bins."""
+
+
+def state_key(obs: dict) -> str:
+    """The discretised observation, as the table's key."""
+    probs = np.asarray(obs["probs"], dtype=float)
+    action = ACTIONS[int(obs["action_id"])]
+    kinds = [label for label in possible_labels(action) if label != "success"]
+    kind = max(kinds, key=lambda label: probs[LABELS.index(label)])
+    p_fail = int(np.searchsorted(P_FAIL_BINS, 1.0 - probs[0], side="right"))
+    return f"{action}|{PHASES[int(obs['phase'])]}|{p_fail}|{kind}|{int(obs['can_retry'])}"
+
+
+class QPolicy(Policy):
+    """Greedy on a Q-table (ties and unseen states: continue); `epsilon` > 0 explores uniformly at random."""
+
+    name = "learned"
+
+    def __init__(self, table: dict[str, list[float]] | None = None, meta: dict | None = None,
+                 epsilon: float = 0.0, seed: int | None = None) -> None:
+        self.table = table if table is not None else {}
+        self.meta = meta or {}
+        self.epsilon = epsilon
+        self.rng = random.Random(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        if seed is not None:
+            self.rng.seed(seed)
+
+    def act(self, obs: dict) -> int:
+        if self.epsilon and self.rng.random() < self.epsilon:
+            return self.rng.randrange(len(ACTION_NAMES))
+        q = self.table.get(state_key(obs))
+        return CONTINUE if q is None else int(np.argmax(q))  # argmax takes the first: continue on a tie
+
+    def save(self, path: str | Path) -> None:
+        from monitor.data import atomic_write_text
+
+        payload = {"format": FORMAT, "version": 1, "bins": list(P_FAIL_BINS), "actions": list(ACTION_NAMES),
+                   "meta": self.meta, "table": {k: [round(v, 6) for v in q] for k, q in sorted(self.table.items())}}
+        atomic_write_text(Path(path), json.dumps(payload, indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "QPolicy":
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"learned policy {path} does not exist (fino-twin train-policy writes one)")
+        try:
+            payload = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"learned policy {path} is not JSON: {exc}") from None
+        if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+            raise ValueError(f"{path} is not a learned recovery policy (no format tag {FORMAT!r})")
+        if list(payload.get("bins", [])) != list(P_FAIL_BINS) or list(payload.get("actions", [])) != list(ACTION_NAMES):
+            raise ValueError(f"learned policy {path} was made with other bins or actions "
+                             f"({payload.get('bins')}, {payload.get('actions')}); train it again")
+        table = payload.get("table")
+        if not isinstance(table, dict) or any(not isinstance(q, list) or len(q) != len(ACTION_NAMES) for q in table.values()):
+            raise ValueError(f"learned policy {path}: 'table' must map states to {len(ACTION_NAMES)} values each")
+        return cls({k: [float(v) for v in q] for k, q in table.items()}, payload.get("meta", {}))
+
+
+@dataclass
+class TrainPolicyConfig:
+    """Q-learning of the recovery policy (`fino-twin train-policy`)."""
+
+    out: Path
+    """The policy file to write (JSON)."""
+    monitor: Path
+    """The monitor checkpoint in the loop (the policy learns its verdicts)."""
+    episodes: int = 200
+    """Training episodes."""
+    mix: str = "paper"
+    task: str = "mix"
+    seed: int = 1
+    """Episode i has reset seed `seed * 1_000_000 + i`: keep it apart from the evaluation's seed."""
+    workers: int | None = None
+    """Episodes run in parallel; the table is updated after each round of `workers` episodes."""
+    alpha: float = 0.2
+    """Learning rate of the table."""
+    gamma: float = 0.99
+    """Discount per decision."""
+    epsilon_start: float = 0.15
+    """Exploration rate (a uniformly random action per decision) at the first episode ..."""
+    epsilon_end: float = 0.02
+    """... falling linearly to this at the last."""
+    env: dict = field(default_factory=dict)
+    """EnvConfig fields to override."""
+    progress: bool = True
+
+
+def collect(job) -> dict:
+    """One training episode in a worker: the transitions [(state, action, reward, next state, done)]."""
+    from policies.evaluate import _env_for
+
+    table, epsilon, seed, options, overrides = job
+    env = _env_for(overrides)
+    policy = QPolicy(table, epsilon=epsilon, seed=seed)
+    obs, info = env.reset(seed=seed, options=options or None)
+    transitions = []
+    while True:
+        action = policy.act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        transitions.append((state_key(obs), action, reward, state_key(next_obs), bool(terminated)))
+        obs = next_obs
+        if terminated or truncated:
+            return {"transitions": transitions, "success": bool(info["success"])}
+
+
+def update(table: dict[str, list[float]], transitions: list, alpha: float, gamma: float) -> None:
+    """Q-learning updates, in order; a terminal transition bootstraps nothing."""
+    for state, action, reward, next_state, done in transitions:
+        q = table.setdefault(state, [0.0] * len(ACTION_NAMES))
+        future = 0.0 if done else gamma * max(table.get(next_state, [0.0]))
+        q[action] += alpha * (reward + future - q[action])
+
+
+def train_policy(cfg: TrainPolicyConfig) -> dict:
+    """Learn the table on the env with the monitor in the loop; write it to `cfg.out`; a summary."""
+    import concurrent.futures as cf
+    import multiprocessing
+    import os
+    import sys
+
+    from tqdm import tqdm
+
+    from policies.evaluate import EvalConfig, _check_env_builds, _init_worker, episode_options
+
+    started = time.perf_counter()
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed % 2**32)
+    ev = EvalConfig(policies=("learned",), monitor=cfg.monitor, episodes=cfg.episodes, mix=cfg.mix, task=cfg.task,
+                    seed=cfg.seed, workers=cfg.workers, env=cfg.env, learned=cfg.out)
+    ev.check()
+    overrides = ev.env_overrides()
+    _check_env_builds(overrides)
+    episodes = episode_options(ev)
+    workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(episodes)))
+    table: dict[str, list[float]] = {}
+    successes = []
+    bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
+    pool = None if workers == 1 else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                                             initializer=_init_worker)
+    try:
+        for start in range(0, len(episodes), workers):
+            jobs = []
+            for i in range(start, min(start + workers, len(episodes))):
+                fraction = i / max(1, len(episodes) - 1)
+                epsilon = cfg.epsilon_start + fraction * (cfg.epsilon_end - cfg.epsilon_start)
+                seed, options = episodes[i]
+                jobs.append((table, epsilon, seed, options, overrides))
+            results = list(pool.map(collect, jobs)) if pool else [collect(job) for job in jobs]
+            for result in results:  # in episode order: the same table whatever the timing
+                update(table, result["transitions"], cfg.alpha, cfg.gamma)
+                successes.append(result["success"])
+            bar.update(len(jobs))
+            bar.set_postfix(states=len(table), success=f"{np.mean(successes[-50:]):.2f}")
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown()
+    meta = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "progress"}
+    meta.update(seconds=round(time.perf_counter() - started, 1), states=len(table),
+                training_success=float(np.mean(successes)) if successes else None)
+    QPolicy(table, meta).save(cfg.out)
+    return {"out": str(cfg.out), **meta}

@@ -1,0 +1,156 @@
+"""`fino-twin recover | train-policy`: closed-loop episodes with a recovery policy, and the learned policy.
+
+`add_commands(subparsers)` registers them; each handler parses its arguments into a config dataclass and calls
+one importable function (`policies.evaluate.evaluate`, `policies.learned.train_policy`). The simulator and
+torch are imported inside the handlers, so `fino-twin --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from policies import ENV_IDS, POLICIES as POLICY_NAMES, TASKS
+_FORMATTER = argparse.ArgumentDefaultsHelpFormatter
+
+
+def _policy_list(value: str) -> tuple[str, ...]:
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    unknown = [n for n in names if n not in POLICY_NAMES]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"unknown policy {', '.join(unknown) or value!r}; valid: {', '.join(POLICY_NAMES)}")
+    return names
+
+
+def _policy(value: str) -> tuple[str, ...]:
+    if value not in POLICY_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown policy {value!r}; valid: {', '.join(POLICY_NAMES)}")
+    return (value,)
+
+
+def _env_id(value: str) -> str:
+    if value not in ENV_IDS:
+        raise argparse.ArgumentTypeError(f"unknown environment id {value!r}; valid: {', '.join(ENV_IDS)}")
+    return value
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--monitor", default=None, metavar="CKPT",
+                   help="FINO-Net checkpoint in the loop (default: the shipped policies/assets/monitor.pt; "
+                        "'none': no monitor, for open_loop and oracle only)")
+    p.add_argument("--episodes", type=int, default=20, help="episodes (per policy)")
+    p.add_argument("--mix", choices=("paper", "balanced"), default="paper", help="the generator's mix of faults")
+    p.add_argument("--task", choices=TASKS, default="mix",
+                   help="mix: the action drawn from the mix too; an action; compound: pour, put_in_container, push")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: the number of CPUs)")
+    p.add_argument("--env", type=_env_id, default="fino_twin/BaxterRecovery-v0", metavar="ID",
+                   help=f"environment id, one of: {', '.join(ENV_IDS)}")
+    p.add_argument("--fault-persist", type=float, default=None, metavar="P",
+                   help="probability that the injected fault persists on a retry (default: EnvConfig's)")
+    p.add_argument("--interval", type=float, default=None, metavar="S",
+                   help="decision interval, s of simulated time (default: EnvConfig's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_commands(subparsers) -> None:
+    """Register `recover` and `train-policy` on the top-level parser's subparsers."""
+    p = subparsers.add_parser(
+        "recover", formatter_class=_FORMATTER, help="run closed-loop episodes with a recovery policy and report",
+        description="Run episodes of the recovery env (the monitor watching, a policy choosing continue, stop or "
+                    "retry every decision interval) in parallel processes and report task success, damage, time "
+                    "to detection, false stops on successful executions and retries, with 95% confidence "
+                    "intervals. --compare runs several policies on the very same episodes. With --out, a report "
+                    "folder (summary.md, results.json, plots, episode GIFs). With --json the last line printed "
+                    "is one JSON object of the figures.")
+    group = p.add_mutually_exclusive_group(required=True)
+    group.add_argument("--policy", type=_policy, metavar="NAME", help=f"one of: {', '.join(POLICY_NAMES)}")
+    group.add_argument("--compare", type=_policy_list, metavar="A,B,...",
+                       help="comma-separated policies, each run on the same episodes (e.g. open_loop,rule,oracle)")
+    _common(p)
+    p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED*1000000+i")
+    p.add_argument("--learned", type=Path, default=None, metavar="FILE",
+                   help="the learned policy's file (fino-twin train-policy)")
+    p.add_argument("--out", type=Path, default=None, help="report folder")
+    p.add_argument("--gifs", type=int, default=2, help="episodes per policy saved as GIFs in the report (needs --out)")
+    p.add_argument("--json", action="store_true", help="end with the figures as one JSON line")
+    p.set_defaults(func=_recover)
+
+    p = subparsers.add_parser(
+        "train-policy", formatter_class=_FORMATTER, help="learn the recovery policy (tabular Q-learning)",
+        description="Q-learning on the recovery env with the monitor in the loop; writes the table as JSON. "
+                    "Its episodes have other seeds than recover's default ones.")
+    p.add_argument("--out", type=Path, required=True, help="policy file to write (JSON)")
+    _common(p)
+    p.set_defaults(episodes=200)
+    p.add_argument("--seed", type=int, default=1, help="training episode i is reset with seed SEED*1000000+i")
+    p.add_argument("--json", action="store_true", help="end with the summary as one JSON line")
+    p.set_defaults(func=_train_policy)
+
+
+def _resolve_monitor(args, needed: bool) -> Path | None:
+    """--monitor, the shipped default, or None ('none'); a missing file is named."""
+    from policies.env import DEFAULT_MONITOR
+
+    if args.monitor is None:
+        if not DEFAULT_MONITOR.is_file():
+            raise SystemExit(f"error: the shipped monitor {DEFAULT_MONITOR} is missing; pass --monitor CKPT "
+                             "(or --monitor none for open_loop and oracle without a monitor)")
+        return DEFAULT_MONITOR
+    if args.monitor.lower() == "none":
+        if needed:
+            raise SystemExit("error: the rule and learned policies act on the monitor's verdict; give --monitor CKPT")
+        return None
+    monitor = Path(args.monitor)
+    if not monitor.is_file():
+        raise SystemExit(f"error: monitor checkpoint {monitor} does not exist")
+    return monitor
+
+
+def _env_overrides(args) -> dict:
+    env = {}
+    if args.fault_persist is not None:
+        env["fault_persist_prob"] = args.fault_persist
+    if args.interval is not None:
+        env["decision_interval_s"] = args.interval
+    return env
+
+
+def _recover(args) -> int:
+    from policies.evaluate import EvalConfig, evaluate, headline
+
+    policies = args.compare or args.policy
+    monitor = _resolve_monitor(args, needed=any(p in ("rule", "learned") for p in policies))
+    cfg = EvalConfig(policies=policies, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
+                     seed=args.seed, workers=args.workers, env_id=args.env, env=_env_overrides(args),
+                     learned=args.learned, gifs=args.gifs if args.out is not None else 0, out=args.out,
+                     progress=not args.no_progress)
+    try:
+        result = evaluate(cfg)
+    except (ValueError, FileNotFoundError) as exc:
+        raise SystemExit(f"error: {exc}") from None
+    from policies.report import summary_table, write_report
+
+    print(summary_table(result))
+    if args.out is not None:
+        print(f"report: {write_report(args.out, result)}")
+    if args.json:
+        print(json.dumps(headline(result)))
+    return 0
+
+
+def _train_policy(args) -> int:
+    from policies.learned import TrainPolicyConfig, train_policy
+
+    monitor = _resolve_monitor(args, needed=True)
+    cfg = TrainPolicyConfig(out=args.out, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
+                            seed=args.seed, workers=args.workers, env=_env_overrides(args),
+                            progress=not args.no_progress)
+    try:
+        summary = train_policy(cfg)
+    except (ValueError, FileNotFoundError) as exc:
+        raise SystemExit(f"error: {exc}") from None
+    print(f"wrote {summary['out']}: {summary['states']} states from {args.episodes} episodes in {summary['seconds']} s")
+    if args.json:
+        print(json.dumps(summary))
+    return 0

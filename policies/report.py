@@ -1,0 +1,180 @@
+"""The report folder of a closed-loop evaluation: a Markdown summary, the figures as JSON, plots (success and
+damage per policy with their 95% intervals, a time-to-detection histogram) and episode GIFs with the
+monitor's verdict drawn on the frames. Every file is written atomically (a temporary file, then a rename).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from monitor.checkpoint import write_atomic  # a temporary file beside the target, then a rename
+from monitor.data import atomic_write_text as write_text
+from policies.evaluate import fmt, headline
+
+GIF_SCALE = 4
+"""Head-camera frames are enlarged this many times in the GIFs (64 px -> 256 px)."""
+GIF_FPS = 10
+POLICY_COLOURS = {"open_loop": "#7f7f7f", "rule": "#1f77b4", "oracle": "#2ca02c", "learned": "#ff7f0e"}
+
+
+def summary_table(result: dict) -> str:
+    """The Markdown table of the figures, one row per policy."""
+    rows = ["| policy | episodes | task success | damage | time to detection (s) | failures detected | "
+            "false stops (nominal) | false stops (open-loop successes) | retries | reward |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for policy, s in result["summary"].items():
+        paired = s.get("false_stops_on_successes")
+        rows.append(" | ".join([
+            f"| {policy}", f"{s['episodes']}" + (f" ({s['errors']} errors)" if s["errors"] else ""),
+            fmt(s["success"], percent=True), fmt(s["damage"]), fmt(s["time_to_detection_s"]),
+            fmt(s["detected"], percent=True), fmt(s["false_stops"], percent=True),
+            fmt(paired, percent=True) if paired else "-", fmt(s["retries"]), fmt(s["reward"]) + " |"]))
+    return "\n".join(rows)
+
+
+def write_report(out: Path, result: dict) -> Path:
+    """Write the report folder of an `evaluate` result; returns its summary.md."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "results.json", json.dumps(headline(result), indent=1) + "\n")
+    write_text(out / "episodes.jsonl", "".join(json.dumps(r, default=_jsonable) + "\n"
+                                               for rs in result["records"].values() for r in rs))
+    plots = [plot_success_damage(out / "success_damage.png", result), plot_detection(out / "time_to_detection.png", result)]
+    cfg = result["config"]
+    lines = [
+        "# Closed-loop recovery", "",
+        f"{cfg['episodes']} episodes per policy, task `{cfg['task']}`, mix `{cfg['mix']}`, seed {cfg['seed']}, "
+        f"monitor `{cfg['monitor']}`, environment `{cfg['env_id']}` (overrides: {cfg['env'] or 'none'}); "
+        f"{result['seconds']:.0f} s wall.", "",
+        "Values with their 95% confidence intervals (Wilson for rates, bootstrap for means). Task success is the "
+        "oracle's judgement of the final attempt; damage is the env's damage cost per episode (spilled fraction, "
+        "displaced and tipped objects, objects hit); time to detection runs from the failure's onset to the "
+        "monitor's first confident failure verdict (negative: before the onset); false stops count stops and "
+        "retries of nominal executions (no fault injected) and, against open_loop, of the executions it got right.",
+        "", summary_table(result), "",
+        "## Damage terms (mean per episode)", "",
+        "| policy | spilled fraction | displaced | tipped | objects hit |", "|---|---|---|---|---|",
+    ]
+    for policy, s in result["summary"].items():
+        t = s["damage_terms"]
+        lines.append(f"| {policy} | {fmt(t['spilled_fraction'], digits=3)} | {fmt(t['displaced'])} | {fmt(t['tipped'])} "
+                     f"| {fmt(t['collisions'])} |")
+    lines += ["", "## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots if p is not None]
+    gifs = [r["gif"] for rs in result["records"].values() for r in rs if r.get("gif")]
+    if gifs:
+        lines += ["", "## Episodes", ""] + [f"- [{Path(g).name}](gifs/{Path(g).name})" for g in gifs]
+    errors = [r for rs in result["records"].values() for r in rs if "error" in r]
+    if errors:
+        lines += ["", "## Errors", ""] + [f"- {r['policy']} episode {r['index']} (seed {r['seed']}): {r['error']}"
+                                          for r in errors]
+    path = out / "summary.md"
+    write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+# --- plots ---------------------------------------------------------------------------------------------------
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _bars(ax, names: list[str], stats: list[dict], scale: float, ylabel: str) -> None:
+    values = [scale * (s["value"] or 0.0) for s in stats]
+    low = [v - scale * (s["low"] if s["low"] is not None else 0.0) for v, s in zip(values, stats)]
+    high = [scale * (s["high"] if s["high"] is not None else 0.0) - v for v, s in zip(values, stats)]
+    ax.bar(names, values, yerr=[low, high], capsize=6, color=[POLICY_COLOURS.get(n, "#9467bd") for n in names])
+    ax.set_ylabel(ylabel)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def plot_success_damage(path: Path, result: dict) -> Path:
+    plt = _pyplot()
+    names = list(result["summary"])
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.6))
+    _bars(left, names, [result["summary"][p]["success"] for p in names], 100.0, "task success (%)")
+    left.set_ylim(0, 100)
+    _bars(right, names, [result["summary"][p]["damage"] for p in names], 1.0, "damage cost per episode")
+    fig.suptitle("Closed-loop recovery (95% intervals)")
+    fig.tight_layout()
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
+def plot_detection(path: Path, result: dict) -> Path | None:
+    """Histogram of the time to detection of each policy's episodes (None when no episode has one)."""
+    values = {p: [r["time_to_detection_s"] for r in rs if r.get("time_to_detection_s") is not None]
+              for p, rs in result["records"].items()}
+    if not any(values.values()):
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    everything = np.concatenate([v for v in values.values() if v])
+    bins = np.linspace(min(everything.min(), 0.0), max(everything.max(), 0.5), 21)
+    for policy, v in values.items():
+        if v:
+            ax.hist(v, bins=bins, alpha=0.5, label=f"{policy} (n={len(v)})")
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("failure onset -> first confident verdict (s)")
+    ax.set_ylabel("episodes")
+    ax.legend()
+    fig.tight_layout()
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
+# --- episode GIFs ---------------------------------------------------------------------------------------------
+
+def verdict_text(probs: np.ndarray) -> tuple[str, tuple[int, int, int]]:
+    """The monitor's verdict as one line, and its colour (green success, red failure)."""
+    from twin.labels import LABELS
+
+    k = int(np.argmax(probs))
+    colour = (60, 220, 60) if k == 0 else (240, 60, 60)
+    return f"{LABELS[k]} {probs[k]:.2f}  p(fail) {1.0 - probs[0]:.2f}", colour
+
+
+def annotate(rgb: np.ndarray, t: float, probs: np.ndarray, decision: str | None, title: str) -> np.ndarray:
+    """An enlarged head-camera frame with the time, the verdict and the policy's last intervention."""
+    import cv2
+
+    frame = cv2.resize(rgb, (rgb.shape[1] * GIF_SCALE, rgb.shape[0] * GIF_SCALE), interpolation=cv2.INTER_NEAREST)
+    banner = np.zeros((54, frame.shape[1], 3), np.uint8)
+    text, colour = verdict_text(probs)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(banner, f"t {t:5.1f}s  {title}"[:44], (4, 16), font, 0.42, (230, 230, 230), 1, cv2.LINE_AA)
+    cv2.putText(banner, text, (4, 34), font, 0.45, colour, 1, cv2.LINE_AA)
+    if decision:
+        cv2.putText(banner, decision.upper(), (4, 50), font, 0.45, (255, 200, 0), 1, cv2.LINE_AA)
+    return np.concatenate([banner, frame], axis=0)
+
+
+def write_episode_gif(path: Path, recording: list, decisions: list[tuple[float, int]], title: str = "") -> None:
+    """A GIF of an episode's head-camera frames with the verdict of each moment and the stops and retries."""
+    import imageio.v3 as iio
+
+    from policies.env import ACTION_NAMES, CONTINUE
+
+    if not recording:
+        raise ValueError(f"no frames recorded for {path} (the env needs record=True)")
+    interventions = [(t, ACTION_NAMES[a]) for t, a in decisions if a != CONTINUE]
+    frames = []
+    for t, rgb, probs in recording:
+        last = [name for when, name in interventions if when <= t + 1e-9]
+        frames.append(annotate(rgb, t, probs, last[-1] if last else None, title))
+    write_atomic(Path(path), lambda tmp: iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000 / GIF_FPS, loop=0))
