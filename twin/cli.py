@@ -62,13 +62,15 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
     gen.add_argument("--out", type=Path, required=True, help="data set folder (created, or resumed)")
     gen.add_argument("--episodes", type=int, required=True, help="episodes in the plan")
     gen.add_argument("--mix", choices=("paper", "balanced"), default="paper",
-                     help="paper (default): Table II's proportions of (action, label); balanced: every pair of Table II equally")
+                     help="paper (default): Table II's proportions of (action, label); "
+                          "balanced: every pair of Table II equally")
     gen.add_argument("--actions", nargs="+", type=_action, default=list(ACTIONS), metavar="ACTION",
                      help=f"actions to draw from (default all): {', '.join(ACTIONS)}")
     gen.add_argument("--seed", type=int, default=0, help="plan seed, default 0 (episode i gets seed SEED*1000000+i)")
     gen.add_argument("--workers", type=int, default=None, help="parallel workers (default: the number of CPUs)")
     gen.add_argument("--backend", choices=("process", "ray"), default="process",
-                     help="process (default): local worker processes; ray: Ray tasks (local, or the cluster at $RAY_ADDRESS)")
+                     help="process (default): local worker processes; "
+                          "ray: Ray tasks (local, or the cluster at $RAY_ADDRESS)")
     gen.add_argument("--format", choices=("native", "failure"), default="native",
                      help="native (default); failure: also export the FAILURE layout to OUT/failure")
     gen.add_argument("--domain", type=Path, default=None,

@@ -193,11 +193,12 @@ class Dataset:
             info = json.loads(self.info_path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise DatasetError(f"{self.info_path} is not readable JSON: {exc}") from exc
-        if not isinstance(info, dict) or info.get("format") != FORMAT:
-            raise DatasetError(f"{self.info_path} has format {info.get('format') if isinstance(info, dict) else None!r}, "
-                               f"expected {FORMAT!r}")
+        found = info.get("format") if isinstance(info, dict) else None
+        if found != FORMAT:
+            raise DatasetError(f"{self.info_path} has format {found!r}, expected {FORMAT!r}")
         if info.get("version") != VERSION:
-            raise DatasetError(f"{self.info_path} is format version {info.get('version')!r}; this reader knows {VERSION}")
+            raise DatasetError(f"{self.info_path} is format version {info.get('version')!r}; "
+                               f"this reader knows {VERSION}")
         return info
 
     def _read_manifest(self) -> None:
@@ -296,19 +297,23 @@ class Dataset:
         """Store an episode: its file atomically, then its manifest line. Returns the manifest line."""
         packed = episode if isinstance(episode, PackedEpisode) else pack_episode(episode)
         episode_id = packed.entry["id"]
+        if episode_id in self.entries:
+            raise DatasetError(f"{self.manifest_path} already lists episode {episode_id!r}")
         path = self.episodes_dir / f"{episode_id}.npz"
         entry = {**packed.entry, "file": path.relative_to(self.root).as_posix(),
                  "sha256": hashlib.sha256(packed.data).hexdigest()}
         entry = {k: entry[k] for k in MANIFEST_FIELDS}
+        # A file without its manifest line would only be made again: on any failure neither stays.
         try:
             self.episodes_dir.mkdir(parents=True, exist_ok=True)
             atomic_write(path, packed.data)
         except OSError as exc:
+            path.unlink(missing_ok=True)  # renamed into place, but its folder could not be synced
             raise _write_error(self.episodes_dir, exc) from exc
         try:
             self._append_line(to_json(entry))
         except OSError as exc:
-            path.unlink(missing_ok=True)  # a file without its line would only be made again
+            path.unlink(missing_ok=True)
             raise _write_error(self.root, exc) from exc
         self.entries[episode_id] = entry
         return entry
@@ -341,7 +346,8 @@ class _FolderLock:
             fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self.fh.close()
-            raise DatasetError(f"{self.path.parent} is being written by another process (it holds {self.path})") from None
+            raise DatasetError(f"{self.path.parent} is being written by another process "
+                               f"(it holds {self.path})") from None
         return self
 
     def __exit__(self, *exc) -> None:

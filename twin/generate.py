@@ -48,7 +48,8 @@ class GenerateConfig:
     episodes: int = 100
     """Episodes the plan asks for (a resumed run makes only those the folder lacks)."""
     mix: str = "paper"
-    """`paper`: Table II's proportions over (action, label); `balanced`: every (action, label) pair of Table II equally."""
+    """`paper`: Table II's proportions over (action, label); `balanced`: every (action, label) pair of Table II
+    equally."""
     actions: tuple[str, ...] = ACTIONS
     """Actions to draw from (the mix is restricted to them)."""
     seed: int = 0

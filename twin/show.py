@@ -28,7 +28,8 @@ def load_episode(episode: str | os.PathLike, episode_id: str | None = None) -> E
         dataset = Dataset(path)
         if episode_id is None:
             some = ", ".join(list(dataset.entries)[:5])
-            raise DatasetError(f"{path} is a data set: name an episode id too (it has {len(dataset.entries)}: {some}, ...)")
+            raise DatasetError(f"{path} is a data set: name an episode id too "
+                               f"(it has {len(dataset.entries)}: {some}, ...)")
         return dataset.read(episode_id)
     return read_episode(path)
 
@@ -130,7 +131,8 @@ def movie_frames(ep: Episode) -> list[np.ndarray]:
         lines = [f"t={t:5.2f}s {phase_at(t, ep.phases)}", f"{ep.action}: {ep.label}" + (" (now)" if failed else "")]
         for k, text in enumerate(lines):
             for colour, thickness in (((0, 0, 0), 3), ((255, 80, 80) if failed and k == 1 else (255, 255, 255), 1)):
-                cv2.putText(view, text, (6, 20 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.55, colour, thickness, cv2.LINE_AA)
+                cv2.putText(view, text, (6, 20 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.55, colour, thickness,
+                            cv2.LINE_AA)
         frames.append(view)
     return frames
 

@@ -174,6 +174,13 @@ def test_a_half_written_manifest_line_is_ignored_and_repaired(tmp_path):
     assert len(monitor_data.load_records(tmp_path).records) == 2
 
 
+def test_an_episode_is_stored_once(tmp_path):
+    write_episode(tmp_path, fake_episode(seed=1))
+    with pytest.raises(DatasetError, match="already lists episode 'push-success-000001'"):
+        write_episode(tmp_path, fake_episode(seed=1))
+    assert len((tmp_path / "manifest.jsonl").read_text().splitlines()) == 1
+
+
 def test_one_writer_at_a_time(tmp_path):
     data = Dataset(tmp_path, create=True)
     with data.lock():

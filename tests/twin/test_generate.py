@@ -139,6 +139,28 @@ def test_domain_file_and_failure_format(tmp_path, monkeypatch):
         generate(GenerateConfig(out=out, episodes=5, domain=domain, progress=False))
 
 
+def test_disk_full_stops_the_run_with_the_folder_named(tmp_path, monkeypatch):
+    from twin import dataset as ds
+
+    monkeypatch.setattr(gen, "make_backend", FakeBackend())
+    out = tmp_path / "set"
+    generate(GenerateConfig(out=out, episodes=2, progress=False))
+    real_fsync = ds._fsync
+
+    def full_after_one_more(path):  # the 4th file is renamed into place, then its folder cannot be synced
+        if str(path).endswith("episodes") and len(list((out / "episodes").glob("*.npz"))) >= 4:
+            raise OSError(28, "No space left on device")
+        real_fsync(path)
+
+    monkeypatch.setattr(ds, "_fsync", full_after_one_more)
+    with pytest.raises(DatasetError, match=f"cannot write to output folder {out}/episodes: the disk is full"):
+        generate(GenerateConfig(out=out, episodes=6, progress=False))
+    monkeypatch.setattr(ds, "_fsync", real_fsync)
+    data = Dataset(out)
+    assert len(data.entries) == 3 and not data.problems() and not list((out / "episodes").glob(".tmp-*"))
+    assert sorted(p.name for p in (out / "episodes").iterdir()) == sorted(f"{i}.npz" for i in data.entries)
+
+
 def test_ctrl_c_keeps_what_finished(tmp_path, monkeypatch):
     backend = FakeBackend(interrupt_at=5)
     monkeypatch.setattr(gen, "make_backend", backend)
