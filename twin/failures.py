@@ -55,13 +55,13 @@ CAUSES: dict[str, Cause] = {c.name: c for c in (
           "collision", ("push", "pick_place", "put_in_container", "stack_tower"),
           {"path_fraction": (0.4, 0.6), "carry_clearance_m": (0.005, 0.015)}),
     Cause("pour_too_high", "the cup is tilted far above the target, so the stream scatters",
-          "spill", ("pour",), {"pour_height_m": (0.16, 0.24), "offset_m": (0.02, 0.04)}),
+          "spill", ("pour",), {"pour_height_m": (0.12, 0.20), "offset_m": (0.0, 0.02)}),
     Cause("pour_too_fast", "the cup is flipped much faster than the content can flow into the target",
-          "spill", ("pour",), {"pour_speed_deg_s": (400.0, 600.0), "offset_m": (0.03, 0.05)}),
+          "spill", ("pour",), {"pour_speed_deg_s": (400.0, 600.0), "offset_m": (0.075, 0.09)}),
     Cause("pour_misaligned", "the pour pose is offset from the target so the stream lands on its rim and beside it",
-          "spill", ("pour",), {"beyond_rim_m": (-0.01, 0.02)}),
-    Cause("contents_underestimated", "the source holds more content than the (smaller) target can take",
-          "overflow", ("pour",), {"fill_ratio": (1.6, 2.2)}),
+          "spill", ("pour",), {"beyond_rim_m": (0.02, 0.05)}),
+    Cause("contents_underestimated", "the source holds more content than the (narrow) target can take",
+          "overflow", ("pour",), {"fill_ratio": (1.5, 2.0), "target_radius_m": (0.026, 0.03)}),
 )}
 
 
@@ -105,7 +105,7 @@ class FailureSpec:
         elif self.cause == "sweep_through_secondary":
             _block_the_path(spec, p["path_fraction"])
         elif self.cause == "contents_underestimated":
-            _overfill(spec, p["fill_ratio"])
+            _overfill(spec, p["fill_ratio"], p["target_radius_m"])
 
     def perturb(self, action: str, targets, params) -> None:
         """Perturb what the primitive is told (targets) and how it executes (params), in place."""
@@ -194,27 +194,19 @@ def _block_the_path(spec, fraction: float) -> None:
             spec.objects.remove(other)
 
 
-def _overfill(spec, ratio: float) -> None:
-    """Shrink the target to a cup that holds `1 / ratio` of the source's content."""
+def _overfill(spec, ratio: float, radius: float) -> None:
+    """Fill the source to the brim and make the target a narrow cup holding about `1 / ratio` of it."""
     from twin import shapes
 
     particles = spec.particles
     source = spec.object(particles.container)
     target = spec.by_role("target")[0]
     holds = len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, particles.radius))
-    particles.count = int(min(holds, max(particles.count, 24)))
-    capacity = max(4, int(particles.count / ratio))
-    radius = 0.5 * target.size[0]
+    particles.count = holds
+    inner = radius - target.wall
     height = target.size[2]
-    for _ in range(200):  # shrink the height first, then the radius, until it holds no more than `capacity`
-        inner = radius - target.wall
-        held = len(shapes.pack_spheres_in_cylinder(inner, height - target.wall, particles.radius))
-        if held <= capacity:
-            break
-        if height > 0.03:
-            height *= 0.95
-        else:
-            radius *= 0.95
+    while height > 0.016 and len(shapes.pack_spheres_in_cylinder(inner, height - target.wall, particles.radius)) * ratio > holds:
+        height -= 0.002
     bottom = target.z - 0.5 * target.size[2]
     target.size = (round(2 * radius, 6), round(2 * radius, 6), round(height, 6))
     target.z = round(bottom + 0.5 * height, 6)

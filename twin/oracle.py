@@ -107,7 +107,7 @@ class OracleConfig:
     """A grasped object counts as lifted once it rose this far above where it stood."""
     touched_m: float = 0.01
     """A pushed object that moved less than this and was never touched was missed."""
-    full_fraction: float = 0.85
+    full_fraction: float = 0.75
     """The target counts as full when it holds at least this fraction of what it can hold."""
     period_s: float = 1.0 / 48.0
     """How often the oracle looks at the simulation (its onset times are this precise)."""
