@@ -50,6 +50,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="probability that the injected fault persists on a retry (default: EnvConfig's)")
     p.add_argument("--interval", type=float, default=None, metavar="S",
                    help="decision interval, s of simulated time (default: EnvConfig's)")
+    p.add_argument("--sensors", choices=("rgbda", "rgbd"), default="rgbda",
+                   help="what the robot senses: rgbda (camera and microphone) or rgbd (no microphone: faster, for a "
+                        "monitor without audio)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -108,7 +111,7 @@ def _resolve_monitor(args, needed: bool) -> Path | None:
 
 
 def _env_overrides(args) -> dict:
-    env = {}
+    env = {"sensors": args.sensors}
     if args.fault_persist is not None:
         env["fault_persist_prob"] = args.fault_persist
     if args.interval is not None:

@@ -1,0 +1,162 @@
+"""The recovery env: gymnasium's checks, seeding, and what each action does to the simulated robot."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import policies.env  # noqa: F401  (registers the ids)
+from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv, make_env
+
+
+def run_episode(env, actions, seed, options=None):
+    """Step `actions` (then continue) to the end; every observation, reward and the last info."""
+    obs, info = env.reset(seed=seed, options=options)
+    trace = [obs]
+    rewards = []
+    for k in range(1000):
+        obs, reward, terminated, truncated, info = env.step(actions[k] if k < len(actions) else CONTINUE)
+        trace.append(obs)
+        rewards.append(reward)
+        if terminated or truncated:
+            return trace, rewards, info
+    raise AssertionError("the episode did not end")
+
+
+def test_check_env_with_sensors_and_monitor(tiny_monitor, fast):
+    env = BaxterRecoveryEnv(monitor=str(tiny_monitor), obs_mode="sensors", render_mode="rgb_array",
+                            render_size=(40, 30), **fast)
+    check_env(env, skip_close_check=True)
+    obs, _ = env.reset(seed=3)
+    assert obs["rgb"].shape == (16, 16, 3) and obs["depth"].shape == (16, 16)
+    assert obs["audio"].shape == (8000,)
+    frame = env.render()
+    assert frame.shape == (30, 40, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    env.close()
+
+
+def test_registered_ids_build_through_gymnasium():
+    env = gym.make("fino_twin/BaxterRecovery-v0", task="push", sensors="rgbd")
+    assert env.unwrapped.config.task == "push" and isinstance(env.observation_space, gym.spaces.Dict)
+    env.close()
+    assert gym.make("fino_twin/BaxterCompound-v0", sensors="rgbd").unwrapped.config.task == "compound"
+
+
+def test_whole_episode_is_seeded(tiny_monitor, fast):
+    env = BaxterRecoveryEnv(monitor=str(tiny_monitor), **fast)
+    a_trace, a_rewards, a_info = run_episode(env, [], seed=11)
+    b_trace, b_rewards, b_info = run_episode(env, [], seed=11)
+    assert len(a_trace) == len(b_trace) > 5
+    for a, b in zip(a_trace, b_trace):
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+    assert a_rewards == b_rewards
+    assert a_info["episode"] == b_info["episode"]
+    assert any(o["probs"][0] < 1.0 for o in a_trace)  # the monitor's verdicts are in the observations
+    _, _, other = run_episode(env, [], seed=12)
+    assert other["episode"][0]["seed"] != a_info["episode"][0]["seed"]
+    env.close()
+
+
+def test_stop_aborts_into_a_safe_retreat_at_ready(fast):
+    env = BaxterRecoveryEnv(sensors="rgbd", **fast)
+    env.reset(seed=5, options={"intended": "success"})
+    for _ in range(6):  # 3 s: the arm is on its way
+        env.step(CONTINUE)
+    execution = env.unwrapped.runs[-1].execution
+    moving_from = execution.robot.arm_state("right")[0]
+    obs, reward, terminated, truncated, info = env.step(STOP)
+    assert terminated and not truncated and info["stopped"]
+    assert execution.primitive.stopped and execution.primitive.done
+    q, dq = execution.robot.arm_state("right")
+    ready = np.asarray(execution.config.baxter.ready["right"])
+    assert np.abs(q - ready).max() < 0.02 and np.abs(q - moving_from).max() > 0.05
+    assert np.abs(dq).max() < 0.05  # at rest
+    assert info["episode"][0]["duration_s"] < 9.0  # shorter than a whole push
+    assert obs["phase"] == 3  # idle
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(CONTINUE)
+    env.close()
+
+
+def test_retry_executes_the_action_again(fast):
+    env = BaxterRecoveryEnv(sensors="rgbd", fault_persist_prob=0.0, **fast)
+    env.reset(seed=5, options={"intended": "miss"})
+    for _ in range(4):
+        env.step(CONTINUE)
+    run = env.unwrapped.runs[-1]
+    first = run.execution.primitive
+    first_approach = first.phases["approach"][0]
+    obs, reward, terminated, truncated, info = env.step(RETRY)
+    assert not terminated and first.stopped and first.done
+    second = run.execution.primitive
+    assert second is not first and obs["retries"] == 1 and info["retries"] == 1 and obs["phase"] == 0
+    assert reward < -env.unwrapped.config.retry_cost + 1e-9
+    _, _, info = run_episode_from(env)
+    assert second.phases["approach"][0] > first.phases["retreat"][0] > first_approach  # a second approach
+    assert "manipulate" in second.phases
+    # The fault did not persist: the second push perceived the object where it is and got it to the goal.
+    assert info["success"] and info["episode"][0]["retries"] == 1 and info["episode"][0]["cause"] != "none"
+    env.close()
+
+
+def run_episode_from(env):
+    while True:
+        obs, reward, terminated, truncated, info = env.step(CONTINUE)
+        if terminated or truncated:
+            return obs, reward, info
+
+
+def test_retry_puts_a_held_object_back_first():
+    env = BaxterRecoveryEnv(task="pick_place", sensors="rgbd", randomise_domain=False)
+    env.reset(seed=2, options={"intended": "success"})
+    run = env.unwrapped.runs[-1]
+    while env.unwrapped._held_object(run) is None:  # until the object is lifted
+        env.step(CONTINUE)
+    name = run.execution.scene.primary
+    start = run.attempt_oracle.start[name][0]
+    obs, *_ = env.step(RETRY)
+    assert obs["retries"] == 1 and obs["can_retry"] == 1
+    assert env.unwrapped._held_object(run) is None
+    position = run.execution.world.pose(name)[0]
+    assert np.hypot(*(position[:2] - start[:2])) < 0.02 and abs(position[2] - start[2]) < 0.01  # back where it stood
+    assert run.execution.targets.object_position[2] == pytest.approx(start[2], abs=0.01)  # perceived there again
+    env.close()
+
+
+def test_vector_env_runs_in_subprocesses():
+    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("fino_twin/BaxterRecovery-v0", task="push", sensors="rgbd",
+                                                       decision_interval_s=1.0)] * 2)
+    obs, info = envs.reset(seed=[1, 2])
+    assert obs["probs"].shape == (2, 6)
+    for _ in range(2):
+        obs, reward, terminated, truncated, info = envs.step(np.array([CONTINUE, CONTINUE]))
+    assert reward.shape == (2,) and np.all(obs["progress"] > 0)
+    envs.close()
+
+
+def test_bad_input_is_named(tiny_monitor, make_checkpoint, tmp_path):
+    with pytest.raises(ValueError, match="BaxterRecovery-v0"):
+        make_env("fino_twin/Nope-v0")
+    with pytest.raises(ValueError, match=r"tiny\.pt.*needs audio.*rgbd"):
+        BaxterRecoveryEnv(monitor=str(tiny_monitor), sensors="rgbd")
+    with pytest.raises(ValueError, match=r"tiny\.pt was trained on 16x16 frames.*32x32.*camera_size"):
+        BaxterRecoveryEnv(monitor=str(tiny_monitor), camera_size=32)
+    cascade = make_checkpoint(tmp_path / "cascade.pt", task="cascade")
+    with pytest.raises(ValueError, match="cascade"):
+        BaxterRecoveryEnv(monitor=str(cascade))
+    with pytest.raises(ValueError, match="unknown EnvConfig field.*'taks'"):
+        BaxterRecoveryEnv(taks="push")
+    with pytest.raises(ValueError, match="EnvConfig.task 'poke'"):
+        BaxterRecoveryEnv(task="poke")
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        BaxterRecoveryEnv(monitor=str(tmp_path / "missing.pt"))
+    env = BaxterRecoveryEnv(sensors="rgbd", task="push")
+    with pytest.raises(ValueError, match="push cannot be asked for 'spill'"):
+        env.reset(seed=0, options={"intended": "spill"})
+    env.reset(seed=0)
+    with pytest.raises(AssertionError, match="invalid"):
+        env.step(3)
+    env.close()

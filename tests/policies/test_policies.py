@@ -1,0 +1,120 @@
+"""Recovery policies: the oracle's upper bound in the twin, the rule's mapping, the Q-table, the statistics."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from policies.baselines import Oracle, Rule, RuleConfig, make_policy
+from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv
+from policies.evaluate import bootstrap_mean, wilson
+from policies.learned import QPolicy, state_key, update
+from twin.labels import ACTIONS, LABELS
+
+
+def play(env, policy, seed, options):
+    policy.reset(seed)
+    obs, info = env.reset(seed=seed, options=options)
+    total = 0.0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        total += reward
+        if terminated or truncated:
+            return total, info
+
+
+def test_oracle_beats_open_loop_on_faulty_pushes():
+    env = BaxterRecoveryEnv(task="push", sensors="rgbd", randomise_domain=False, fault_persist_prob=0.0)
+    open_loop, oracle = make_policy("open_loop"), make_policy("oracle", env)
+    results = {"open_loop": [], "oracle": []}
+    for seed in (1, 5):
+        for name, policy in (("open_loop", open_loop), ("oracle", oracle)):
+            results[name].append(play(env, policy, seed, {"intended": "miss"}))
+    env.close()
+    success = {name: sum(info["success"] for _, info in r) for name, r in results.items()}
+    reward = {name: sum(total for total, _ in r) for name, r in results.items()}
+    assert success["oracle"] > success["open_loop"], results
+    assert reward["oracle"] > reward["open_loop"] + 0.5
+    assert all(info["retries"] >= 1 for _, info in results["oracle"] if info["success"])
+
+
+def obs_with(action: str, can_retry: int = 1, progress: float = 0.5, **probs) -> dict:
+    p = np.zeros(len(LABELS), np.float32)
+    for label, value in probs.items():
+        p[LABELS.index(label)] = value
+    p[0] = 1.0 - p[1:].sum()
+    return {"probs": p, "action_id": ACTIONS.index(action), "phase": 1, "progress": np.array([progress], np.float32),
+            "retries": 0, "can_retry": can_retry}
+
+
+def test_rule_maps_each_failure_type_to_its_recovery():
+    rule = Rule()
+    assert rule.act(obs_with("pour", spill=0.3, overflow=0.3)) == STOP
+    assert rule.act(obs_with("pour", collision=0.9)) == CONTINUE  # a pour cannot collide (Table II): not a pour alarm
+    assert rule.act(obs_with("pick_place", miss=0.7)) == RETRY
+    assert rule.act(obs_with("stack_tower", collision=0.6)) == RETRY
+    assert rule.act(obs_with("push", overturn=0.8, can_retry=0)) == STOP
+    assert rule.act(obs_with("push", overturn=0.3)) == CONTINUE
+    patient = Rule(RuleConfig(patience=2, min_progress=0.2))
+    assert patient.act(obs_with("push", miss=0.9, progress=0.1)) == CONTINUE  # too early to trust
+    assert patient.act(obs_with("push", miss=0.9)) == CONTINUE
+    assert patient.act(obs_with("push", miss=0.9)) == RETRY
+    patient.reset(0)
+    assert patient.act(obs_with("push", miss=0.9)) == CONTINUE
+
+
+def test_oracle_reads_the_live_evidence():
+    evidence = {"action": "pour", "phase": "manipulate", "hit": [], "tilting": [], "tipped": [], "missed": False,
+                "spilled": 0, "in_target": 10, "particles": 20, "target_full": False, "holding": True,
+                "can_retry": False}
+    oracle = Oracle(lambda: evidence)
+    assert oracle.act({}) == CONTINUE
+    evidence["target_full"] = True  # the target can take no more: stop before it overflows
+    assert oracle.act({}) == STOP
+    evidence.update(action="pick_place", target_full=False, missed=True, can_retry=True)
+    assert oracle.act({}) == RETRY
+    evidence.update(missed=False, tipped=["object"])
+    assert oracle.act({}) == STOP
+
+
+def test_q_learning_update_and_file(tmp_path):
+    obs = obs_with("push", miss=0.9)
+    key = state_key(obs)
+    assert key == "push|manipulate|4|miss|1"
+    table: dict = {}
+    update(table, [(key, RETRY, 1.0, "end", True)] * 50 + [(key, CONTINUE, -1.0, "end", True)], 0.5, 0.99)
+    assert table[key][RETRY] == pytest.approx(1.0, abs=1e-6) and table[key][CONTINUE] == pytest.approx(-0.5)
+    update(table, [("before", CONTINUE, 0.0, key, False)], 1.0, 0.9)
+    assert table["before"][CONTINUE] == pytest.approx(0.9)  # bootstraps the best action of the next state
+    policy = QPolicy(table, {"episodes": 1})
+    assert policy.act(obs) == RETRY and policy.act(obs_with("pour")) == CONTINUE  # unseen -> continue
+    path = tmp_path / "q.json"
+    policy.save(path)
+    loaded = QPolicy.load(path)
+    assert loaded.table.keys() == table.keys() and loaded.table[key] == pytest.approx(table[key], abs=1e-6)
+    assert loaded.act(obs) == RETRY
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(ValueError, match="bad.json is not a learned recovery policy"):
+        QPolicy.load(bad)
+    with pytest.raises(FileNotFoundError, match="nothing.json"):
+        QPolicy.load(tmp_path / "nothing.json")
+
+
+def test_confidence_intervals():
+    rate = wilson(8, 10)
+    assert rate["value"] == 0.8 and 0.4 < rate["low"] < 0.8 < rate["high"] < 1.0
+    assert wilson(0, 0)["value"] is None
+    mean = bootstrap_mean([1.0, 2.0, 3.0, None, 4.0], seed=0)
+    assert mean["value"] == 2.5 and mean["n"] == 4 and 1.0 <= mean["low"] < 2.5 < mean["high"] <= 4.0
+    assert bootstrap_mean([2.0, 2.0]) == {"value": 2.0, "low": 2.0, "high": 2.0, "n": 2}
+    assert bootstrap_mean([1.0, 5.0], seed=3) == bootstrap_mean([1.0, 5.0], seed=3)
+
+
+def test_make_policy_names_the_valid_ones():
+    with pytest.raises(ValueError, match="open_loop, rule, oracle, learned"):
+        make_policy("greedy")
+    with pytest.raises(ValueError, match="env"):
+        make_policy("oracle")

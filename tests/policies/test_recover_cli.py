@@ -1,0 +1,59 @@
+"""`fino-twin recover` and `train-policy` end to end on a tiny setting, and their bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from policies.cli import main
+
+
+def test_train_then_recover_writes_the_report(tiny_monitor, tmp_path, capsys):
+    table = tmp_path / "q.json"
+    assert main(["train-policy", "--out", str(table), "--monitor", str(tiny_monitor), "--task", "push",
+                 "--episodes", "1", "--workers", "1", "--no-progress", "--json"]) == 0
+    trained = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert table.is_file() and trained["states"] >= 1
+    out = tmp_path / "report"
+    assert main(["recover", "--compare", "open_loop,rule,learned", "--monitor", str(tiny_monitor), "--learned",
+                 str(table), "--task", "push", "--episodes", "1", "--workers", "1", "--out", str(out), "--gifs", "1",
+                 "--no-progress", "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])
+    assert set(figures["policies"]) == {"open_loop", "rule", "learned"}
+    for name, f in figures["policies"].items():
+        assert f["episodes"] == 1 and f["errors"] == 0, (name, f)
+        assert f["success"]["value"] in (0.0, 1.0) and f["success"]["low"] <= f["success"]["value"] <= f["success"]["high"]
+        assert set(f) >= {"damage", "time_to_detection_s", "false_stops", "retries", "reward"}
+    assert any(line.startswith("| open_loop |") for line in lines)
+    summary = (out / "summary.md").read_text()
+    assert "| rule |" in summary and "success_damage.png" in summary
+    for name in ("results.json", "episodes.jsonl", "success_damage.png"):
+        assert (out / name).stat().st_size > 0
+    gifs = sorted(p.name for p in (out / "gifs").iterdir())
+    assert gifs == ["learned-0000.gif", "open_loop-0000.gif", "rule-0000.gif"]
+    import imageio.v3 as iio
+
+    frames = iio.imread(out / "gifs" / "rule-0000.gif")
+    assert frames.shape[0] > 20 and frames.shape[2] == 16 * 4  # every frame, enlarged, under the verdict banner
+
+
+def test_recover_refuses_bad_input(tiny_monitor, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["recover", "--policy", "greedy", "--monitor", "none"])
+    assert "open_loop, rule, oracle, learned" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["recover", "--compare", "open_loop,greedy", "--monitor", "none"])
+    assert "valid: open_loop, rule, oracle, learned" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["recover", "--policy", "rule", "--env", "fino_twin/Nope-v0"])
+    assert "fino_twin/BaxterRecovery-v0" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match=r"tiny\.pt is FinoNet-rgbda, which needs audio"):  # before any episode
+        main(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--sensors", "rgbd", "--out",
+              str(tmp_path / "never")])
+    assert not (tmp_path / "never").exists()
+    with pytest.raises(SystemExit, match="missing.pt does not exist"):
+        main(["recover", "--policy", "rule", "--monitor", str(tmp_path / "missing.pt")])
+    with pytest.raises(SystemExit, match="act on the monitor"):
+        main(["recover", "--policy", "rule", "--monitor", "none"])
