@@ -126,7 +126,8 @@ def record_episode(action: str, seed: int, intended: str = "success", config: Ep
         meta = {
             "format_version": 1,
             "action": action, "seed": seed, "intended": intended,
-            "label": outcome.label, "cause": failure.cause, "onset_s": outcome.onset_s,
+            "label": outcome.label, "cause": failure.cause,
+            "onset_s": None if outcome.onset_s is None else outcome.onset_s - execution.start_s,
             "evidence": outcome.evidence,
             "failure": failure.to_dict(),
             "scene": execution.scene.spec.to_dict(),

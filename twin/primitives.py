@@ -9,6 +9,7 @@ failure engine perturbs the targets and the parameters, never the physics.
 
 from __future__ import annotations
 
+import abc
 import itertools
 from dataclasses import asdict, dataclass, field
 from typing import Iterator
@@ -90,18 +91,20 @@ class ActionParams:
     release_offset_m: tuple[float, float] = (0.0, 0.0)
     """Release point offset from the perceived goal centre (x, y), m."""
     pour_height_m: float = 0.02
-    """Height of the source cup's bottom above the target container's rim while pouring."""
+    """Height of the upright source cup's bottom above the target container's rim when the tilt starts (the
+    cup turns about its centre, so its mouth ends a few cm above the rim; falls much longer than ~15 cm
+    onto a 4 mm bottom let particles tunnel into it)."""
     pour_offset_m: float = 0.0
     """Extra lateral offset of the pour from the target centre (an alignment error)."""
     pour_tilt_deg: float = 125.0
     """Final tilt of the source cup."""
     pour_speed_deg_s: float = 70.0
-    """Tilting speed (too fast -> content splashes out)."""
+    """Tilting speed (too fast -> content splashes out); the wrist's URDF speed limit caps it."""
     pour_hold_s: float = 1.6
     """Time the cup is held tilted."""
 
 
-class Primitive:
+class Primitive(abc.ABC):
     """Base class: subclasses write `script()` as a generator of physics ticks."""
 
     action: str = ""
@@ -152,8 +155,9 @@ class Primitive:
         return self.ctx.robot.gripper_opening(self.ctx.side) < 0.9 and self._grasped
 
     # --- the script ------------------------------------------------------------------
+    @abc.abstractmethod
     def script(self) -> Iterator:
-        raise NotImplementedError  # abstractmethod: each action writes its own
+        """The action, as a generator of physics ticks (each action writes its own)."""
 
     def _run(self) -> Iterator:
         self._grasped = False
@@ -388,7 +392,7 @@ class _PourPlan:
     motions: dict[str, object]
     """Name -> `twin.motion` trajectory, in the order of `Pour.ROUTE`; lines of zero length are absent."""
     direction: float
-    """+1: the cup tilts with the wrist roll w2 turning down, -1: up (whichever its limits leave room for)."""
+    """+1: the cup stands on the target's -v side (v: the gripper's y axis) and tilts towards +v; -1: mirrored."""
     hang: tuple[float, float]
     """(depth below the gripper frame, radius) of the held cup's bottom."""
     cup_centre_below_m: float
@@ -460,6 +464,9 @@ WRIST_BEHIND_TIP_M = ((0.13, 0.03), (0.17, 0.045), (0.22, 0.063), (0.28, 0.063),
 """(distance behind the finger tips along the gripper's z, radius) of spheres covering the wrist."""
 W1_RADIUS_M = 0.10
 """A sphere about the w1 joint covers the end of the forearm."""
+SIDE_GRASP_POSTURES = ((1.55, 0.85, -0.2, 1.28, -2.2, 1.8, -2.6), (0.0, 0.87, 0.3, 1.23, 1.93, 1.58, 2.55))
+"""Right-arm postures (rad) of side grasps on the table whose pours came out fastest in a search over all IK
+branches (seeds 0-10): the elbow up, the wrist bent 1.6-1.9 rad. They start the grasp's IK."""
 
 
 class Pour(Primitive):
@@ -538,7 +545,8 @@ class Pour(Primitive):
 
     # --- planning ------------------------------------------------------------------------
     def _plan(self) -> _PourPlan:
-        """The fastest route among the grasp's IK branches whose motions all pass (see the class doc)."""
+        """The first clean route (no line slowed by a near-singular posture) through the grasp's IK branches,
+        in the order `_grasp_branches` finds them, else the fastest route found (see the class doc)."""
         g = self._geometry()
         best: _PourPlan | None = None
         for q_grasp in self._grasp_branches(g.grasp, g.grasp_orientation):
@@ -548,11 +556,28 @@ class Pour(Primitive):
                 continue
             if plan is not None:
                 best = plan
+                if self._clean(plan):
+                    break
         if best is None:
             raise IKError(f"pour: no arm posture reaches the side grasp at {np.round(g.grasp, 3).tolist()} and pours "
                           f"beside {np.round(self.targets.goal_position, 3).tolist()} with its free moves, carry and "
                           f"tilt clear of the objects", np.inf, np.inf, self.ctx.controller.reference()[0])
         return best
+
+    def _clean(self, plan: _PourPlan) -> bool:
+        """No line or tilt of `plan` is slowed down by a near-singular posture: each takes at most 1.5x its
+        length (angle) at its speed, plus 1 s of ramps."""
+        k, p = self.ctx.controller.kinematics, self.params
+        angle = np.radians(p.pour_tilt_deg)
+        nominal = {"tilt": angle / min(np.radians(p.pour_speed_deg_s), k.velocity_limits[6]),
+                   "untilt": angle / np.radians(self.untilt_speed_deg_s)}
+        for name, motion in plan.motions.items():
+            line = motion.trajectory if isinstance(motion, _Reversed) else motion
+            if isinstance(line, PathTrajectory):
+                length = np.linalg.norm(k.fk(end_of(line))[0] - k.fk(line.sample(0.0)[0])[0])
+                if line.duration_s > 1.5 * nominal.get(name, length / p.line_speed_m_s) + 1.0:
+                    return False
+        return True
 
     def _geometry(self) -> _PourGeometry:
         """The pour's poses, from the perceived cup and target and the parameters."""
@@ -723,20 +748,22 @@ class Pour(Primitive):
         move = plan_joint(q_from, q_to, self.ctx.controller.limits.scaled(self.params.speed_scale))
         return move if self._sweep_clear(move, self._obstacles(with_cup=True)) else None
 
-    def _grasp_branches(self, grasp: np.ndarray, orientation: np.ndarray) -> list[np.ndarray]:
-        """Distinct IK solutions of the grasp pose: from the current arm and from seeded random starts."""
+    def _grasp_branches(self, grasp: np.ndarray, orientation: np.ndarray) -> Iterator[np.ndarray]:
+        """Distinct IK solutions of the grasp pose, found (lazily) from the postures that usually give the
+        fastest routes (`SIDE_GRASP_POSTURES`), the current arm, then seeded random starts."""
         k = self.ctx.controller.kinematics
         rng = np.random.default_rng(0)  # a fixed draw: the same scene gives the same plan
-        starts = [self.ctx.controller.reference()[0]] + list(rng.uniform(k.lower, k.upper, (self.branch_starts, 7)))
+        starts = itertools.chain(SIDE_GRASP_POSTURES, [self.ctx.controller.reference()[0]],
+                                 rng.uniform(k.lower, k.upper, (self.branch_starts, 7)))
         branches: list[np.ndarray] = []
         for start in starts:
             try:
-                q = k.ik(grasp, orientation, start, restarts=0)
+                q = k.ik(grasp, orientation, np.asarray(start, dtype=float), restarts=0)
             except IKError:
                 continue
             if all(np.abs(q - b).max() > 0.25 for b in branches):
                 branches.append(q)
-        return branches
+                yield q
 
     def _arc(self, q0: np.ndarray, axis: np.ndarray, pivot: np.ndarray, angle: float) -> np.ndarray:
         """IK waypoints (every `tilt_step_deg`, warm-started one after another) turning the gripper by `angle`
