@@ -39,6 +39,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pybullet
 from gymnasium import spaces
 
 from policies import ENV_IDS, TASKS, register_envs
@@ -61,9 +62,10 @@ COMPOUND = ("pour", "put_in_container", "push")
 """The paper's compound scenario, in order."""
 OBS_MODES = ("state", "sensors")
 SENSORS = ("rgbd", "rgbda")
-NOMINAL_DURATION_S = {"push": 9.5, "pick_place": 11.9, "pour": 19.3, "put_in_container": 11.5, "stack_tower": 17.0}
-"""Typical duration of each nominal primitive, s of simulated time (start to the arm back at ready), measured
-on the twin's seeds 0-2; the observation's `progress` is the attempt's elapsed time over this."""
+NOMINAL_DURATION_S = {"push": 8.5, "pick_place": 12.0, "pour": 19.6, "put_in_container": 11.3, "stack_tower": 20.6}
+"""Median duration of each nominal primitive, s of simulated time (start to the arm back at ready), over the
+nominal episodes of a 150-episode paper-mix twin data set (`fino-twin generate --seed 7`); the observation's
+`progress` is the attempt's elapsed time over this."""
 RETRY_TILT_DEG = 20.0
 """A manipulated object tilted more than this (the oracle's overturn onset) rules a retry out."""
 DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
@@ -393,7 +395,8 @@ class BaxterRecoveryEnv(gym.Env):
         if run.execution.done:
             reward += self._end_action(run, finished=True)
             terminated = self._k + 1 >= len(self._plan)
-            if not terminated:
+            if not terminated:  # the next action of the sequence, in its own scene (one GUI window at a time)
+                run.execution.close()
                 self._k += 1
                 self._start_action()
         if not terminated and self._time_s >= self.config.time_limit_s - 1e-9:
@@ -743,8 +746,6 @@ class BaxterRecoveryEnv(gym.Env):
         w, h = self.config.render_size
         view = world.client.computeViewMatrix([1.75, -1.05, 1.45], [0.65, -0.2, 0.7], [0, 0, 1])
         projection = world.client.computeProjectionMatrixFOV(45.0, w / h, 0.05, 6.0)
-        import pybullet
-
         _, _, rgba, _, _ = world.client.getCameraImage(w, h, view, projection, renderer=pybullet.ER_TINY_RENDERER,
                                                        flags=pybullet.ER_NO_SEGMENTATION_MASK)
         return np.asarray(rgba, np.uint8).reshape(h, w, 4)[..., :3].copy()

@@ -165,7 +165,7 @@ def run_episode(job: Job) -> dict:
         total, decisions = 0.0, []
         while True:
             action = int(policy.act(obs))
-            decisions.append((round(info["time_s"], 3), action))
+            decisions.append((round(info["time_s"], 3), action, round(1.0 - float(obs["probs"][0]), 4)))
             obs, reward, terminated, truncated, info = env.step(action)
             total += reward
             if terminated or truncated:
@@ -200,7 +200,7 @@ def episode_record(job: Job, info: dict, total: float, decisions: list, truncate
         "failure_onset": any(o is not None for o in onsets),
         "detected": any(o is not None and a is not None for o, a in zip(onsets, alarms)),
         "time_to_detection_s": float(np.mean(detection)) if detection else None,
-        "decisions": decisions, "actions": actions,
+        "decisions": decisions, "actions": actions,  # decisions: (episode time, action, monitor's p(failure))
     }
 
 

@@ -164,7 +164,7 @@ def annotate(rgb: np.ndarray, t: float, probs: np.ndarray, decision: str | None,
     return np.concatenate([banner, frame], axis=0)
 
 
-def write_episode_gif(path: Path, recording: list, decisions: list[tuple[float, int]], title: str = "") -> None:
+def write_episode_gif(path: Path, recording: list, decisions: list[tuple], title: str = "") -> None:
     """A GIF of an episode's head-camera frames with the verdict of each moment and the stops and retries."""
     import imageio.v3 as iio
 
@@ -172,7 +172,7 @@ def write_episode_gif(path: Path, recording: list, decisions: list[tuple[float, 
 
     if not recording:
         raise ValueError(f"no frames recorded for {path} (the env needs record=True)")
-    interventions = [(t, ACTION_NAMES[a]) for t, a in decisions if a != CONTINUE]
+    interventions = [(t, ACTION_NAMES[a]) for t, a, *_ in decisions if a != CONTINUE]
     frames = []
     for t, rgb, probs in recording:
         last = [name for when, name in interventions if when <= t + 1e-9]

@@ -46,5 +46,5 @@ def make_checkpoint():
 
 @pytest.fixture
 def fast():
-    """EnvConfig fields of a quick push episode."""
-    return {"task": "push", "randomise_domain": False}
+    """EnvConfig fields of a quick push episode (16 px frames render in a millisecond)."""
+    return {"task": "push", "randomise_domain": False, "camera_size": 16}

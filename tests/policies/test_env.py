@@ -41,7 +41,19 @@ def test_registered_ids_build_through_gymnasium():
     env = gym.make("fino_twin/BaxterRecovery-v0", task="push", sensors="rgbd")
     assert env.unwrapped.config.task == "push" and isinstance(env.observation_space, gym.spaces.Dict)
     env.close()
-    assert gym.make("fino_twin/BaxterCompound-v0", sensors="rgbd").unwrapped.config.task == "compound"
+
+
+def test_compound_task_moves_on_to_the_next_action():
+    from twin.labels import ACTIONS
+
+    env = gym.make("fino_twin/BaxterCompound-v0", sensors="rgbd", randomise_domain=False, camera_size=16)
+    obs, info = env.reset(seed=4)
+    assert ACTIONS[obs["action_id"]] == "pour" and info["action"] == "pour"
+    obs, reward, terminated, truncated, info = env.step(STOP)  # give up the pour: the sequence goes on
+    assert not terminated and ACTIONS[obs["action_id"]] == "put_in_container" and obs["progress"][0] == 0.0
+    runs = env.unwrapped.runs
+    assert [r.action for r in runs] == ["pour", "put_in_container"] and runs[0].ended and not runs[0].success
+    env.close()
 
 
 def test_whole_episode_is_seeded(tiny_monitor, fast):
@@ -55,8 +67,8 @@ def test_whole_episode_is_seeded(tiny_monitor, fast):
     assert a_rewards == b_rewards
     assert a_info["episode"] == b_info["episode"]
     assert any(o["probs"][0] < 1.0 for o in a_trace)  # the monitor's verdicts are in the observations
-    _, _, other = run_episode(env, [], seed=12)
-    assert other["episode"][0]["seed"] != a_info["episode"][0]["seed"]
+    env.reset(seed=12)
+    assert env.runs[-1].seed != a_info["episode"][0]["seed"]  # another seed, another scene and fault
     env.close()
 
 
@@ -110,7 +122,7 @@ def run_episode_from(env):
 
 
 def test_retry_puts_a_held_object_back_first():
-    env = BaxterRecoveryEnv(task="pick_place", sensors="rgbd", randomise_domain=False)
+    env = BaxterRecoveryEnv(task="pick_place", sensors="rgbd", randomise_domain=False, camera_size=16)
     env.reset(seed=2, options={"intended": "success"})
     run = env.unwrapped.runs[-1]
     while env.unwrapped._held_object(run) is None:  # until the object is lifted
@@ -128,7 +140,7 @@ def test_retry_puts_a_held_object_back_first():
 
 def test_vector_env_runs_in_subprocesses():
     envs = gym.vector.AsyncVectorEnv([lambda: gym.make("fino_twin/BaxterRecovery-v0", task="push", sensors="rgbd",
-                                                       decision_interval_s=1.0)] * 2)
+                                                       camera_size=16, decision_interval_s=1.0)] * 2)
     obs, info = envs.reset(seed=[1, 2])
     assert obs["probs"].shape == (2, 6)
     for _ in range(2):
@@ -153,7 +165,7 @@ def test_bad_input_is_named(tiny_monitor, make_checkpoint, tmp_path):
         BaxterRecoveryEnv(task="poke")
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         BaxterRecoveryEnv(monitor=str(tmp_path / "missing.pt"))
-    env = BaxterRecoveryEnv(sensors="rgbd", task="push")
+    env = BaxterRecoveryEnv(sensors="rgbd", task="push", camera_size=16)
     with pytest.raises(ValueError, match="push cannot be asked for 'spill'"):
         env.reset(seed=0, options={"intended": "spill"})
     env.reset(seed=0)

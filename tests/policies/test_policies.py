@@ -25,8 +25,8 @@ def play(env, policy, seed, options):
             return total, info
 
 
-def test_oracle_beats_open_loop_on_faulty_pushes():
-    env = BaxterRecoveryEnv(task="push", sensors="rgbd", randomise_domain=False, fault_persist_prob=0.0)
+def test_oracle_beats_open_loop_on_faulty_pushes(fast):
+    env = BaxterRecoveryEnv(sensors="rgbd", fault_persist_prob=0.0, **fast)
     open_loop, oracle = make_policy("open_loop"), make_policy("oracle", env)
     results = {"open_loop": [], "oracle": []}
     for seed in (1, 5):
