@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from twin.kinematics import IKError
 from twin.labels import check_action
 from twin.motion import MotionLimits, PathTrajectory, plan_joint, plan_line
+from twin.scene import GRIPPER_GAP_CLOSED_M, GRIPPER_GAP_OPEN_M
 
 PHASES = ("approach", "manipulate", "retreat")
 TABLE_CLEARANCE_M = 0.006  # lowest the gripper frame (finger-tip ends) may go above a support surface
@@ -228,7 +229,7 @@ class Primitive(abc.ABC):
 
     def _gripper(self, opening: float) -> Iterator:
         self.ctx.robot.set_gripper(self.ctx.side, opening)
-        self._grasped = opening < 0.5
+        self._grasped = opening < 1.0  # any closing is a grasp (the pour closes only to the cup's width)
         yield from self.ctx.controller.hold(self.params.gripper_settle_s)
 
     def _grasp_pose(self, position, size, yaw) -> tuple[np.ndarray, np.ndarray]:
@@ -418,7 +419,8 @@ class _PourGeometry:
     """Unit horizontal direction from the shoulder to the target: where the gripper points while pouring."""
     pour_orientation: np.ndarray
     axis_offset: float
-    """Distance of the upright cup's axis from the target's centre at the pour pose, along the gripper's y."""
+    """Distance of the upright cup's axis from the target's centre at the pour pose, along the gripper's y: the
+    lip's reach when tilted and the stream's throw, plus `pour_offset_m`."""
     pour_z: float
     """Gripper height at the pour pose (the cup's bottom `pour_height_m` above the target's rim)."""
     over_all_z: float
@@ -494,15 +496,18 @@ class Pour(Primitive):
     """Motions that are not straight lines (replanned as joint moves if the arm is not where the plan left it)."""
     above_rim_m = 0.045
     """The gripper frame stops this far above the cup's rim before coming down (fingers 1 cm below it)."""
-    lip_gap_m = 0.01
-    """Horizontal gap between the upright source cup's wall and the target's centre at the pour pose."""
+    stream_throw_m = 0.03
+    """How far beyond the tilted cup's lip the content crosses the target's rim (it slides out and falls):
+    measured 2.8-3.4 cm in nominal pours (seeds 0-5)."""
     sweep_margin_m = 0.01
     """Clearance the arm's free moves, the carried cup and the tilt keep from the table and the objects' tops."""
     branch_starts = 40
     """Seeded random IK starts for the grasp (plus the current arm): the branches the plan chooses from."""
+    grip_squeeze_m = 0.004
+    """The fingers close to this much under the cup's width (see `_grip_opening`)."""
     carry_tilt_deg = 10.0
     """The held cup may lean this far from upright while carried by a joint move (the content stays in)."""
-    tilt_step_deg = 3.0
+    tilt_step_deg = 6.0
     """Spacing of the IK waypoints of the tilt."""
     untilt_speed_deg_s = 115.0
     """Speed of turning the emptied cup back upright (the controller's wrist speed)."""
@@ -517,7 +522,7 @@ class Pour(Primitive):
         yield from go("approach")
         yield from go("descend")
         self._mark("manipulate")
-        yield from self._gripper(0.0)
+        yield from self._gripper(self._grip_opening())
         for name in ("lift", "carry", "lower", "tilt"):
             yield from go(name)
         yield from self.ctx.controller.hold(self.params.pour_hold_s)
@@ -594,8 +599,12 @@ class Pour(Primitive):
         toward = self._clear_heading(cup, radius)
         along, across = p.grasp_offset_m
         grasp = np.r_[cup[:2] + toward * PAD_CENTRE_M + across * np.array([-toward[1], toward[0]]), grasp_z - along]
-        # Pour pose: the upright cup beside the target's centre, its axis `radius + lip_gap_m (+ pour_offset_m)`
-        # away along v, its bottom `pour_height_m` above the rim; the gripper points along u, away from the shoulder.
+        # Pour pose: the upright cup beside the target's centre, its bottom `pour_height_m` above the rim, its axis
+        # as far away along v as the lip (where the content leaves) reaches when the cup is tilted about its centre
+        # plus the stream's throw, plus `pour_offset_m`: the stream falls on the centre, or that far off it. The
+        # gripper points along u.
+        tilt = np.radians(p.pour_tilt_deg)
+        lip_reach = 0.5 * height * np.sin(tilt) + radius * np.cos(tilt)
         u = self.ctx.radial(target)
         rim = target[2] + t.goal_size[2]
         hang = grasp_z - bottom
@@ -604,7 +613,7 @@ class Pour(Primitive):
             grasp=grasp, grasp_orientation=side_orientation(np.arctan2(toward[1], toward[0])),
             above_z=bottom + height + self.above_rim_m, target_xy=target[:2], u=u,
             pour_orientation=side_orientation(np.arctan2(u[1], u[0])),
-            axis_offset=radius + self.lip_gap_m + p.pour_offset_m, pour_z=max(rim + p.pour_height_m, bottom) + hang,
+            axis_offset=lip_reach + self.stream_throw_m + p.pour_offset_m, pour_z=max(rim + p.pour_height_m, bottom) + hang,
             over_all_z=tallest + self.sweep_margin_m + 0.01 + hang, hang=(hang, radius), centre_below=hang - height / 2,
             unpark=self._raised(self.ctx.controller.reference()[0]), ready_up=self._raised(self.ctx.ready_q))
 
@@ -679,8 +688,8 @@ class Pour(Primitive):
         motions["back"] = _Reversed(carry)
         if sum(m.duration_s for m in motions.values()) >= bound_s:
             return None  # slower than a route already found before even leaving
-        if not outbound:
-            put_down = line(end_of(lift), g.grasp + [0.0, 0.0, p.release_height_m], g.grasp_orientation)
+        if not outbound:  # the cup goes down the way it came up, to stand where it stood when released
+            put_down = _Reversed(lift)
             out = self._free_out(g, end_of(put_down))
             outbound.append(None if out is None else {"put_down": put_down, **out})
         if outbound[0] is None:
@@ -786,11 +795,11 @@ class Pour(Primitive):
         waypoints = self._arc(q0, axis, pivot, angle)
         ctl, p = self.ctx.controller, self.params
         limits = ctl.limits
-        velocity, acceleration, jerk = (np.array(x, dtype=float) for x in (limits.velocity, limits.acceleration, limits.jerk))
-        velocity[4:] = ctl.kinematics.velocity_limits[4:]  # the wrist at its full speed: a fast flip is possible
-        acceleration[4:] = 4.0 * velocity[4:]  # ... reached in a quarter of a second
-        jerk[4:] = 4.0 * acceleration[4:]
-        tilt = PathTrajectory(waypoints, MotionLimits(tuple(velocity), tuple(acceleration), tuple(jerk)),
+        # The joints at their full URDF speed, reached in a tenth of a second: a fast flick of the wrist is
+        # possible (the arm itself moves little: the gripper circles the cup's centre a few cm away).
+        velocity = np.asarray(ctl.kinematics.velocity_limits, dtype=float)
+        acceleration = np.maximum(limits.acceleration, 10.0 * velocity)
+        tilt = PathTrajectory(waypoints, MotionLimits(tuple(velocity), tuple(acceleration), tuple(10.0 * acceleration)),
                               max_path_speed=np.radians(p.pour_speed_deg_s) / abs(angle))
         untilt = PathTrajectory(waypoints[::-1], limits, max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(angle))
         return tilt, untilt
@@ -856,6 +865,14 @@ class Pour(Primitive):
         return points
 
     # --- motions ---------------------------------------------------------------------------
+    def _grip_opening(self) -> float:
+        """Gripper opening whose finger gap is `grip_squeeze_m` under the cup's width. Both fingers push with
+        their full force until each is within half the squeeze of its target, so the pair holds the cup in
+        the middle; closed all the way, both push to the end and the cup and fingers drift sideways together
+        until one finger stops at its joint limit (and drags the cup when the hand rises after letting go)."""
+        width = float(self.targets.object_size[0]) - self.grip_squeeze_m
+        return float(np.clip((width - GRIPPER_GAP_CLOSED_M) / (GRIPPER_GAP_OPEN_M - GRIPPER_GAP_CLOSED_M), 0.0, 1.0))
+
     def _open(self) -> Iterator:
         """Open the gripper, waiting for the fingers only if they were not open already."""
         if self.ctx.robot.gripper_opening(self.ctx.side) < 0.95:
@@ -864,37 +881,39 @@ class Pour(Primitive):
         self._grasped = False
 
     def _abort(self) -> Iterator:
-        """Brake; a tilted cup turns back upright about its centre (as it was tilted); then lift and go home."""
-        plan = self._pour_plan
-        if plan is None or not self.holding:
-            yield from super()._abort()
-            return
+        """Brake; a tilted cup turns back upright about its centre (as it was tilted); lift, go home."""
         self._mark("retreat")
         ctl = self.ctx.controller
         yield from ctl.stop()
-        q = ctl.reference()[0]
-        position, orientation = ctl.kinematics.fk(q)
-        rotation = Rotation.from_quat(orientation)
-        z_axis, x_axis = rotation.apply([0.0, 0.0, 1.0]), rotation.apply([1.0, 0.0, 0.0])
-        level_y = np.array([-z_axis[1], z_axis[0], 0.0]) / max(np.hypot(z_axis[0], z_axis[1]), 1e-9)
-        roll = np.arctan2(x_axis @ level_y, -x_axis[2])  # about the gripper's z; 0 when its x points down
-        if abs(roll) > np.radians(5.0) and abs(z_axis[2]) < 0.3:
-            pivot = position - PAD_CENTRE_M * z_axis + plan.cup_centre_below_m * x_axis
-            try:
-                back = PathTrajectory(self._arc(q, z_axis, pivot, -roll), ctl.limits,
-                                      max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(roll))
-                yield from ctl.follow(back, "untilt")
-            except IKError:
-                yield from self._rotate(level_orientation(orientation), np.radians(45.0))
+        plan = self._pour_plan
+        if plan is not None and self.holding:
+            q = ctl.reference()[0]
+            position, orientation = ctl.kinematics.fk(q)
+            rotation = Rotation.from_quat(orientation)
+            z_axis, x_axis = rotation.apply([0.0, 0.0, 1.0]), rotation.apply([1.0, 0.0, 0.0])
+            level_y = np.array([-z_axis[1], z_axis[0], 0.0]) / max(np.hypot(z_axis[0], z_axis[1]), 1e-9)
+            roll = np.arctan2(x_axis @ level_y, -x_axis[2])  # about the gripper's z; 0 when its x points down
+            if abs(roll) > np.radians(5.0) and abs(z_axis[2]) < 0.3:
+                pivot = position - PAD_CENTRE_M * z_axis + plan.cup_centre_below_m * x_axis
+                try:
+                    back = PathTrajectory(self._arc(q, z_axis, pivot, -roll), ctl.limits,
+                                          max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(roll))
+                except IKError:
+                    yield from self._rotate(level_orientation(orientation), np.radians(45.0))
+                else:
+                    yield from ctl.follow(back, "untilt")
         yield from self._go_home(lift_m=0.08)
 
     def _go_home(self, lift_m: float) -> Iterator:
-        """Lift, then one joint move to the ready pose if it sweeps clear of the table and the objects;
-        otherwise the general way home (up to the transit height, turn to point down, joint move)."""
+        """Lift (where a straight line can), then one joint move to the ready pose if it sweeps clear of the
+        table and the objects; otherwise the general way home (up to the transit height, turn, joint move)."""
         ctl = self.ctx.controller
         if lift_m > 0:
             position, orientation = self.ctx.kinematics_fk()
-            yield from self._line(position + [0.0, 0.0, lift_m], orientation)
+            try:
+                yield from self._line(position + [0.0, 0.0, lift_m], orientation)
+            except IKError:  # planned before the first tick: nothing moved
+                pass
         q, dq, ddq = ctl.reference()
         home = plan_joint(q, self.ctx.ready_q, ctl.limits.scaled(self.params.speed_scale), dq, ddq)
         plan = self._pour_plan
@@ -902,10 +921,13 @@ class Pour(Primitive):
             clear = self._sweep_clear(home, self._obstacles(), hang=plan.hang)
         else:  # the cup stands where it was put back (or was never taken)
             clear = self._sweep_clear(home, self._obstacles(with_cup=True))
-        if clear:
-            yield from ctl.move_joints(self.ctx.ready_q, speed_scale=self.params.speed_scale)
-        else:
-            yield from super()._go_home(lift_m=0.0)
+        if not clear:
+            try:
+                yield from super()._go_home(lift_m=0.0)
+                return
+            except IKError:  # no way up from here: the joint move after all
+                pass
+        yield from ctl.move_joints(self.ctx.ready_q, speed_scale=self.params.speed_scale)
 
     def _clear_heading(self, cup: np.ndarray, radius: float, corridor_m: float = 0.30,
                        half_width_m: float = 0.06) -> np.ndarray:
