@@ -157,8 +157,8 @@ def run_episode(job: Job) -> dict:
 
     started = time.perf_counter()
     try:
-        overrides = {**job.env, "record": job.gif is not None}
-        env = _env_for(overrides)
+        env = _env_for(job.env)
+        env.config.record = job.gif is not None  # only the GIF episodes keep their frames
         policy = make_policy(job.policy, env, rule=RuleConfig(**job.rule), learned_path=job.learned)
         policy.reset(job.seed)
         obs, info = env.reset(seed=job.seed, options=job.options or None)

@@ -103,7 +103,8 @@ class TrainPolicyConfig:
     seed: int = 1
     """Episode i has reset seed `seed * 1_000_000 + i`: keep it apart from the evaluation's seed."""
     workers: int | None = None
-    """Episodes run in parallel; the table is updated after each round of `workers` episodes."""
+    """Episodes run in parallel; the table is updated after each round of `workers` episodes, in episode order
+    (so the same seed and number of workers give the same table)."""
     alpha: float = 0.2
     """Learning rate of the table."""
     gamma: float = 0.99

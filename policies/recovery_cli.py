@@ -74,6 +74,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED*1000000+i")
     p.add_argument("--learned", type=Path, default=None, metavar="FILE",
                    help="the learned policy's file (fino-twin train-policy)")
+    p.add_argument("--rule", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a RuleConfig field of the rule policy (pour_stop, failure, patience, min_progress); repeatable")
     p.add_argument("--out", type=Path, default=None, help="report folder")
     p.add_argument("--gifs", type=int, default=2, help="episodes per policy saved as GIFs in the report (needs --out)")
     p.add_argument("--json", action="store_true", help="end with the figures as one JSON line")
@@ -110,6 +112,25 @@ def _resolve_monitor(args, needed: bool) -> Path | None:
     return monitor
 
 
+def _rule_fields(pairs: list[str]) -> dict:
+    """--rule FIELD=VALUE pairs -> RuleConfig fields (numbers), each field checked by name."""
+    from dataclasses import fields
+
+    from policies.baselines import RuleConfig
+
+    known = {f.name: f.type for f in fields(RuleConfig)}
+    out = {}
+    for pair in pairs:
+        name, _, value = pair.partition("=")
+        if name not in known or not value:
+            raise SystemExit(f"error: --rule {pair!r}: expected FIELD=VALUE with FIELD one of {', '.join(known)}")
+        try:
+            out[name] = int(value) if known[name] in (int, "int") else float(value)
+        except ValueError:
+            raise SystemExit(f"error: --rule {pair!r}: {value!r} is not a number") from None
+    return out
+
+
 def _env_overrides(args) -> dict:
     env = {"sensors": args.sensors}
     if args.fault_persist is not None:
@@ -126,7 +147,7 @@ def _recover(args) -> int:
     monitor = _resolve_monitor(args, needed=any(p in ("rule", "learned") for p in policies))
     cfg = EvalConfig(policies=policies, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
                      seed=args.seed, workers=args.workers, env_id=args.env, env=_env_overrides(args),
-                     learned=args.learned, gifs=args.gifs if args.out is not None else 0, out=args.out,
+                     learned=args.learned, rule=_rule_fields(args.rule), gifs=args.gifs if args.out is not None else 0, out=args.out,
                      progress=not args.no_progress)
     try:
         result = evaluate(cfg)

@@ -62,6 +62,10 @@ def write_report(out: Path, result: dict) -> Path:
         t = s["damage_terms"]
         lines.append(f"| {policy} | {fmt(t['spilled_fraction'], digits=3)} | {fmt(t['displaced'])} | {fmt(t['tipped'])} "
                      f"| {fmt(t['collisions'])} |")
+    checks = goal_checks(result)
+    if checks:
+        lines += ["", "## Goals (issue 5)", "", "| goal | measured | met |", "|---|---|---|"]
+        lines += [f"| {goal} | {measured} | {'yes' if met else 'no'} |" for goal, measured, met in checks]
     lines += ["", "## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots if p is not None]
     gifs = [r["gif"] for rs in result["records"].values() for r in rs if r.get("gif")]
     if gifs:
@@ -73,6 +77,31 @@ def write_report(out: Path, result: dict) -> Path:
     path = out / "summary.md"
     write_text(path, "\n".join(lines) + "\n")
     return path
+
+
+def goal_checks(result: dict) -> list[tuple[str, str, bool]]:
+    """Issue 5's goals for `rule` against `open_loop` and `oracle`, where the comparison holds all three."""
+    s = result["summary"]
+    if not {"open_loop", "rule", "oracle"} <= set(s):
+        return []
+    rate = {p: s[p]["success"]["value"] for p in ("open_loop", "rule", "oracle")}
+    damage = {p: s[p]["damage"]["value"] for p in ("open_loop", "rule")}
+    reduction = 1.0 - damage["rule"] / damage["open_loop"] if damage["open_loop"] else None
+    stops = s["rule"].get("false_stops_on_successes") or s["rule"]["false_stops"]
+    checks = [
+        ("rule success >= open_loop + 30 points", f"{100 * (rate['rule'] - rate['open_loop']):+.0f} points",
+         rate["rule"] - rate["open_loop"] >= 0.30),
+        ("rule success within 5 points of oracle", f"{100 * (rate['rule'] - rate['oracle']):+.0f} points",
+         rate["rule"] >= rate["oracle"] - 0.05),
+        ("rule damage <= 30% of open_loop's", "n/a (no open-loop damage)" if reduction is None
+         else f"{100 * reduction:.0f}% less", reduction is not None and reduction >= 0.70),
+        ("rule false stops on successful executions <= 5%", fmt(stops, percent=True),
+         stops["value"] is not None and stops["value"] <= 0.05),
+    ]
+    if "learned" in s:
+        checks.append(("learned success >= rule's", f"{100 * (s['learned']['success']['value'] - rate['rule']):+.0f} points",
+                       s["learned"]["success"]["value"] >= rate["rule"]))
+    return checks
 
 
 def _jsonable(value):
