@@ -45,9 +45,9 @@ class OpenLoop(Policy):
 
 
 class Oracle(Policy):
-    """Acts on what really happens: stops a pour at the first spilled particle or once the target is full,
-    retries a miss, and on a collision or an object starting to tip retries when the scene allows it (else
-    stops). `peek` returns the env's live evidence (`BaxterRecoveryEnv.peek`)."""
+    """Acts on what really happens: stops a pour at the first particle on its way beside the target or once
+    the target is full, retries a miss, and on a collision or an object starting to tip retries when the
+    scene allows it (else stops). `peek` returns the env's live evidence (`BaxterRecoveryEnv.peek`)."""
 
     name = "oracle"
 
@@ -61,7 +61,7 @@ class Oracle(Policy):
         recover = RETRY if evidence["can_retry"] else STOP
         if evidence["action"] == "pour":
             full = evidence["target_full"] and evidence["in_target"] < evidence["particles"]
-            return STOP if evidence["spilled"] > 0 or full else CONTINUE
+            return STOP if evidence["spilled"] or evidence["spilling"] or full else CONTINUE
         if evidence["tipped"]:
             return STOP
         if evidence["hit"] or evidence["tilting"] or evidence["missed"]:

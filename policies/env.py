@@ -66,6 +66,8 @@ NOMINAL_DURATION_S = {"push": 8.5, "pick_place": 12.0, "pour": 19.6, "put_in_con
 """Median duration of each nominal primitive, s of simulated time (start to the arm back at ready), over the
 nominal episodes of a 150-episode paper-mix twin data set (`fino-twin generate --seed 7`); the observation's
 `progress` is the attempt's elapsed time over this."""
+TILTING_DEG = 8.0
+"""A manipulated object (not held) tilted more than this is starting to tip (the oracle policy's early sign)."""
 RETRY_TILT_DEG = 20.0
 """A manipulated object tilted more than this (the oracle's overturn onset) rules a retry out."""
 DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
@@ -297,6 +299,8 @@ class ActionRun:
     ended: bool = False
     success: bool = False
     summary: dict = field(default_factory=dict)
+    touched: dict[str, float] = field(default_factory=dict)
+    """Secondaries the robot or a manipulated object touched during the current attempt -> first world time."""
 
 
 class BaxterRecoveryEnv(gym.Env):
@@ -420,19 +424,47 @@ class BaxterRecoveryEnv(gym.Env):
 
     # --- the oracle's view (for the oracle policy, never for the reward's sake) --------------------------------
     def peek(self) -> dict:
-        """The live evidence of the current attempt: what the oracle has seen happen so far."""
+        """The live evidence of the current attempt, as a perfect monitor would perceive it now: secondaries the
+        arm or its load touched and moved, manipulated objects starting to tip, a miss, content leaving the
+        cup beside the target (only the failures the action can show, Table II)."""
         run = self.runs[-1]
         oracle, execution = run.attempt_oracle, run.execution
+        world, scene = execution.world, execution.scene
+        possible = set(possible_labels(run.action))
         evidence = oracle.outcome(execution.true_targets, execution.primitive.phases).evidence
-        particles = len(execution.scene.particles)
+        held = self._held_object(run)
+        tilting = [name for name in scene.primaries
+                   if name != held and tilt_deg(world.pose(name)[1]) > TILTING_DEG] if "overturn" in possible else []
+        hit = sorted(set(run.touched) & set(oracle.first_touch)) if "collision" in possible else []
         return {
-            "action": run.action, "phase": self._phase(run),
-            "hit": sorted(oracle.first_touch), "tilting": sorted(oracle.tilt_onset), "tipped": sorted(oracle.tipped),
-            "missed": self._missed(run), "spilled": int(evidence.get("particles_spilled", 0)),
-            "in_target": int(evidence.get("particles_in_target", 0)), "particles": particles,
+            "action": run.action, "phase": self._phase(run), "hit": hit, "tilting": tilting,
+            "tipped": sorted(oracle.tipped) if "overturn" in possible else [], "missed": self._missed(run),
+            "spilled": int(evidence.get("particles_spilled", 0)), "spilling": self._spilling(run),
+            "in_target": int(evidence.get("particles_in_target", 0)), "particles": len(scene.particles),
             "target_full": bool(evidence.get("target_full", False)),
-            "holding": self._held_object(run) is not None, "can_retry": self._can_retry(run),
+            "holding": held is not None, "can_retry": self._can_retry(run),
         }
+
+    def _spilling(self, run: ActionRun) -> int:
+        """Particles out of both containers and beside the target's footprint: content on its way to the table."""
+        scene, world = run.execution.scene, run.execution.world
+        if not scene.particles:
+            return 0
+        positions = scene.particle_positions(world)
+        loose = ~scene.particles_inside(world, scene.target, positions) & ~scene.particles_inside(world, scene.primary,
+                                                                                                 positions)
+        centre = world.pose(scene.target)[0]
+        radius = 0.5 * scene.spec.object(scene.target).size[0]
+        return int((loose & (np.hypot(*(positions[:, :2] - centre[:2]).T) > radius)).sum())
+
+    def _note_contacts(self, run: ActionRun) -> None:
+        """Remember the secondaries the robot, or an object it handles, touches now (the attempt's collisions)."""
+        execution = run.execution
+        world, client = execution.world, execution.world.client
+        movers = [execution.robot.id] + [world.body(name) for name in execution.scene.primaries]
+        for name in execution.scene.secondary:
+            if name not in run.touched and any(client.getContactPoints(bodyA=m, bodyB=world.body(name)) for m in movers):
+                run.touched[name] = world.time_s
 
     # --- episodes ----------------------------------------------------------------------------------------------
     def _draw_plan(self, options: dict) -> list[tuple[str, str]]:
@@ -515,6 +547,8 @@ class BaxterRecoveryEnv(gym.Env):
             if not self._step_execution(run):
                 break
             run.attempt_oracle.observe()
+            if world.steps % run.attempt_oracle.every == 0:
+                self._note_contacts(run)
             self._tick_time(run)
             if run.camera.due():
                 self._take_frames(run, feed)
@@ -600,6 +634,7 @@ class BaxterRecoveryEnv(gym.Env):
         execution.retry(run.failure if persists else None)
         run.retries += 1
         run.attempt_oracle = self._attempt_oracle(execution)
+        run.touched = {}
         self._begin_attempt(run)
         return True
 

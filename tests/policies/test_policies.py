@@ -67,7 +67,7 @@ def test_rule_maps_each_failure_type_to_its_recovery():
 
 def test_oracle_reads_the_live_evidence():
     evidence = {"action": "pour", "phase": "manipulate", "hit": [], "tilting": [], "tipped": [], "missed": False,
-                "spilled": 0, "in_target": 10, "particles": 20, "target_full": False, "holding": True,
+                "spilled": 0, "spilling": 0, "in_target": 10, "particles": 20, "target_full": False, "holding": True,
                 "can_retry": False}
     oracle = Oracle(lambda: evidence)
     assert oracle.act({}) == CONTINUE
