@@ -9,6 +9,7 @@ The learned policy lives in `policies.learned`; `make_policy` builds any of them
 
 from __future__ import annotations
 
+import abc
 import random
 from dataclasses import dataclass
 from typing import Callable
@@ -21,7 +22,7 @@ from twin.labels import ACTIONS, LABELS, possible_labels
 POUR_FAILURES = ("overflow", "spill")
 
 
-class Policy:
+class Policy(abc.ABC):
     """Base class: `act` maps an observation of the env to one of CONTINUE, STOP, RETRY."""
 
     name = ""
@@ -31,8 +32,9 @@ class Policy:
         random.seed(seed)
         np.random.seed(None if seed is None else seed % 2**32)
 
+    @abc.abstractmethod
     def act(self, obs: dict) -> int:
-        raise NotImplementedError  # each policy decides its own way
+        """One of CONTINUE, STOP, RETRY for this observation (each policy decides its own way)."""
 
 
 class OpenLoop(Policy):
