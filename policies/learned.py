@@ -5,8 +5,10 @@ monitor), so the tens of thousands of steps a PPO learner needs are out of reach
 few hundred states learns from a few hundred episodes; stable-baselines3 is also not a dependency.
 
 State: (action, phase, failure-probability bin, the action's most likely failure type, can_retry), read from
-the observation alone (never from the oracle). A state the table has not seen is answered with continue.
-The file is JSON: the table, the discretisation and how it was trained (written atomically).
+the observation alone (never from the oracle). Only actions tried in a state compete for it (with per-step
+time costs an untried action's initial 0 would beat every tried one); a state or an action never tried
+falls back to continue. The file is JSON: the values, the visit counts, the discretisation and how it was
+trained (written atomically).
 """
 
 from __future__ import annotations
@@ -39,13 +41,17 @@ def state_key(obs: dict) -> str:
 
 
 class QPolicy(Policy):
-    """Greedy on a Q-table (ties and unseen states: continue); `epsilon` > 0 explores uniformly at random."""
+    """Greedy on a Q-table over the tried actions (ties and unseen states: continue); `epsilon` > 0 explores
+    uniformly at random."""
 
     name = "learned"
 
-    def __init__(self, table: dict[str, list[float]] | None = None, meta: dict | None = None,
-                 epsilon: float = 0.0, seed: int | None = None) -> None:
-        self.table = table if table is not None else {}
+    def __init__(self, q: dict[str, list[float]] | None = None, n: dict[str, list[int]] | None = None,
+                 meta: dict | None = None, epsilon: float = 0.0, seed: int | None = None) -> None:
+        self.q = q if q is not None else {}
+        """State -> value of each action."""
+        self.n = n if n is not None else {}
+        """State -> how often each action was tried there."""
         self.meta = meta or {}
         self.epsilon = epsilon
         self.rng = random.Random(seed)
@@ -58,14 +64,34 @@ class QPolicy(Policy):
     def act(self, obs: dict) -> int:
         if self.epsilon and self.rng.random() < self.epsilon:
             return self.rng.randrange(len(ACTION_NAMES))
-        q = self.table.get(state_key(obs))
-        return CONTINUE if q is None else int(np.argmax(q))  # argmax takes the first: continue on a tie
+        return self.best(state_key(obs))
+
+    def best(self, state: str) -> int:
+        """The tried action of highest value in `state` (continue first on a tie; continue if none was tried)."""
+        q, n = self.q.get(state), self.n.get(state)
+        if q is None:
+            return CONTINUE
+        tried = [a for a in range(len(ACTION_NAMES)) if n[a] > 0 or a == CONTINUE]
+        return max(tried, key=lambda a: (q[a], -a))
+
+    def value(self, state: str) -> float:
+        """The value of acting greedily from `state` (0 for a state never seen)."""
+        return self.q[state][self.best(state)] if state in self.q else 0.0
+
+    def update(self, transitions: list, alpha: float, gamma: float) -> None:
+        """Q-learning updates, in order; a terminal transition bootstraps nothing."""
+        for state, action, reward, next_state, done in transitions:
+            q = self.q.setdefault(state, [0.0] * len(ACTION_NAMES))
+            self.n.setdefault(state, [0] * len(ACTION_NAMES))[action] += 1
+            future = 0.0 if done else gamma * self.value(next_state)
+            q[action] += alpha * (reward + future - q[action])
 
     def save(self, path: str | Path) -> None:
         from monitor.data import atomic_write_text
 
         payload = {"format": FORMAT, "version": 1, "bins": list(P_FAIL_BINS), "actions": list(ACTION_NAMES),
-                   "meta": self.meta, "table": {k: [round(v, 6) for v in q] for k, q in sorted(self.table.items())}}
+                   "meta": self.meta, "q": {k: [round(v, 6) for v in q] for k, q in sorted(self.q.items())},
+                   "n": dict(sorted(self.n.items()))}
         atomic_write_text(Path(path), json.dumps(payload, indent=1) + "\n")
 
     @classmethod
@@ -82,10 +108,13 @@ class QPolicy(Policy):
         if list(payload.get("bins", [])) != list(P_FAIL_BINS) or list(payload.get("actions", [])) != list(ACTION_NAMES):
             raise ValueError(f"learned policy {path} was made with other bins or actions "
                              f"({payload.get('bins')}, {payload.get('actions')}); train it again")
-        table = payload.get("table")
-        if not isinstance(table, dict) or any(not isinstance(q, list) or len(q) != len(ACTION_NAMES) for q in table.values()):
-            raise ValueError(f"learned policy {path}: 'table' must map states to {len(ACTION_NAMES)} values each")
-        return cls({k: [float(v) for v in q] for k, q in table.items()}, payload.get("meta", {}))
+        q, n = payload.get("q"), payload.get("n")
+        width = len(ACTION_NAMES)
+        if not isinstance(q, dict) or not isinstance(n, dict) or q.keys() != n.keys() or any(
+                not isinstance(v, list) or len(v) != width for v in (*q.values(), *n.values())):
+            raise ValueError(f"learned policy {path}: 'q' and 'n' must map the same states to {width} numbers each")
+        return cls({k: [float(v) for v in vs] for k, vs in q.items()}, {k: [int(v) for v in vs] for k, vs in n.items()},
+                   payload.get("meta", {}))
 
 
 @dataclass
@@ -109,9 +138,9 @@ class TrainPolicyConfig:
     """Learning rate of the table."""
     gamma: float = 0.99
     """Discount per decision."""
-    epsilon_start: float = 0.15
+    epsilon_start: float = 0.08
     """Exploration rate (a uniformly random action per decision) at the first episode ..."""
-    epsilon_end: float = 0.02
+    epsilon_end: float = 0.0
     """... falling linearly to this at the last."""
     env: dict = field(default_factory=dict)
     """EnvConfig fields to override."""
@@ -122,9 +151,9 @@ def collect(job) -> dict:
     """One training episode in a worker: the transitions [(state, action, reward, next state, done)]."""
     from policies.evaluate import _env_for
 
-    table, epsilon, seed, options, overrides = job
+    q, n, epsilon, seed, options, overrides = job
     env = _env_for(overrides)
-    policy = QPolicy(table, epsilon=epsilon, seed=seed)
+    policy = QPolicy(q, n, epsilon=epsilon, seed=seed)
     obs, info = env.reset(seed=seed, options=options or None)
     transitions = []
     while True:
@@ -134,14 +163,6 @@ def collect(job) -> dict:
         obs = next_obs
         if terminated or truncated:
             return {"transitions": transitions, "success": bool(info["success"])}
-
-
-def update(table: dict[str, list[float]], transitions: list, alpha: float, gamma: float) -> None:
-    """Q-learning updates, in order; a terminal transition bootstraps nothing."""
-    for state, action, reward, next_state, done in transitions:
-        q = table.setdefault(state, [0.0] * len(ACTION_NAMES))
-        future = 0.0 if done else gamma * max(table.get(next_state, [0.0]))
-        q[action] += alpha * (reward + future - q[action])
 
 
 def train_policy(cfg: TrainPolicyConfig) -> dict:
@@ -165,7 +186,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     _check_env_builds(overrides)
     episodes = episode_options(ev)
     workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(episodes)))
-    table: dict[str, list[float]] = {}
+    learner = QPolicy()
     successes = []
     bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
     pool = None if workers == 1 else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
@@ -177,19 +198,20 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
                 fraction = i / max(1, len(episodes) - 1)
                 epsilon = cfg.epsilon_start + fraction * (cfg.epsilon_end - cfg.epsilon_start)
                 seed, options = episodes[i]
-                jobs.append((table, epsilon, seed, options, overrides))
+                jobs.append((learner.q, learner.n, epsilon, seed, options, overrides))
             results = list(pool.map(collect, jobs)) if pool else [collect(job) for job in jobs]
             for result in results:  # in episode order: the same table whatever the timing
-                update(table, result["transitions"], cfg.alpha, cfg.gamma)
+                learner.update(result["transitions"], cfg.alpha, cfg.gamma)
                 successes.append(result["success"])
             bar.update(len(jobs))
-            bar.set_postfix(states=len(table), success=f"{np.mean(successes[-50:]):.2f}")
+            bar.set_postfix(states=len(learner.q), success=f"{np.mean(successes[-50:]):.2f}")
     finally:
         bar.close()
         if pool is not None:
             pool.shutdown()
     meta = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "progress"}
-    meta.update(seconds=round(time.perf_counter() - started, 1), states=len(table),
-                training_success=float(np.mean(successes)) if successes else None)
-    QPolicy(table, meta).save(cfg.out)
+    meta.update(seconds=round(time.perf_counter() - started, 1), states=len(learner.q),
+                success_while_exploring=float(np.mean(successes)) if successes else None)
+    learner.meta = meta
+    learner.save(cfg.out)
     return {"out": str(cfg.out), **meta}

@@ -10,7 +10,7 @@ import pytest
 from policies.baselines import Oracle, Rule, RuleConfig, make_policy
 from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv
 from policies.evaluate import bootstrap_mean, wilson
-from policies.learned import QPolicy, state_key, update
+from policies.learned import QPolicy, state_key
 from twin.labels import ACTIONS, LABELS
 
 
@@ -83,18 +83,21 @@ def test_q_learning_update_and_file(tmp_path):
     obs = obs_with("push", miss=0.9)
     key = state_key(obs)
     assert key == "push|manipulate|4|miss|1"
-    table: dict = {}
-    update(table, [(key, RETRY, 1.0, "end", True)] * 50 + [(key, CONTINUE, -1.0, "end", True)], 0.5, 0.99)
-    assert table[key][RETRY] == pytest.approx(1.0, abs=1e-6) and table[key][CONTINUE] == pytest.approx(-0.5)
-    update(table, [("before", CONTINUE, 0.0, key, False)], 1.0, 0.9)
-    assert table["before"][CONTINUE] == pytest.approx(0.9)  # bootstraps the best action of the next state
-    policy = QPolicy(table, {"episodes": 1})
+    policy = QPolicy()
+    policy.update([(key, RETRY, 1.0, "end", True)] * 50 + [(key, CONTINUE, -1.0, "end", True)], 0.5, 0.99)
+    assert policy.q[key][RETRY] == pytest.approx(1.0, abs=1e-6) and policy.q[key][CONTINUE] == pytest.approx(-0.5)
+    assert policy.n[key] == [1, 0, 50]
+    policy.update([("before", CONTINUE, 0.0, key, False)], 1.0, 0.9)
+    assert policy.q["before"][CONTINUE] == pytest.approx(0.9)  # bootstraps the best action of the next state
     assert policy.act(obs) == RETRY and policy.act(obs_with("pour")) == CONTINUE  # unseen -> continue
+    # An untried action's initial 0 does not beat a tried continue that costs time.
+    policy.update([("slow", CONTINUE, -0.01, "end", True)], 1.0, 0.9)
+    assert policy.q["slow"] == [-0.01, 0.0, 0.0] and policy.best("slow") == CONTINUE
     path = tmp_path / "q.json"
     policy.save(path)
     loaded = QPolicy.load(path)
-    assert loaded.table.keys() == table.keys() and loaded.table[key] == pytest.approx(table[key], abs=1e-6)
-    assert loaded.act(obs) == RETRY
+    assert loaded.q.keys() == policy.q.keys() and loaded.q[key] == pytest.approx(policy.q[key], abs=1e-6)
+    assert loaded.n == policy.n and loaded.act(obs) == RETRY
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"format": "something else"}))
     with pytest.raises(ValueError, match="bad.json is not a learned recovery policy"):
