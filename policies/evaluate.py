@@ -152,11 +152,12 @@ def _env_for(overrides: dict):
 
 def run_episode(job: Job) -> dict:
     """Run one episode (in a worker); the record of what happened, or of the error that stopped it."""
-    from policies.baselines import make_policy
-    from policies.baselines import RuleConfig
+    from monitor.train import seed_everything
+    from policies.baselines import RuleConfig, make_policy
 
     started = time.perf_counter()
     try:
+        seed_everything(job.seed)  # random, numpy and torch (cleanrl-style), whatever the policy draws
         env = _env_for(job.env)
         env.config.record = job.gif is not None  # only the GIF episodes keep their frames
         policy = make_policy(job.policy, env, rule=RuleConfig(**job.rule), learned_path=job.learned)

@@ -1,8 +1,12 @@
-"""The learned recovery policy: tabular Q-learning on a discretised observation of the recovery env.
+"""The learned recovery policy: a tabular action-value function on a discretised observation of the recovery
+env, learned by every-visit Monte Carlo control with epsilon-greedy exploration (Sutton and Barto, 5.4).
 
 Tabular, not PPO: an episode of the closed loop costs seconds of wall time (physics, rendering and the
-monitor), so the tens of thousands of steps a PPO learner needs are out of reach here, while a table over a
-few hundred states learns from a few hundred episodes; stable-baselines3 is also not a dependency.
+monitor; about 2 decisions per second per core here), so the 1e5+ steps a PPO learner needs are out of reach,
+while a table over about a hundred visited states learns from tens of episodes; stable-baselines3 is also not a
+dependency. Monte Carlo returns, not one-step Q-learning: an episode is ~25 decisions with the reward at its
+end, and one-step updates carry that reward back one decision per visit, so after 80 episodes the early states
+still preferred an immediate stop (whose small cost is learned at once) to continuing (measured here).
 
 State: (action, phase, failure-probability bin, the action's most likely failure type, can_retry), read from
 the observation alone (never from the oracle). Only actions tried in a state compete for it (with per-step
@@ -74,17 +78,16 @@ class QPolicy(Policy):
         tried = [a for a in range(len(ACTION_NAMES)) if n[a] > 0 or a == CONTINUE]
         return max(tried, key=lambda a: (q[a], -a))
 
-    def value(self, state: str) -> float:
-        """The value of acting greedily from `state` (0 for a state never seen)."""
-        return self.q[state][self.best(state)] if state in self.q else 0.0
-
-    def update(self, transitions: list, alpha: float, gamma: float) -> None:
-        """Q-learning updates, in order; a terminal transition bootstraps nothing."""
-        for state, action, reward, next_state, done in transitions:
+    def update(self, episode: list[tuple[str, int, float]], gamma: float) -> None:
+        """Every-visit Monte Carlo: each (state, action) of an episode's [(state, action, reward)] moves its value
+        to the running mean of the discounted returns that followed it."""
+        ret = 0.0
+        for state, action, reward in reversed(episode):
+            ret = reward + gamma * ret
             q = self.q.setdefault(state, [0.0] * len(ACTION_NAMES))
-            self.n.setdefault(state, [0] * len(ACTION_NAMES))[action] += 1
-            future = 0.0 if done else gamma * self.value(next_state)
-            q[action] += alpha * (reward + future - q[action])
+            n = self.n.setdefault(state, [0] * len(ACTION_NAMES))
+            n[action] += 1
+            q[action] += (ret - q[action]) / n[action]
 
     def save(self, path: str | Path) -> None:
         from monitor.data import atomic_write_text
@@ -119,7 +122,7 @@ class QPolicy(Policy):
 
 @dataclass
 class TrainPolicyConfig:
-    """Q-learning of the recovery policy (`fino-twin train-policy`)."""
+    """Learning the recovery policy (`fino-twin train-policy`)."""
 
     out: Path
     """The policy file to write (JSON)."""
@@ -134,8 +137,6 @@ class TrainPolicyConfig:
     workers: int | None = None
     """Episodes run in parallel; the table is updated after each round of `workers` episodes, in episode order
     (so the same seed and number of workers give the same table)."""
-    alpha: float = 0.2
-    """Learning rate of the table."""
     gamma: float = 0.99
     """Discount per decision."""
     epsilon_start: float = 0.08
@@ -148,25 +149,29 @@ class TrainPolicyConfig:
 
 
 def collect(job) -> dict:
-    """One training episode in a worker: the transitions [(state, action, reward, next state, done)]."""
+    """One training episode in a worker: its [(state, action, reward)] and whether it succeeded."""
     from policies.evaluate import _env_for
 
+    from monitor.train import seed_everything
+
     q, n, epsilon, seed, options, overrides = job
+    seed_everything(seed)
     env = _env_for(overrides)
     policy = QPolicy(q, n, epsilon=epsilon, seed=seed)
     obs, info = env.reset(seed=seed, options=options or None)
     transitions = []
     while True:
         action = policy.act(obs)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        transitions.append((state_key(obs), action, reward, state_key(next_obs), bool(terminated)))
-        obs = next_obs
+        key = state_key(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        transitions.append((key, action, reward))
         if terminated or truncated:
             return {"transitions": transitions, "success": bool(info["success"])}
 
 
 def train_policy(cfg: TrainPolicyConfig) -> dict:
-    """Learn the table on the env with the monitor in the loop; write it to `cfg.out`; a summary."""
+    """Learn the table on the env with the monitor in the loop (rounds of `workers` episodes, each played with the
+    table as it stood at the round's start); write it to `cfg.out`; a summary."""
     import concurrent.futures as cf
     import multiprocessing
     import os
@@ -176,9 +181,10 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
 
     from policies.evaluate import EvalConfig, _check_env_builds, _init_worker, episode_options
 
+    from monitor.train import seed_everything
+
     started = time.perf_counter()
-    random.seed(cfg.seed)
-    np.random.seed(cfg.seed % 2**32)
+    seed_everything(cfg.seed)
     ev = EvalConfig(policies=("learned",), monitor=cfg.monitor, episodes=cfg.episodes, mix=cfg.mix, task=cfg.task,
                     seed=cfg.seed, workers=cfg.workers, env=cfg.env, learned=cfg.out)
     ev.check()
@@ -201,7 +207,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
                 jobs.append((learner.q, learner.n, epsilon, seed, options, overrides))
             results = list(pool.map(collect, jobs)) if pool else [collect(job) for job in jobs]
             for result in results:  # in episode order: the same table whatever the timing
-                learner.update(result["transitions"], cfg.alpha, cfg.gamma)
+                learner.update(result["transitions"], cfg.gamma)
                 successes.append(result["success"])
             bar.update(len(jobs))
             bar.set_postfix(states=len(learner.q), success=f"{np.mean(successes[-50:]):.2f}")

@@ -82,8 +82,9 @@ def add_commands(subparsers) -> None:
     p.set_defaults(func=_recover)
 
     p = subparsers.add_parser(
-        "train-policy", formatter_class=_FORMATTER, help="learn the recovery policy (tabular Q-learning)",
-        description="Q-learning on the recovery env with the monitor in the loop; writes the table as JSON. "
+        "train-policy", formatter_class=_FORMATTER, help="learn the recovery policy (tabular Monte Carlo control)",
+        description="Every-visit Monte Carlo control of a tabular action-value function on the recovery env, with "
+                    "the monitor in the loop and epsilon-greedy exploration; writes the table as JSON. "
                     "Its episodes have other seeds than recover's default ones.")
     p.add_argument("--out", type=Path, required=True, help="policy file to write (JSON)")
     _common(p)

@@ -79,19 +79,19 @@ def test_oracle_reads_the_live_evidence():
     assert oracle.act({}) == STOP
 
 
-def test_q_learning_update_and_file(tmp_path):
+def test_monte_carlo_table_and_file(tmp_path):
     obs = obs_with("push", miss=0.9)
     key = state_key(obs)
     assert key == "push|manipulate|4|miss|1"
     policy = QPolicy()
-    policy.update([(key, RETRY, 1.0, "end", True)] * 50 + [(key, CONTINUE, -1.0, "end", True)], 0.5, 0.99)
-    assert policy.q[key][RETRY] == pytest.approx(1.0, abs=1e-6) and policy.q[key][CONTINUE] == pytest.approx(-0.5)
-    assert policy.n[key] == [1, 0, 50]
-    policy.update([("before", CONTINUE, 0.0, key, False)], 1.0, 0.9)
-    assert policy.q["before"][CONTINUE] == pytest.approx(0.9)  # bootstraps the best action of the next state
+    policy.update([("start", CONTINUE, -0.01), (key, RETRY, -0.1), ("again", CONTINUE, 1.0)], gamma=1.0)
+    policy.update([("start", CONTINUE, -0.01), (key, CONTINUE, -0.5)], gamma=1.0)
+    assert policy.q["start"][CONTINUE] == pytest.approx((0.89 - 0.51) / 2)  # the mean of the returns that followed
+    assert policy.q[key][RETRY] == pytest.approx(0.9) and policy.q[key][CONTINUE] == pytest.approx(-0.5)
+    assert policy.n[key] == [1, 0, 1] and policy.n["start"] == [2, 0, 0]
     assert policy.act(obs) == RETRY and policy.act(obs_with("pour")) == CONTINUE  # unseen -> continue
     # An untried action's initial 0 does not beat a tried continue that costs time.
-    policy.update([("slow", CONTINUE, -0.01, "end", True)], 1.0, 0.9)
+    policy.update([("slow", CONTINUE, -0.01)], gamma=1.0)
     assert policy.q["slow"] == [-0.01, 0.0, 0.0] and policy.best("slow") == CONTINUE
     path = tmp_path / "q.json"
     policy.save(path)
