@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
+import os
 import sys
+import tempfile
+import xml.etree.ElementTree as ET
 from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
 
 _CANDIDATES = (
     Path(__file__).resolve().parent.parent / "urdf",  # source checkout / editable install
@@ -22,3 +29,47 @@ def urdf_dir() -> Path:
 
 def baxter_urdf() -> Path:
     return urdf_dir() / "baxter" / "baxter.urdf"
+
+
+def frozen_urdf(urdf: Path, positions: dict[str, float]) -> Path:
+    """A copy of `urdf` in which the named joints are fixed at the given positions (rad or m).
+
+    PyBullet merges the frozen links into their parents (with URDF_MERGE_FIXED_LINKS), so an arm
+    that never moves costs nothing per physics step. Mesh paths are made absolute, so the copy can
+    live in the temporary folder (the package folder may be read-only); it is written once per
+    content and atomically, so concurrent workers never read half a file.
+    """
+    tree = ET.parse(urdf)
+    joints = {j.get("name"): j for j in tree.getroot().iter("joint")}
+    unknown = sorted(set(positions) - set(joints))
+    if unknown:
+        raise KeyError(f"{urdf.name} has no joints {unknown}")
+    for name, value in positions.items():
+        joint = joints[name]
+        origin = joint.find("origin")
+        if origin is None:
+            origin = ET.SubElement(joint, "origin")
+        axis_el = joint.find("axis")
+        axis = np.array([float(v) for v in (axis_el.get("xyz") if axis_el is not None else "1 0 0").split()])
+        xyz = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()])
+        rotation = pin.rpy.rpyToMatrix(*[float(v) for v in origin.get("rpy", "0 0 0").split()])
+        if joint.get("type") == "prismatic":
+            xyz = xyz + rotation @ axis * value
+        elif joint.get("type") in ("revolute", "continuous"):
+            rotation = rotation @ pin.exp3(axis * value)
+        origin.set("xyz", " ".join(f"{v:.9g}" for v in xyz))
+        origin.set("rpy", " ".join(f"{v:.12g}" for v in pin.rpy.matrixToRpy(rotation)))
+        joint.set("type", "fixed")
+    for mesh in tree.getroot().iter("mesh"):
+        mesh.set("filename", str((urdf.parent / mesh.get("filename")).resolve()))
+    text = ET.tostring(tree.getroot(), encoding="unicode")
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    folder = Path(tempfile.gettempdir()) / "fino-twin-urdf"
+    folder.mkdir(exist_ok=True)
+    path = folder / f"{urdf.stem}-frozen-{digest}.urdf"
+    if not path.is_file():
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    return path

@@ -160,7 +160,7 @@ class MaterialMap:
     def assign_robot(self, robot: "Baxter", body_material: str = "metal", finger_material: str = "rubber") -> "MaterialMap":
         """Baxter is metal, its finger pads rubber; returns self for chaining."""
         self.assign(robot.name, body_material)
-        for side in ("right", "left"):
+        for side in robot.sides:
             for link in robot.finger_links(side):
                 self._by_link[(robot.name, link)] = material(finger_material).name
         return self

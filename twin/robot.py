@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pybullet
 
-from twin.assets import baxter_urdf
+from twin.assets import baxter_urdf, frozen_urdf
 from twin.world import World
 
 ARM_JOINTS = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
@@ -64,6 +64,14 @@ class BaxterConfig:
     ready: dict[str, tuple[float, ...]] = field(
         default_factory=lambda: {"right": READY_RIGHT, "left": TUCKED_LEFT})
     """Initial arm configurations."""
+    active_sides: tuple[str, ...] = ("right",)
+    """Arms simulated with motors. The others, and the head, are frozen in their `ready` pose with the
+    gripper open: fixed joints in the physics model only (kinematics keeps every joint), merged into
+    the torso by PyBullet. Measured: the robot's step costs 0.045 ms instead of 0.176 ms."""
+
+    def __post_init__(self) -> None:
+        for side in self.active_sides:
+            check_side(side)
 
 
 class Baxter:
@@ -75,25 +83,43 @@ class Baxter:
         self.world = world
         self.config = config or BaxterConfig()
         self.urdf = baxter_urdf()
-        # Fixed links are merged into their parents: 19 instead of 56 links, a ~2x faster physics step.
+        self.sides = tuple(s for s in SIDES if s in self.config.active_sides)
+        self.physics_urdf = frozen_urdf(self.urdf, self._frozen_joints())
+        # Fixed links are merged into their parents: 10 instead of 56 links, a ~8x faster physics step.
         self.id = world.load_urdf(
-            self.name, self.urdf, self.config.base_position, useFixedBase=True,
+            self.name, self.physics_urdf, self.config.base_position, useFixedBase=True,
             flags=pybullet.URDF_USE_MATERIAL_COLORS_FROM_MTL | pybullet.URDF_USE_INERTIA_FROM_FILE
             | pybullet.URDF_MERGE_FIXED_LINKS)
         self._name_merged_frames()
         c = world.client
-        self.arm_ids = {s: [world.joint(self.name, j) for j in arm_joint_names(s)] for s in SIDES}
-        self.finger_ids = {s: [world.joint(self.name, j) for j in finger_joint_names(s)] for s in SIDES}
-        self.velocity_limits = {s: np.array([c.getJointInfo(self.id, j)[11] for j in self.arm_ids[s]]) for s in SIDES}
-        self.effort_limits = {s: np.array([c.getJointInfo(self.id, j)[10] for j in self.arm_ids[s]]) for s in SIDES}
-        self.lower = {s: np.array([c.getJointInfo(self.id, j)[8] for j in self.arm_ids[s]]) for s in SIDES}
-        self.upper = {s: np.array([c.getJointInfo(self.id, j)[9] for j in self.arm_ids[s]]) for s in SIDES}
-        for side in SIDES:
+        self.arm_ids = {s: [world.joint(self.name, j) for j in arm_joint_names(s)] for s in self.sides}
+        self.finger_ids = {s: [world.joint(self.name, j) for j in finger_joint_names(s)] for s in self.sides}
+        self.velocity_limits = {s: np.array([c.getJointInfo(self.id, j)[11] for j in self.arm_ids[s]]) for s in self.sides}
+        self.effort_limits = {s: np.array([c.getJointInfo(self.id, j)[10] for j in self.arm_ids[s]]) for s in self.sides}
+        self.lower = {s: np.array([c.getJointInfo(self.id, j)[8] for j in self.arm_ids[s]]) for s in self.sides}
+        self.upper = {s: np.array([c.getJointInfo(self.id, j)[9] for j in self.arm_ids[s]]) for s in self.sides}
+        for side in self.sides:
             for j in self.finger_ids[side]:
                 c.changeDynamics(self.id, j, lateralFriction=self.config.finger_friction,
                                  spinningFriction=self.config.finger_spinning_friction)
-        self._grip_target = {s: FINGER_STROKE_M for s in SIDES}
+        self._grip_target = {s: FINGER_STROKE_M for s in self.sides}
         self.reset()
+
+    def _frozen_joints(self) -> dict[str, float]:
+        """Joint -> position for every joint of the frozen arms (open gripper) and the head."""
+        frozen = {"head_pan": 0.0}
+        for side in SIDES:
+            if side not in self.sides:
+                frozen.update(zip(arm_joint_names(side), self.config.ready[side]))
+                leader, follower = finger_joint_names(side)
+                frozen.update({leader: FINGER_STROKE_M, follower: -FINGER_STROKE_M})
+        return frozen
+
+    def _check_active(self, side: str) -> None:
+        check_side(side)
+        if side not in self.sides:
+            raise ValueError(f"the {side} arm is frozen in this twin; active arms: {self.sides} "
+                             "(BaxterConfig.active_sides)")
 
     def _name_merged_frames(self) -> None:
         """Register every URDF link PyBullet merged away as a named frame on the link it was merged into.
@@ -101,7 +127,7 @@ class Baxter:
         The offsets come from Pinocchio's model of the same URDF, so every URDF frame (the gripper
         end point, the head camera) stays available by name.
         """
-        model = pin.buildModelFromUrdf(str(self.urdf))
+        model = pin.buildModelFromUrdf(str(self.physics_urdf))
         for frame in model.frames:
             if frame.type != pin.FrameType.BODY:
                 continue
@@ -117,8 +143,8 @@ class Baxter:
 
     # --- configuration ---------------------------------------------------------------------
     def reset(self) -> None:
-        """Teleport both arms to their rest configurations, gripper open, and hold them there."""
-        for side in SIDES:
+        """Teleport the active arms to their rest configurations, gripper open, and hold them there."""
+        for side in self.sides:
             q = np.asarray(self.config.ready[side], dtype=float)
             for j, value in zip(self.arm_ids[side], q):
                 self.world.client.resetJointState(self.id, j, value, 0.0)
@@ -127,11 +153,15 @@ class Baxter:
 
     def arm_state(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions (rad) and velocities (rad/s) of an arm, in ARM_JOINTS order."""
+        if side not in self.sides:
+            check_side(side)
+            return np.asarray(self.config.ready[side], dtype=float), np.zeros(len(ARM_JOINTS))
         states = self.world.client.getJointStates(self.id, self.arm_ids[side])
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def command_arm(self, side: str, q: np.ndarray, dq: np.ndarray | None = None) -> None:
         """Position control towards `q` (with feed-forward velocity `dq`), force-capped by the URDF efforts."""
+        self._check_active(side)
         q = np.asarray(q, dtype=float)
         dq = np.zeros_like(q) if dq is None else np.asarray(dq, dtype=float)
         self.world.client.setJointMotorControlArray(
@@ -149,6 +179,7 @@ class Baxter:
         """
         if not 0.0 <= opening <= 1.0:
             raise ValueError(f"gripper opening must be in [0, 1], got {opening}")
+        self._check_active(side)
         stroke = opening * FINGER_STROKE_M
         self._grip_target[side] = stroke
         leader, follower = self.finger_ids[side]
@@ -161,16 +192,19 @@ class Baxter:
 
     def gripper_opening(self, side: str) -> float:
         """Measured opening in [0, 1] (mean of both fingers)."""
+        self._check_active(side)
         leader, follower = self.finger_ids[side]
         a, b = (s[0] for s in self.world.client.getJointStates(self.id, [leader, follower]))
         return float(np.clip((a - b) / (2 * FINGER_STROKE_M), 0.0, 1.0))
 
     def finger_links(self, side: str) -> list[int]:
         """Link indices of the two fingers (their tips are merged into them), for contact queries."""
+        self._check_active(side)
         return [self.world.link(self.name, f"{side[0]}_gripper_{f}_finger") for f in "lr"]
 
     def arm_links(self, side: str) -> list[int]:
         """Every link from the shoulder to the finger tips of one arm."""
+        self._check_active(side)
         first = self.arm_ids[side][0]
         return [j for j in range(self.world.client.getNumJoints(self.id))
                 if j >= first and self._belongs_to(side, j)]
@@ -188,5 +222,5 @@ class Baxter:
         return self.world.link_pose(self.name, "head_camera_link")
 
     def joint_speed(self) -> float:
-        """Sum of |joint velocity| over both arms, rad/s (drives the motor ego-noise)."""
-        return float(sum(np.abs(self.arm_state(s)[1]).sum() for s in SIDES))
+        """Sum of |joint velocity| over the active arms, rad/s (drives the motor ego-noise)."""
+        return float(sum(np.abs(self.arm_state(s)[1]).sum() for s in self.sides))

@@ -235,7 +235,7 @@ def test_culling_robot_shapes_never_changes_the_image_and_restores_colours(scene
     hidden = 0
     try:
         for _ in range(3):
-            for side in ("right", "left"):
+            for side in robot.sides:
                 for joint, q in zip(robot.arm_ids[side], rng.uniform(robot.lower[side], robot.upper[side])):
                     world.client.resetJointState(robot.id, joint, q)
             hidden += len(culled._culler.outside(*culled.pose(), culled.config))

@@ -6,14 +6,14 @@ import pytest
 
 from twin.assets import baxter_urdf
 from twin.kinematics import ArmKinematics, IKError, rest_configuration
-from twin.robot import Baxter
+from twin.robot import TUCKED_LEFT, Baxter, BaxterConfig
 from twin.world import World
 
 
 @pytest.fixture(scope="module")
 def robot():
     with World() as world:
-        yield Baxter(world)
+        yield Baxter(world, BaxterConfig(active_sides=("right", "left")))
 
 
 @pytest.fixture(scope="module", params=["right", "left"])
@@ -39,6 +39,21 @@ def test_fk_matches_pybullet(robot, arm):
         assert np.abs(fk_position - position).max() < 1e-6
         assert quat_angle(fk_quat, quat) < 1e-6
     robot.reset()
+
+
+def test_a_frozen_arm_stays_where_kinematics_puts_it():
+    """The default twin freezes the idle left arm in the physics model: its frames are where FK says."""
+    with World() as world:
+        robot = Baxter(world)
+        assert robot.sides == ("right",)
+        left = ArmKinematics(robot.urdf, side="left", base_position=robot.config.base_position)
+        world.step(240)
+        position, quat = world.link_pose("baxter", "left_gripper")
+        fk_position, fk_quat = left.fk(np.array(TUCKED_LEFT))
+        assert np.abs(fk_position - position).max() < 1e-6 and quat_angle(fk_quat, quat) < 1e-6
+        np.testing.assert_array_equal(robot.arm_state("left")[0], TUCKED_LEFT)
+        with pytest.raises(ValueError, match="left arm is frozen.*active_sides"):
+            robot.command_arm("left", np.array(TUCKED_LEFT))
 
 
 def test_limits_match_pybullet(robot, arm):
