@@ -1,6 +1,6 @@
 """Physics real-time factor per action: simulated seconds per wall second on one core.
 
-    python benchmarks/physics.py [--seeds 3] [--json-only]
+    python benchmarks/physics.py [--seeds 5] [--json-only]
 
 Prints one JSON object: per action, the real-time factor of the whole execution (control,
 IK and physics; scene building excluded and reported separately) and the nominal success
@@ -43,9 +43,10 @@ def measure(action: str, seeds: list[int]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=3, help="episodes per action (seeds 0..N-1)")
+    parser.add_argument("--seeds", type=int, default=5, help="episodes per action (seeds 0..N-1)")
     parser.add_argument("--actions", nargs="*", default=list(ACTIONS))
     args = parser.parse_args()
+    measure(args.actions[0], [0])  # warm-up: the first episode of a process pays one-off import and cache costs
     results = {action: measure(action, list(range(args.seeds))) for action in args.actions}
     goals = {a: (5.0 if a == "pour" else 20.0) for a in args.actions}
     print(json.dumps({"benchmark": "physics_real_time_factor", "per_action": results,

@@ -395,10 +395,12 @@ class ArmController:
         stats = TrackingStats("hold")
         self.motions.append(stats)
         self._reference = (q, np.zeros_like(q), np.zeros_like(q))
-        for _ in range(max(0, round(duration_s / self.world.config.timestep_s))):
-            self.robot.command_arm(self.side, q)
+        self.robot.command_arm(self.side, q)  # a motor target persists until the next command
+        ticks, every = max(0, round(duration_s / self.world.config.timestep_s)), self.config.measure_every
+        for tick in range(ticks):
             self.world.step()
-            self._measure(stats)
+            if tick % every == every - 1 or tick == ticks - 1:
+                self._measure(stats)
             yield
         return stats
 

@@ -103,6 +103,8 @@ class Baxter:
                 c.changeDynamics(self.id, j, lateralFriction=self.config.finger_friction,
                                  spinningFriction=self.config.finger_spinning_friction)
         self._grip_target = {s: FINGER_STROKE_M for s in self.sides}
+        self._arm_forces = {s: (self.effort_limits[s] * self.config.arm_force_scale).tolist() for s in self.sides}
+        self._arm_gains = [self.config.position_gain] * len(ARM_JOINTS)
         self.reset()
 
     def _frozen_joints(self) -> dict[str, float]:
@@ -167,8 +169,7 @@ class Baxter:
         self.world.client.setJointMotorControlArray(
             self.id, self.arm_ids[side], pybullet.POSITION_CONTROL,
             targetPositions=q.tolist(), targetVelocities=dq.tolist(),
-            forces=(self.effort_limits[side] * self.config.arm_force_scale).tolist(),
-            positionGains=[self.config.position_gain] * len(q))
+            forces=self._arm_forces[side], positionGains=self._arm_gains)
 
     # --- gripper ------------------------------------------------------------------------
     def set_gripper(self, side: str, opening: float, teleport: bool = False) -> None:
