@@ -7,12 +7,15 @@ What it does, and why:
   decimates each sub-mesh with fast-simplification (340k -> ~45k triangles: a head-camera
   frame costs ~5x less), carrying each Collada material's colour into an MTL file, so the
   arm stays dark grey with red accents instead of turning white;
+- writes a coarse copy of every visual mesh to `meshes_coarse/` (~14k triangles in all) that the
+  headless twin renders its small head-camera frames with (a 64x64 crop cannot show the difference;
+  the GUI and large frames use the fine meshes);
 - keeps the upstream LICENSE beside the result and writes its provenance into README.md.
 
 Run it after upgrading example-robot-data (needs the `assets` extra: trimesh, pycollada,
 fast-simplification, lxml):
 
-    python tools/build_baxter.py [--target-ratio 0.13] [--out urdf/baxter]
+    python tools/build_baxter.py [--target-ratio 0.13] [--coarse-ratio 0.012] [--out urdf/baxter]
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import trimesh
 
 PACKAGE_PREFIX = "package://example-robot-data/robots/baxter_description/"
 MIN_FACES = 300  # small parts keep enough triangles to stay recognisable
+COARSE_MIN_FACES = 60
 
 
 def find_source() -> Path:
@@ -41,8 +45,8 @@ def find_source() -> Path:
     raise SystemExit("example-robot-data is not installed: pip install example-robot-data")
 
 
-def decimate(mesh: trimesh.Trimesh, ratio: float) -> trimesh.Trimesh:
-    target = max(MIN_FACES, int(len(mesh.faces) * ratio))
+def decimate(mesh: trimesh.Trimesh, ratio: float, min_faces: int = MIN_FACES) -> trimesh.Trimesh:
+    target = max(min_faces, int(len(mesh.faces) * ratio))
     if target >= len(mesh.faces):
         return mesh
     points, faces = fast_simplification.simplify(
@@ -51,7 +55,7 @@ def decimate(mesh: trimesh.Trimesh, ratio: float) -> trimesh.Trimesh:
     return trimesh.Trimesh(points, faces, process=True)
 
 
-def convert(dae: Path, obj: Path, ratio: float) -> tuple[int, int]:
+def convert(dae: Path, obj: Path, ratio: float, min_faces: int = MIN_FACES) -> tuple[int, int]:
     """Write `obj` (+ `.mtl`) from `dae`; returns (faces before, faces after)."""
     scene = trimesh.load(dae, force="scene")
     obj.parent.mkdir(parents=True, exist_ok=True)
@@ -69,7 +73,7 @@ def convert(dae: Path, obj: Path, ratio: float) -> tuple[int, int]:
         elif part.visual.kind == "face":
             colour = np.asarray(part.visual.face_colors[0])
         before += len(part.faces)
-        small = decimate(trimesh.Trimesh(part.vertices, part.faces, process=True), ratio)
+        small = decimate(trimesh.Trimesh(part.vertices, part.faces, process=True), ratio, min_faces)
         after += len(small.faces)
         r, g, b = (colour[:3] / 255.0).round(4)
         mtl_lines += [f"newmtl m{i}", f"Kd {r} {g} {b}", f"Ka {r} {g} {b}", "Ks 0.1 0.1 0.1", "d 1.0", ""]
@@ -83,12 +87,13 @@ def convert(dae: Path, obj: Path, ratio: float) -> tuple[int, int]:
     return before, after
 
 
-def build(out: Path, ratio: float) -> None:
+def build(out: Path, ratio: float, coarse_ratio: float) -> None:
     source = find_source()
     tree = ET.parse(source / "urdf/baxter.urdf")
     out.mkdir(parents=True, exist_ok=True)
     converted: dict[str, str] = {}
     totals = np.zeros(2, dtype=int)
+    coarse = 0
     for mesh in tree.iter("mesh"):
         uri = mesh.get("filename", "")
         if not uri.startswith(PACKAGE_PREFIX):
@@ -97,6 +102,8 @@ def build(out: Path, ratio: float) -> None:
         if relative not in converted:
             target = Path(relative).with_suffix(".obj")
             totals += convert(source / relative, out / target, ratio)
+            coarse += convert(source / relative, out / "meshes_coarse" / target.relative_to("meshes"),
+                              coarse_ratio, COARSE_MIN_FACES)[1]
             converted[relative] = target.as_posix()
         mesh.set("filename", converted[relative])
     # Drop ROS-only elements that neither PyBullet nor Pinocchio uses.
@@ -116,6 +123,8 @@ def build(out: Path, ratio: float) -> None:
         "Changes: mesh paths made relative; Collada meshes converted to OBJ/MTL (material\n"
         "colours kept) and decimated with fast-simplification "
         f"({totals[0]} -> {totals[1]} triangles, ratio {ratio}, at least {MIN_FACES} per part);\n"
+        "`meshes_coarse/` holds the same meshes decimated further for small head-camera frames\n"
+        f"({coarse} triangles, ratio {coarse_ratio}, at least {COARSE_MIN_FACES} per part);\n"
         "`<transmission>` and `<gazebo>` elements removed. Joints, links, inertias and\n"
         "collision primitives are unchanged, so the kinematics are the upstream ones.\n\n"
         f"Source URDF sha256 prefix: `{digest}`. Rebuild with `python tools/build_baxter.py`.\n")
@@ -127,8 +136,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent.parent / "urdf/baxter")
     parser.add_argument("--target-ratio", type=float, default=0.13,
                         help="fraction of each sub-mesh's triangles to keep (default 0.13)")
+    parser.add_argument("--coarse-ratio", type=float, default=0.012,
+                        help="the same for the coarse visual meshes of small camera frames (default 0.012)")
     args = parser.parse_args()
-    build(args.out, args.target_ratio)
+    build(args.out, args.target_ratio, args.coarse_ratio)
 
 
 if __name__ == "__main__":

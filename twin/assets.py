@@ -31,8 +31,14 @@ def baxter_urdf() -> Path:
     return urdf_dir() / "baxter" / "baxter.urdf"
 
 
-def frozen_urdf(urdf: Path, positions: dict[str, float]) -> Path:
+COARSE_MESHES = "meshes_coarse"
+"""Folder beside `meshes/` with the same visual meshes decimated further (tools/build_baxter.py)."""
+
+
+def frozen_urdf(urdf: Path, positions: dict[str, float], coarse_visuals: bool = False) -> Path:
     """A copy of `urdf` in which the named joints are fixed at the given positions (rad or m).
+
+    With `coarse_visuals`, the visual meshes are taken from `COARSE_MESHES` (collisions unchanged).
 
     PyBullet merges the frozen links into their parents (with URDF_MERGE_FIXED_LINKS), so an arm
     that never moves costs nothing per physics step. Mesh paths are made absolute, so the copy can
@@ -60,8 +66,15 @@ def frozen_urdf(urdf: Path, positions: dict[str, float]) -> Path:
         origin.set("xyz", " ".join(f"{v:.9g}" for v in xyz))
         origin.set("rpy", " ".join(f"{v:.12g}" for v in pin.rpy.matrixToRpy(rotation)))
         joint.set("type", "fixed")
+    if coarse_visuals:
+        for mesh in tree.getroot().findall("link/visual/geometry/mesh"):
+            relative = Path(mesh.get("filename"))
+            mesh.set("filename", str(Path(COARSE_MESHES, *relative.parts[1:])))
     for mesh in tree.getroot().iter("mesh"):
-        mesh.set("filename", str((urdf.parent / mesh.get("filename")).resolve()))
+        path = (urdf.parent / mesh.get("filename")).resolve()
+        if not path.is_file():
+            raise FileNotFoundError(f"{urdf.name} refers to a missing mesh {path}; rebuild it with `python tools/build_baxter.py`")
+        mesh.set("filename", str(path))
     text = ET.tostring(tree.getroot(), encoding="unicode")
     digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     folder = Path(tempfile.gettempdir()) / "fino-twin-urdf"

@@ -377,20 +377,23 @@ class _ShapeCuller:
                 self.colours.append(list(v[7]))
         self.corners = np.concatenate(boxes) if boxes else np.zeros((0, 8, 3))  # (B, 8, 3), link frames
         self.owner = np.array(owners, dtype=int)  # (B,) shape of each box
-        self.box_links = [self.shapes[i][0] for i in owners]
         self.links = sorted({link for link, _ in self.shapes if link >= 0})
+        frame_of = {-1: 0, **{link: i + 1 for i, link in enumerate(self.links)}}  # base, then the links
+        self.box_frame = np.array([frame_of[self.shapes[i][0]] for i in owners], dtype=int)  # (B,)
 
     def outside(self, position: np.ndarray, rotation: np.ndarray, config: CameraConfig) -> list[int]:
         """Indices (into `self.shapes`) of the shapes whose bounding boxes are all outside the rendered frustum."""
         if not self.shapes:
             return []
-        frames = {-1: self.world.link_pose(self.body_name, self.base_name)}
+        base = self.world.link_pose(self.body_name, self.base_name)
         states = self.world.client.getLinkStates(self.body, self.links, computeForwardKinematics=True)
-        frames.update({link: (s[4], s[5]) for link, s in zip(self.links, states)})
-        origins = np.array([frames[link][0] for link in self.box_links])
-        rotations = Rotation.from_quat([frames[link][1] for link in self.box_links]).as_matrix()
-        world = origins[:, None, :] + np.einsum("bij,bkj->bki", rotations, self.corners)
-        out = boxes_outside_view((world - position) @ rotation, config)
+        origins = np.array([base[0], *(s[4] for s in states)])
+        rotations = Rotation.from_quat([base[1], *(s[5] for s in states)]).as_matrix()
+        # Each frame's link -> optical transform first (a dozen frames), then one batched product per box.
+        to_optical = np.swapaxes(rotations, 1, 2) @ rotation  # (F, 3, 3): link coordinates -> optical, as row vectors
+        offsets = (origins - position) @ rotation  # (F, 3)
+        local = self.corners @ to_optical[self.box_frame] + offsets[self.box_frame][:, None, :]
+        out = boxes_outside_view(local, config)
         seen = np.bincount(self.owner, weights=(~out).astype(float), minlength=len(self.shapes))
         return np.flatnonzero(seen == 0).tolist()
 

@@ -23,6 +23,7 @@ import io
 import json
 import os
 import tempfile
+import zipfile
 from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -77,7 +78,7 @@ class PackedEpisode:
 
 
 def pack_episode(episode: Episode) -> PackedEpisode:
-    """Validate an Episode and encode it as an npz (numpy.savez_compressed) in memory."""
+    """Validate an Episode and encode it as an npz in memory."""
     arrays = {
         **{k: getattr(episode, k) for k in _EPISODE_ARRAYS}, "audio_t0": np.float64(episode.audio_t0),
         "phases": np.array(to_json(episode.phases)),
@@ -85,7 +86,12 @@ def pack_episode(episode: Episode) -> PackedEpisode:
     }
     check_arrays(arrays, f"episode {episode.id}")
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
+    # The npz layout of numpy.savez_compressed at deflate level 1: measured ~3x faster than its level 6
+    # on twin episodes, for files ~10% larger. np.load reads either.
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
+        for name, array in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
     entry = {k: getattr(episode, k) for k in EPISODE_SCALARS}
     entry["n_frames"] = int(len(episode.frame_t))
     return PackedEpisode(_plain(entry), buffer.getvalue())

@@ -97,6 +97,9 @@ def record_episode(action: str, seed: int, intended: str = "success", config: Ep
     """
     check_action(action)
     config = config or EpisodeConfig()
+    if config.execution.baxter.visual_detail == "auto" and max(config.sensors.camera.render_size) > 128:
+        config = dataclasses.replace(config, execution=dataclasses.replace(
+            config.execution, baxter=dataclasses.replace(config.execution.baxter, visual_detail="fine")))
     rng_domain, rng_failure, rng_sensors = (np.random.default_rng([seed, k]) for k in (1, 2, 3))
     domain = sample_domain(config.domain, rng_domain) if config.randomise_domain else Domain()
     failure: FailureSpec = sample_failure(action, intended, rng_failure)

@@ -14,6 +14,7 @@ from twin.world import World
 ARM_JOINTS = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
 SIDES = ("right", "left")
 FINGER_STROKE_M = 0.020833  # each finger's prismatic travel (URDF limit)
+VISUAL_DETAILS = ("auto", "coarse", "fine")
 
 
 def arm_joint_names(side: str) -> list[str]:
@@ -64,6 +65,10 @@ class BaxterConfig:
     ready: dict[str, tuple[float, ...]] = field(
         default_factory=lambda: {"right": READY_RIGHT, "left": TUCKED_LEFT})
     """Initial arm configurations."""
+    visual_detail: str = "auto"
+    """Visual meshes: `fine` (~37k triangles), `coarse` (~14k; what small head-camera frames are rendered
+    with, ~30% cheaper and indistinguishable at 64x64) or `auto`: fine in the GUI, coarse headless
+    (`record_episode` asks for fine when it stores frames larger than 128 px)."""
     active_sides: tuple[str, ...] = ("right",)
     """Arms simulated with motors. The others, and the head, are frozen in their `ready` pose with the
     gripper open: fixed joints in the physics model only (kinematics keeps every joint), merged into
@@ -72,6 +77,8 @@ class BaxterConfig:
     def __post_init__(self) -> None:
         for side in self.active_sides:
             check_side(side)
+        if self.visual_detail not in VISUAL_DETAILS:
+            raise ValueError(f"BaxterConfig.visual_detail must be one of {VISUAL_DETAILS}, got {self.visual_detail!r}")
 
 
 class Baxter:
@@ -84,7 +91,9 @@ class Baxter:
         self.config = config or BaxterConfig()
         self.urdf = baxter_urdf()
         self.sides = tuple(s for s in SIDES if s in self.config.active_sides)
-        self.physics_urdf = frozen_urdf(self.urdf, self._frozen_joints())
+        detail = self.config.visual_detail
+        coarse = detail == "coarse" or (detail == "auto" and not world.config.gui)
+        self.physics_urdf = frozen_urdf(self.urdf, self._frozen_joints(), coarse_visuals=coarse)
         # Fixed links are merged into their parents: 10 instead of 56 links, a ~8x faster physics step.
         self.id = world.load_urdf(
             self.name, self.physics_urdf, self.config.base_position, useFixedBase=True,
