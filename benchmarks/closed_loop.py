@@ -2,6 +2,7 @@
 monitor in the loop, per action.
 
     python benchmarks/closed_loop.py [--monitor CKPT] [--seeds 2] [--actions push pour ...] [--interval 0.5]
+                                     [--camera-rate 10]
 
 Each episode runs the recovery env with the open-loop policy (the execution is the nominal one, so every
 setting times the same work) in three settings: the twin with the camera only (rgbd, no monitor), with the
@@ -71,15 +72,18 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2, help="episodes per action and setting")
     parser.add_argument("--actions", nargs="*", default=list(ACTIONS))
     parser.add_argument("--interval", type=float, default=0.5, help="decision interval, s")
+    parser.add_argument("--camera-rate", type=float, default=10.0,
+                        help="head-camera frame rate, Hz (rendering is most of the cost; the monitor samples 8 frames)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     seeds = list(range(args.seeds))
     with tempfile.TemporaryDirectory() as tmp:
         monitor = args.monitor or (DEFAULT_MONITOR if DEFAULT_MONITOR.is_file() else compact_checkpoint(Path(tmp)))
+        common = {"decision_interval_s": args.interval, "camera_rate_hz": args.camera_rate}
         settings = {
-            "camera": BaxterRecoveryEnv(sensors="rgbd", decision_interval_s=args.interval),
-            "camera+microphone": BaxterRecoveryEnv(sensors="rgbda", decision_interval_s=args.interval),
-            "camera+microphone+monitor": BaxterRecoveryEnv(monitor=str(monitor), decision_interval_s=args.interval),
+            "camera": BaxterRecoveryEnv(sensors="rgbd", **common),
+            "camera+microphone": BaxterRecoveryEnv(sensors="rgbda", **common),
+            "camera+microphone+monitor": BaxterRecoveryEnv(monitor=str(monitor), **common),
         }
         for env in settings.values():  # first-use costs (librosa's lazy import, torch's first passes) are not throughput
             env.reset(seed=10_000)
@@ -95,7 +99,7 @@ def main() -> None:
     print(json.dumps({
         "benchmark": "closed_loop_throughput", "monitor": str(args.monitor or ("shipped" if DEFAULT_MONITOR.is_file()
                                                                              else "untrained compact rgbda")),
-        "decision_interval_s": args.interval, "seeds": args.seeds, "per_setting": results,
+        "decision_interval_s": args.interval, "camera_rate_hz": args.camera_rate, "seeds": args.seeds, "per_setting": results,
         "with_monitor_overall": overall, "goal_real_time_factor": GOAL,
         "goal_met_cpu": overall["sim_per_cpu"] >= GOAL, "load_average_1min": round(os.getloadavg()[0], 2),
     }, indent=2))

@@ -693,15 +693,11 @@ class BaxterRecoveryEnv(gym.Env):
         return obs
 
     def _info(self, over: bool = False) -> dict:
-        """What happened so far (the oracle's, never shown to a policy as an observation); when the episode is
-        `over`, also its success and one summary per action."""
+        """What happened so far (the oracle's, never shown to a policy as an observation): the label and onset of
+        the current action once it ended ("pending" before), the damage so far; when the episode is `over`, also
+        its success and one summary per action."""
         run = self.runs[-1]
-        if run.ended:
-            label, onset = run.summary["label"], run.summary["onset_s"]
-        else:
-            outcome = run.execution.outcome()
-            label = outcome.label
-            onset = None if outcome.onset_s is None else outcome.onset_s - run.execution.start_s
+        label, onset = (run.summary["label"], run.summary["onset_s"]) if run.ended else ("pending", None)
         info = {
             "action": run.action, "intended": run.intended, "cause": run.failure.cause, "label": label,
             "onset_s": np.nan if onset is None else onset + run.start_s,

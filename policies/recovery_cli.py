@@ -50,6 +50,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="probability that the injected fault persists on a retry (default: EnvConfig's)")
     p.add_argument("--interval", type=float, default=None, metavar="S",
                    help="decision interval, s of simulated time (default: EnvConfig's)")
+    p.add_argument("--detect-threshold", type=float, default=None, metavar="P",
+                   help="the monitor's failure probability that counts as a confident verdict, for the time to "
+                        "detection (default: EnvConfig's)")
     p.add_argument("--sensors", choices=("rgbda", "rgbd"), default="rgbda",
                    help="what the robot senses: rgbda (camera and microphone) or rgbd (no microphone: faster, for a "
                         "monitor without audio)")
@@ -138,6 +141,8 @@ def _env_overrides(args) -> dict:
         env["fault_persist_prob"] = args.fault_persist
     if args.interval is not None:
         env["decision_interval_s"] = args.interval
+    if args.detect_threshold is not None:
+        env["detect_threshold"] = args.detect_threshold
     return env
 
 
