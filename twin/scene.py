@@ -17,7 +17,9 @@ Layout rules (all footprints are bounding circles on the table):
   put_in_container, stack_tower: from each moved object to where it goes. Grasps and releases
   are vertical, so these segments are what the moved object (and the gripper) sweep;
 - secondary objects keep `path_clearance_m` beyond the moved object's keep-out circle from
-  every path segment (off the nominal motion), and lie within `secondary_gap_m` of a primary.
+  every path segment (off the nominal motion), and lie within `secondary_gap_m` of a primary;
+- pour: the target stands beside the source cup as seen from the shoulder, and secondaries keep
+  out of the corridor behind the cup where the side grasp's wrist comes down (`side_grasp_corridor_m`).
 """
 
 from __future__ import annotations
