@@ -472,35 +472,29 @@ class BaxterRecoveryEnv(gym.Env):
         unknown = sorted(set(options) - {"action", "intended", "tasks"})
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown}; valid: action, intended, tasks")
+        task = self.config.task
         if "tasks" in options:
             plan = [(check_action(a), i) for a, i in options["tasks"]]
-        elif self.config.task == "compound":
+        elif "action" in options or task not in ("mix", "compound"):
+            action = check_action(options.get("action", task))
+            plan = [(action, options.get("intended") or self._draw_outcome(action))]
+        elif task == "compound":
             plan = [(a, self._draw_outcome(a)) for a in COMPOUND]
         else:
-            action = options.get("action")
-            if action is None:
-                if self.config.task == "mix":
-                    weights = mix_weights(self.config.mix)
-                    pairs = list(weights)
-                    k = int(self.np_random.choice(len(pairs), p=np.array(list(weights.values()))))
-                    action, intended = pairs[k]
-                    plan = [(action, options.get("intended", intended))]
-                    return self._checked(plan)
-                action = self.config.task
-            plan = [(check_action(action), options.get("intended") or self._draw_outcome(action))]
-        return self._checked(plan)
-
-    @staticmethod
-    def _checked(plan: list[tuple[str, str]]) -> list[tuple[str, str]]:
+            action, intended = self._draw(mix_weights(self.config.mix))
+            plan = [(action, options.get("intended", intended))]
         for action, intended in plan:
             if intended not in TABLE_II[action]:
                 raise ValueError(f"{action} cannot be asked for {intended!r}; Table II has {', '.join(TABLE_II[action])}")
         return plan
 
     def _draw_outcome(self, action: str) -> str:
-        weights = mix_weights(self.config.mix, (action,))
-        labels = [label for _, label in weights]
-        return labels[int(self.np_random.choice(len(labels), p=np.array(list(weights.values()))))]
+        return self._draw(mix_weights(self.config.mix, (action,)))[1]
+
+    def _draw(self, weights: dict[tuple[str, str], float]) -> tuple[str, str]:
+        """One (action, outcome) pair, drawn with the mix's shares from the env's generator."""
+        pairs = list(weights)
+        return pairs[int(self.np_random.choice(len(pairs), p=np.array(list(weights.values()))))]
 
     def _start_action(self) -> None:
         """Build the twin for the plan's next action (every draw from the env's generator)."""
