@@ -105,7 +105,8 @@ class Execution:
         self.kinematics = ArmKinematics(self.robot.urdf, "right", cfg.baxter.base_position)
         self.controller = ArmController(self.world, self.robot, self.kinematics)
         self.context = ActionContext(self.world, self.robot, self.controller,
-                                     np.asarray(cfg.baxter.ready["right"], dtype=float), table_z=spec.table.top_z)
+                                     np.asarray(cfg.baxter.ready["right"], dtype=float), table_z=spec.table.top_z,
+                                     table_front_x=spec.table.x - 0.5 * spec.table.size[0])
         self.true_targets = perceive(self.world, self.scene)
         self.targets = targets if targets is not None else copy.deepcopy(self.true_targets)
         params = copy.deepcopy(params or cfg.params)

@@ -534,8 +534,13 @@ class Pour(Primitive):
         yield from go("home")
         yield from go("park")
 
+    HOMEWARD = {"lift": "put_down", "carry": "back", "lower": "raise", "tilt": "raise", "untilt": "raise",
+                "raise": "raise", "back": "back", "put_down": "put_down"}
+    """While the cup is held: the first motion of the way back to its place from each motion (the way out, mirrored)."""
+
     def _follow(self, name: str) -> Iterator:
         """Track a planned motion; replan it from the arm's state if the arm is not where the plan left it."""
+        self._leg = name
         trajectory = self._pour_plan.motions.get(name)
         if trajectory is None:
             return
@@ -881,7 +886,9 @@ class Pour(Primitive):
         self._grasped = False
 
     def _abort(self) -> Iterator:
-        """Brake; a tilted cup turns back upright about its centre (as it was tilted); lift, go home."""
+        """Brake; a tilted cup turns back upright about its centre (as it was tilted) and goes back to its place the
+        way it came, is let go, and the arm goes home. A held cup is never carried home: the ready pose points
+        the gripper down, which would turn a cup held from the side on its side and empty it."""
         self._mark("retreat")
         ctl = self.ctx.controller
         yield from ctl.stop()
@@ -902,6 +909,15 @@ class Pour(Primitive):
                     yield from self._rotate(level_orientation(orientation), np.radians(45.0))
                 else:
                     yield from ctl.follow(back, "untilt")
+        if plan is not None and self.holding:
+            way_back = ("raise", "back", "put_down")
+            first = self.HOMEWARD.get(getattr(self, "_leg", "lift"), "put_down")
+            for name in way_back[way_back.index(first):]:
+                yield from self._follow(name)
+            yield from self._gripper(1.0)
+            for name in ("clear", "home", "park"):
+                yield from self._follow(name)
+            return
         yield from self._go_home(lift_m=0.08)
 
     def _go_home(self, lift_m: float) -> Iterator:

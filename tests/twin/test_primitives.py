@@ -11,6 +11,7 @@ from policies.cli import main as cli_main
 from twin.execution import Execution, ExecutionConfig, run_action
 from twin.kinematics import IKError
 from twin.labels import ACTIONS
+from twin.oracle import tilt_deg
 from twin.world import PhysicsError
 
 
@@ -35,12 +36,14 @@ def test_same_seed_same_final_poses() -> None:
         np.testing.assert_allclose(a.final_poses[name], b.final_poses[name], atol=1e-6, err_msg=name)
 
 
-def test_stop_mid_action_retreats_safely() -> None:
-    execution = Execution("pick_place", 3)
+@pytest.mark.parametrize("action, seed, into_manipulate_s", [("pick_place", 3, 0.5), ("pour", 0, 4.0)])
+def test_stop_mid_action_retreats_safely(action, seed, into_manipulate_s) -> None:
+    """Stopping while carrying (pick_place) or while the cup is tilted over the target (pour)."""
+    execution = Execution(action, seed)
     try:
         while execution.primitive.phase != "manipulate":
             assert execution.step()
-        stop_at = execution.world.time_s + 0.5
+        stop_at = execution.world.time_s + into_manipulate_s
         while execution.world.time_s < stop_at:
             execution.step()
         moving_q, _ = execution.robot.arm_state("right")
@@ -54,6 +57,11 @@ def test_stop_mid_action_retreats_safely() -> None:
         np.testing.assert_allclose(q, execution.context.ready_q, atol=0.02)  # back at the ready pose
         assert np.abs(dq).max() < 0.05  # at rest, not jerking
         assert np.abs(moving_q - q).max() > 0.05  # it really moved away from where it was stopped
+        if action == "pour":  # the cup comes upright, goes back to its place and keeps what it did not pour
+            world, scene = execution.world, execution.scene
+            assert tilt_deg(world.pose(scene.primary)[1]) < 10.0
+            kept = scene.particles_inside(world, scene.primary)
+            assert kept.any() and (kept | scene.particles_inside(world, scene.target)).all()
     finally:
         execution.close()
 
