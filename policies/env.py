@@ -694,8 +694,8 @@ class BaxterRecoveryEnv(gym.Env):
         label, onset = (run.summary["label"], run.summary["onset_s"]) if run.ended else ("pending", None)
         info = {
             "action": run.action, "intended": run.intended, "cause": run.failure.cause, "label": label,
-            "onset_s": np.nan if onset is None else onset + run.start_s,
-            "first_alarm_s": np.nan if run.first_alarm_s is None else run.first_alarm_s + run.start_s,
+            "onset_s": None if onset is None else onset + run.start_s,  # None, not NaN: NaN != NaN breaks
+            "first_alarm_s": None if run.first_alarm_s is None else run.first_alarm_s + run.start_s,  # equality
             "time_s": self._time_s, "retries": sum(r.retries for r in self.runs),
             "stopped": any(r.stopped for r in self.runs), "damage": self._episode_damage(),
         }
