@@ -61,7 +61,7 @@ CAUSES: dict[str, Cause] = {c.name: c for c in (
     Cause("pour_misaligned", "the pour pose is offset from the target so the stream lands on its rim and beside it",
           "spill", ("pour",), {"beyond_rim_m": (0.02, 0.05)}),
     Cause("contents_underestimated", "the source holds more content than the (narrow) target can take",
-          "overflow", ("pour",), {"fill_ratio": (1.5, 2.0), "target_radius_m": (0.026, 0.03)}),
+          "overflow", ("pour",), {"fill_ratio": (2.5, 3.0), "target_radius_m": (0.026, 0.03)}),
 )}
 
 
