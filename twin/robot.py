@@ -94,7 +94,7 @@ class Baxter:
         detail = self.config.visual_detail
         coarse = detail == "coarse" or (detail == "auto" and not world.config.gui)
         self.physics_urdf = frozen_urdf(self.urdf, self._frozen_joints(), coarse_visuals=coarse)
-        # Fixed links are merged into their parents: 10 instead of 56 links, a ~8x faster physics step.
+        # Fixed links are merged into their parents: 10 links instead of 56 (19 with both arms active).
         self.id = world.load_urdf(
             self.name, self.physics_urdf, self.config.base_position, useFixedBase=True,
             flags=pybullet.URDF_USE_MATERIAL_COLORS_FROM_MTL | pybullet.URDF_USE_INERTIA_FROM_FILE
