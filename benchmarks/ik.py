@@ -6,9 +6,10 @@ uniformly within the joint limits (seeded). Every solve starts from the ready co
 warm-started there and may restart). PyBullet runs twice: plain DLS, and with its null-space options
 (joint limits, ranges, rest poses = ready). Solutions are scored by Pinocchio FK, which agrees with
 PyBullet's to 1e-6 m (tests/twin/test_kinematics.py). Goal (issue 2): Pinocchio both faster and more
-accurate. Prints one JSON object.
+accurate. PyBullet's cost grows with the body's movable joints: `--both-arms` measures it on the full
+robot. Prints one JSON object.
 
-    python benchmarks/ik.py [--targets 200] [--seed 0] [--iterations 100] [--threshold 1e-5]
+    python benchmarks/ik.py [--targets 200] [--seed 0] [--iterations 100] [--threshold 1e-5] [--both-arms]
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 import pybullet
 
 from twin.kinematics import ArmKinematics, IKError
-from twin.robot import Baxter
+from twin.robot import Baxter, BaxterConfig
 from twin.world import World
 
 ACCEPT_MM, ACCEPT_DEG = 1.0, 1.0
@@ -38,14 +39,17 @@ def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 def summarise(times_s: list[float], errors: list[tuple[float, float]], limit_violations: int) -> dict:
     pos_mm = np.array([e[0] for e in errors]) * 1e3
     rot_deg = np.array([e[1] for e in errors])
+    reached = (pos_mm <= ACCEPT_MM) & (rot_deg <= ACCEPT_DEG)
     return {
         "ms_mean": round(1e3 * float(np.mean(times_s)), 3),
+        # what one usable answer costs: all the time spent over the targets reached within tolerance
+        "ms_per_reached_target": round(1e3 * float(np.sum(times_s)) / reached.sum(), 3) if reached.any() else None,
         "ms_median": round(1e3 * float(np.median(times_s)), 3),
         "position_error_mm": {"median": float(f"{np.median(pos_mm):.3g}"), "p90": float(f"{np.percentile(pos_mm, 90):.3g}"),
                               "max": float(f"{pos_mm.max():.3g}")},
         "orientation_error_deg": {"median": float(f"{np.median(rot_deg):.3g}"),
                                   "p90": float(f"{np.percentile(rot_deg, 90):.3g}")},
-        "success_rate": float(np.mean((pos_mm <= ACCEPT_MM) & (rot_deg <= ACCEPT_DEG))),
+        "success_rate": float(np.mean(reached)),
         "joint_limit_violations": limit_violations,
     }
 
@@ -56,12 +60,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--iterations", type=int, default=100, help="PyBullet maxNumIterations")
     parser.add_argument("--threshold", type=float, default=1e-5, help="PyBullet residualThreshold")
+    parser.add_argument("--both-arms", action="store_true",
+                        help="load Baxter with both arms active (19 links) instead of the twin's default, whose idle "
+                             "left arm is frozen (10 links); PyBullet's IK works over every movable joint of the body")
     args = parser.parse_args()
     random.seed(args.seed)
     rng = np.random.default_rng(args.seed)
 
     world = World()
-    robot = Baxter(world)
+    robot = Baxter(world, BaxterConfig(active_sides=("right", "left") if args.both_arms else ("right",)))
     arm = ArmKinematics(robot.urdf, "right", robot.config.base_position)
     client, side = world.client, "right"
     ready = np.array(robot.config.ready[side])
@@ -127,7 +134,11 @@ def main() -> None:
         "pybullet_options": {"maxNumIterations": args.iterations, "residualThreshold": args.threshold},
         "success_criterion": f"<= {ACCEPT_MM} mm and <= {ACCEPT_DEG} deg",
         **results,
+        "robot_links": client.getNumJoints(robot.id),
         "pinocchio_faster": pin_ms < pb_ms,
+        "pinocchio_faster_per_reached_target": all(
+            results[v]["ms_per_reached_target"] is None
+            or results["pinocchio"]["ms_per_reached_target"] < results[v]["ms_per_reached_target"] for v in variants),
         "pinocchio_more_accurate": all(
             results["pinocchio"]["success_rate"] >= results[v]["success_rate"]
             and results["pinocchio"]["position_error_mm"]["p90"] <= results[v]["position_error_mm"]["p90"]
