@@ -73,15 +73,19 @@ class Oracle(Policy):
 
 @dataclass
 class RuleConfig:
-    """Thresholds of the rule policy on the monitor's probabilities."""
+    """Thresholds of the rule policy on the monitor's probabilities.
 
-    pour_stop: float = 0.5
+    The defaults suit the shipped monitor (test weighted F1 0.51), whose verdict on the first part of an
+    action is a guess: at 0.5 / at once / from the start, it stopped every episode of the main job (100%
+    false stops); these stopped none of 20 (seeds 0 and 1), so the rule does no harm, and little good."""
+
+    pour_stop: float = 0.7
     """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either)."""
-    failure: float = 0.5
+    failure: float = 0.9
     """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
-    patience: int = 1
+    patience: int = 3
     """Consecutive decisions over the threshold before acting (1: at once)."""
-    min_progress: float = 0.0
+    min_progress: float = 0.8
     """No reaction before this fraction of the action has run (a verdict on the first frames is a guess)."""
 
 

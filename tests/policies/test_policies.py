@@ -50,14 +50,14 @@ def obs_with(action: str, can_retry: int = 1, progress: float = 0.5, **probs) ->
 
 
 def test_rule_maps_each_failure_type_to_its_recovery():
-    rule = Rule()
+    rule = Rule(RuleConfig(pour_stop=0.5, failure=0.5, patience=1, min_progress=0.0))  # react at once
     assert rule.act(obs_with("pour", spill=0.3, overflow=0.3)) == STOP
     assert rule.act(obs_with("pour", collision=0.9)) == CONTINUE  # a pour cannot collide (Table II): not a pour alarm
     assert rule.act(obs_with("pick_place", miss=0.7)) == RETRY
     assert rule.act(obs_with("stack_tower", collision=0.6)) == RETRY
     assert rule.act(obs_with("push", overturn=0.8, can_retry=0)) == STOP
     assert rule.act(obs_with("push", overturn=0.3)) == CONTINUE
-    patient = Rule(RuleConfig(patience=2, min_progress=0.2))
+    patient = Rule(RuleConfig(failure=0.5, patience=2, min_progress=0.2))
     assert patient.act(obs_with("push", miss=0.9, progress=0.1)) == CONTINUE  # too early to trust
     assert patient.act(obs_with("push", miss=0.9)) == CONTINUE
     assert patient.act(obs_with("push", miss=0.9)) == RETRY
