@@ -185,7 +185,6 @@ class ArmKinematics:
         target = self.target_placement(position, quaternion_xyzw)
         q_start = np.clip(self._check_q(q0, "q0"), self.lower, self.upper)
         best_q, best_err = q_start, (np.inf, np.inf)
-        rng = rng if rng is not None else np.random.default_rng(cfg.seed)
         restarts = cfg.restarts if restarts is None else restarts
         use_orientation = quaternion_xyzw is not None
         seeds = None
@@ -193,6 +192,8 @@ class ArmKinematics:
             if attempt > 0:
                 if seeds is None:  # the warm start failed: look the nearest tabulated poses up once
                     seeds = self._table_seeds(target, min(cfg.table_restarts, restarts), use_orientation, free_yaw)
+                if attempt > len(seeds) and rng is None:  # made only when needed: a Generator costs ~30 us
+                    rng = np.random.default_rng(cfg.seed)
                 q_start = seeds[attempt - 1] if attempt <= len(seeds) else rng.uniform(self.lower, self.upper)
             q, err = self._solve(q_start, target, use_orientation, free_yaw)
             if self._accepted(err):
