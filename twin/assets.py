@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import hashlib
-import os
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+
+from twin.dataset import atomic_write
 
 _CANDIDATES = (
     Path(__file__).resolve().parent.parent / "urdf",  # source checkout / editable install
@@ -45,6 +47,20 @@ def frozen_urdf(urdf: Path, positions: dict[str, float], coarse_visuals: bool = 
     live in the temporary folder (the package folder may be read-only); it is written once per
     content and atomically, so concurrent workers never read half a file.
     """
+    text = _frozen_text(Path(urdf), tuple(sorted(positions.items())), coarse_visuals)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    folder = Path(tempfile.gettempdir()) / "fino-twin-urdf"
+    folder.mkdir(exist_ok=True)
+    path = folder / f"{Path(urdf).stem}-frozen-{digest}.urdf"
+    if not path.is_file():
+        atomic_write(path, text.encode())
+    return path
+
+
+@lru_cache(maxsize=8)
+def _frozen_text(urdf: Path, positions: tuple[tuple[str, float], ...], coarse_visuals: bool) -> str:
+    """The text of `frozen_urdf`'s copy (made once per process: every episode builds a Baxter)."""
+    positions = dict(positions)
     tree = ET.parse(urdf)
     joints = {j.get("name"): j for j in tree.getroot().iter("joint")}
     unknown = sorted(set(positions) - set(joints))
@@ -75,14 +91,4 @@ def frozen_urdf(urdf: Path, positions: dict[str, float], coarse_visuals: bool = 
         if not path.is_file():
             raise FileNotFoundError(f"{urdf.name} refers to a missing mesh {path}; rebuild it with `python tools/build_baxter.py`")
         mesh.set("filename", str(path))
-    text = ET.tostring(tree.getroot(), encoding="unicode")
-    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-    folder = Path(tempfile.gettempdir()) / "fino-twin-urdf"
-    folder.mkdir(exist_ok=True)
-    path = folder / f"{urdf.stem}-frozen-{digest}.urdf"
-    if not path.is_file():
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    return path
+    return ET.tostring(tree.getroot(), encoding="unicode")

@@ -87,7 +87,7 @@ def pack_episode(episode: Episode) -> PackedEpisode:
     check_arrays(arrays, f"episode {episode.id}")
     buffer = io.BytesIO()
     # The npz layout of numpy.savez_compressed at deflate level 1: measured ~3x faster than its level 6
-    # on twin episodes, for files ~10% larger. np.load reads either.
+    # on twin episodes, for files ~5% larger. np.load reads either.
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
         for name, array in arrays.items():
             with archive.open(f"{name}.npy", "w", force_zip64=True) as member:

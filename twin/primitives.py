@@ -394,8 +394,6 @@ class _PourPlan:
     """Name -> `twin.motion` trajectory, in the order of `Pour.ROUTE`; lines of zero length are absent."""
     direction: float
     """+1: the cup stands on the target's -v side (v: the gripper's y axis) and tilts towards +v; -1: mirrored."""
-    hang: tuple[float, float]
-    """(depth below the gripper frame, radius) of the held cup's bottom."""
     cup_centre_below_m: float
     """How far the held cup's centre lies below the gripper frame, along the gripper's x axis."""
 
@@ -512,6 +510,8 @@ class Pour(Primitive):
     untilt_speed_deg_s = 115.0
     """Speed of turning the emptied cup back upright (the controller's wrist speed)."""
     _pour_plan: _PourPlan | None = None
+    _leg: str = "lift"
+    """The planned motion followed last (where an abort with the cup in hand starts its way back)."""
 
     def script(self) -> Iterator:
         self._pour_plan = self._plan()
@@ -700,7 +700,7 @@ class Pour(Primitive):
         if outbound[0] is None:
             return None
         motions.update(outbound[0])
-        plan = _PourPlan({name: motions[name] for name in self.ROUTE if name in motions}, direction, g.hang, g.centre_below)
+        plan = _PourPlan({name: motions[name] for name in self.ROUTE if name in motions}, direction, g.centre_below)
         return plan if plan.duration_s < bound_s else None
 
     def _carry(self, q: np.ndarray, position: np.ndarray, orientation: np.ndarray, g: _PourGeometry):
@@ -911,7 +911,7 @@ class Pour(Primitive):
                     yield from ctl.follow(back, "untilt")
         if plan is not None and self.holding:
             way_back = ("raise", "back", "put_down")
-            first = self.HOMEWARD.get(getattr(self, "_leg", "lift"), "put_down")
+            first = self.HOMEWARD.get(self._leg, "put_down")
             for name in way_back[way_back.index(first):]:
                 yield from self._follow(name)
             yield from self._gripper(1.0)
@@ -932,12 +932,8 @@ class Pour(Primitive):
                 pass
         q, dq, ddq = ctl.reference()
         home = plan_joint(q, self.ctx.ready_q, ctl.limits.scaled(self.params.speed_scale), dq, ddq)
-        plan = self._pour_plan
-        if plan is not None and self.holding:  # an aborted pour carries the cup home
-            clear = self._sweep_clear(home, self._obstacles(), hang=plan.hang)
-        else:  # the cup stands where it was put back (or was never taken)
-            clear = self._sweep_clear(home, self._obstacles(with_cup=True))
-        if not clear:
+        # The cup is never in hand here (an abort puts it back first): it is one of the obstacles.
+        if not self._sweep_clear(home, self._obstacles(with_cup=True)):
             try:
                 yield from super()._go_home(lift_m=0.0)
                 return

@@ -56,6 +56,15 @@ def test_a_frozen_arm_stays_where_kinematics_puts_it():
             robot.command_arm("left", np.array(TUCKED_LEFT))
 
 
+@pytest.mark.parametrize("detail, coarse", [("auto", True), ("coarse", True), ("fine", False)])
+def test_visual_detail_picks_the_visual_meshes_only(detail, coarse):
+    with World() as world:  # headless: auto means coarse
+        robot = Baxter(world, BaxterConfig(visual_detail=detail))
+        text = robot.physics_urdf.read_text()
+    assert ("meshes_coarse/" in text) == coarse
+    assert "meshes/torso/base_link_collision.obj" in text  # collisions always keep the fine meshes
+
+
 def test_limits_match_pybullet(robot, arm):
     np.testing.assert_allclose(arm.lower, robot.lower[arm.side])
     np.testing.assert_allclose(arm.upper, robot.upper[arm.side])
