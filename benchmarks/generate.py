@@ -100,7 +100,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=20, help="episodes per throughput run")
     parser.add_argument("--workers", type=int, nargs="+", default=[2, 1], help="worker counts to measure")
-    parser.add_argument("--profile-episodes", type=int, default=10, help="episodes of the single-process time split")
+    parser.add_argument("--profile-episodes", type=int, default=10,
+                        help="episodes of the single-process time split (0: no split)")
     parser.add_argument("--seed", type=int, default=0, help="plan seed")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
@@ -109,7 +110,8 @@ def main() -> None:
     for run in runs:
         del run["agreement"]
     result = {"mix": "paper", "cpu_count": os.cpu_count(), "throughput": runs,
-              "split": split(args.profile_episodes, args.seed), "agreement": agreement,
+              "split": split(args.profile_episodes, args.seed) if args.profile_episodes > 0 else None,
+              "agreement": agreement,
               "goal": "1000 episodes in 10 min on 2 cores (>= 1000 in 30 min)"}
     print(json.dumps(result))
 

@@ -72,6 +72,8 @@ RETRY_TILT_DEG = 20.0
 """A manipulated object tilted more than this (the oracle's overturn onset) rules a retry out."""
 DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
 """The shipped monitor checkpoint (trained on twin data; see the README for the command that makes it)."""
+DEFAULT_LEARNED = Path(__file__).resolve().parent / "assets" / "learned.json"
+"""The shipped learned policy (`fino-twin train-policy` with the shipped monitor; policies/assets/README.md)."""
 
 
 @dataclass

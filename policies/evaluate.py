@@ -89,6 +89,10 @@ class EvalConfig:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if "learned" in self.policies and self.learned is None:
             raise ValueError("policy 'learned' needs its file (--learned FILE, written by fino-twin train-policy)")
+        if "learned" in self.policies:
+            from policies.learned import QPolicy
+
+            QPolicy.load(self.learned)  # a missing or foreign file is named before any episode runs
         if self.monitor is None and any(p in ("rule", "learned") for p in self.policies):
             raise ValueError("the rule and learned policies act on the monitor's verdict: give a monitor checkpoint")
         if self.gifs and self.out is None:

@@ -185,8 +185,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
 
     started = time.perf_counter()
     seed_everything(cfg.seed)
-    ev = EvalConfig(policies=("learned",), monitor=cfg.monitor, episodes=cfg.episodes, mix=cfg.mix, task=cfg.task,
-                    seed=cfg.seed, workers=cfg.workers, env=cfg.env, learned=cfg.out)
+    # the episodes and env of an evaluation of a policy that acts on the monitor (the table is not written yet)
+    ev = EvalConfig(policies=("rule",), monitor=cfg.monitor, episodes=cfg.episodes, mix=cfg.mix, task=cfg.task,
+                    seed=cfg.seed, workers=cfg.workers, env=cfg.env)
     ev.check()
     overrides = ev.env_overrides()
     _check_env_builds(overrides)

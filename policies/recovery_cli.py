@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from policies import ENV_IDS, POLICIES as POLICY_NAMES, TASKS
@@ -76,7 +77,8 @@ def add_commands(subparsers) -> None:
     _common(p)
     p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED*1000000+i")
     p.add_argument("--learned", type=Path, default=None, metavar="FILE",
-                   help="the learned policy's file (fino-twin train-policy)")
+                   help="the learned policy's file (fino-twin train-policy; default: the shipped "
+                        "policies/assets/learned.json, learned with the shipped monitor)")
     p.add_argument("--rule", action="append", default=[], metavar="FIELD=VALUE",
                    help="a RuleConfig field of the rule policy (pour_stop, failure, patience, min_progress); repeatable")
     p.add_argument("--out", type=Path, default=None, help="report folder")
@@ -151,9 +153,19 @@ def _recover(args) -> int:
 
     policies = args.compare or args.policy
     monitor = _resolve_monitor(args, needed=any(p in ("rule", "learned") for p in policies))
+    learned = args.learned
+    if learned is None and "learned" in policies:
+        from policies.env import DEFAULT_LEARNED, DEFAULT_MONITOR
+
+        if not DEFAULT_LEARNED.is_file():
+            raise SystemExit(f"error: the shipped learned policy {DEFAULT_LEARNED} is missing; pass --learned FILE")
+        if monitor != DEFAULT_MONITOR:
+            print(f"note: the shipped learned policy was learned with the shipped monitor, not {monitor}",
+                  file=sys.stderr)
+        learned = DEFAULT_LEARNED
     cfg = EvalConfig(policies=policies, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
                      seed=args.seed, workers=args.workers, env_id=args.env, env=_env_overrides(args),
-                     learned=args.learned, rule=_rule_fields(args.rule), gifs=args.gifs if args.out is not None else 0, out=args.out,
+                     learned=learned, rule=_rule_fields(args.rule), gifs=args.gifs if args.out is not None else 0, out=args.out,
                      progress=not args.no_progress)
     try:
         result = evaluate(cfg)

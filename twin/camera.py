@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import weakref
+from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -304,11 +305,18 @@ class HeadCamera:
     # --- rendering ---------------------------------------------------------------------------
     def render(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Ideal (noise-free) rgb (H, W, 3) uint8, depth (H, W) in m (inf = nothing) and segmentation."""
+        pose = self.pose()
+        hidden: list[int] = []
+        if self._culler:
+            hidden = self._culler.outside(*pose, self.config)
+            hidden += self._culler.never_seen(*pose, self.config, lambda shapes: self._draw(pose, shapes)[:2])
+        return self._draw(pose, hidden)
+
+    def _draw(self, pose: tuple[np.ndarray, np.ndarray], hidden: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """One TinyRenderer image from `pose` with the culler's shapes `hidden` transparent."""
         cfg, d = self.config, self.domain
         width, height = cfg.render_size
-        pose = self.pose()
-        hidden = self._culler.hidden(self._culler.outside(*pose, cfg)) if self._culler else nullcontext()
-        with hidden:
+        with self._culler.hidden(hidden) if self._culler else nullcontext():
             _, _, rgba, buffer, seg = self.world.client.getCameraImage(
                 width, height, self.view_matrix(pose).T.ravel().tolist(), self.projection_matrix().T.ravel().tolist(),
                 lightDirection=list(d.light_direction), lightColor=list(d.light_color),
@@ -380,11 +388,11 @@ class _ShapeCuller:
         self.links = sorted({link for link, _ in self.shapes if link >= 0})
         frame_of = {-1: 0, **{link: i + 1 for i, link in enumerate(self.links)}}  # base, then the links
         self.box_frame = np.array([frame_of[self.shapes[i][0]] for i in owners], dtype=int)  # (B,)
+        self._never_seen_key: bytes | None = None
+        self._never_seen: list[int] = []
 
-    def outside(self, position: np.ndarray, rotation: np.ndarray, config: CameraConfig) -> list[int]:
-        """Indices (into `self.shapes`) of the shapes whose bounding boxes are all outside the rendered frustum."""
-        if not self.shapes:
-            return []
+    def _optical_corners(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """(B, 8, 3) corners of every box in the camera's optical frame."""
         base = self.world.link_pose(self.body_name, self.base_name)
         states = self.world.client.getLinkStates(self.body, self.links, computeForwardKinematics=True)
         origins = np.array([base[0], *(s[4] for s in states)])
@@ -392,10 +400,45 @@ class _ShapeCuller:
         # Each frame's link -> optical transform first (a dozen frames), then one batched product per box.
         to_optical = np.swapaxes(rotations, 1, 2) @ rotation  # (F, 3, 3): link coordinates -> optical, as row vectors
         offsets = (origins - position) @ rotation  # (F, 3)
-        local = self.corners @ to_optical[self.box_frame] + offsets[self.box_frame][:, None, :]
-        out = boxes_outside_view(local, config)
+        return self.corners @ to_optical[self.box_frame] + offsets[self.box_frame][:, None, :]
+
+    def outside(self, position: np.ndarray, rotation: np.ndarray, config: CameraConfig) -> list[int]:
+        """Indices (into `self.shapes`) of the shapes whose bounding boxes are all outside the rendered frustum."""
+        if not self.shapes:
+            return []
+        out = boxes_outside_view(self._optical_corners(position, rotation), config)
         seen = np.bincount(self.owner, weights=(~out).astype(float), minlength=len(self.shapes))
         return np.flatnonzero(seen == 0).tolist()
+
+    def never_seen(self, position: np.ndarray, rotation: np.ndarray, config: CameraConfig,
+                   draw: Callable[[list[int]], tuple[np.ndarray, np.ndarray]]) -> list[int]:
+        """Indices of base shapes inside the frustum that no frame from this camera pose can show.
+
+        TinyRenderer pays for every shape it is given, most for triangles near or behind the eye: the head
+        around the camera costs ~1.8 ms of a 9 ms 64x64 frame and never shows. A base shape is fixed to the
+        camera while the head is (frozen by default), so this is decided once per camera pose on the base:
+        a shape is never seen when, drawn with nothing else nearer than its farthest corner, it adds no
+        pixel (with no occluder in front of it only its own geometry hides it, and that does not change).
+        `draw(hidden)` renders (rgb, depth) with the shapes `hidden` transparent.
+        """
+        base_position, base_orientation = self.world.link_pose(self.body_name, self.base_name)
+        base_rotation = Rotation.from_quat(base_orientation).as_matrix()
+        key = np.round(np.concatenate([base_rotation.T @ (position - base_position),
+                                       (base_rotation.T @ rotation).ravel()]), 9).tobytes()
+        if key != self._never_seen_key:
+            self._never_seen_key, self._never_seen = key, []
+            outside = set(self.outside(position, rotation, config))
+            candidates = [i for i, (link, _) in enumerate(self.shapes) if link == -1 and i not in outside]
+            farthest = np.full(len(self.shapes), -np.inf)
+            np.maximum.at(farthest, self.owner, self._optical_corners(position, rotation)[..., 2].max(axis=1))
+            hidden = list(range(len(self.shapes)))  # the arm too: it moves, and it may be near the eye now
+            rgb, depth = draw(hidden)
+            for i in candidates:
+                if farthest[i] < depth.min():
+                    rgb_i, depth_i = draw([j for j in hidden if j != i])
+                    if np.array_equal(rgb_i, rgb) and np.array_equal(depth_i, depth):
+                        self._never_seen.append(i)
+        return list(self._never_seen)
 
     @contextmanager
     def hidden(self, indices: list[int]):

@@ -59,5 +59,5 @@ def test_recover_refuses_bad_input(tiny_monitor, tmp_path, capsys):
         main(["recover", "--policy", "rule", "--monitor", "none"])
     with pytest.raises(SystemExit, match="FIELD one of pour_stop, failure, patience, min_progress"):
         main(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "threshold=0.7"])
-    with pytest.raises(SystemExit, match="learned.*needs its file"):
-        main(["recover", "--policy", "learned", "--monitor", str(tiny_monitor)])
+    with pytest.raises(SystemExit, match="learned policy .*missing.json does not exist"):
+        main(["recover", "--policy", "learned", "--monitor", str(tiny_monitor), "--learned", str(tmp_path / "missing.json")])

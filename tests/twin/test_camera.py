@@ -232,7 +232,7 @@ def test_culling_robot_shapes_never_changes_the_image_and_restores_colours(scene
     single = [link for link in set(single) if single.count(link) == 1]
     before = {v[1]: v[7] for v in world.client.getVisualShapeData(robot.id) if v[1] in single}
     rng = np.random.default_rng(7)
-    hidden = 0
+    hidden = never_seen = 0
     try:
         for _ in range(3):
             for side in robot.sides:
@@ -241,9 +241,10 @@ def test_culling_robot_shapes_never_changes_the_image_and_restores_colours(scene
             hidden += len(culled._culler.outside(*culled.pose(), culled.config))
             (rgb_a, depth_a, _), (rgb_b, depth_b, _) = culled.render(), plain.render()
             assert np.array_equal(rgb_a, rgb_b) and np.array_equal(depth_a, depth_b)
+            never_seen += len(culled._culler._never_seen)
     finally:
         robot.reset()
-    assert hidden > 0  # the test did exercise the culling
+    assert hidden > 0 and never_seen > 0  # the test did exercise both kinds of culling
     after = {v[1]: v[7] for v in world.client.getVisualShapeData(robot.id) if v[1] in single}
     assert after == before
 
