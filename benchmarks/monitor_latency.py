@@ -55,13 +55,15 @@ def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: in
     macs = estimate_macs(cfg)
     warmup = 2 if name == "compact" else 1
     result = {"config": {"image_size": S, "filters": list(cfg.filters), "padded": cfg.padded, "pooled": cfg.pooled,
-                         "audio_filters": cfg.audio_filters, "audio_kernel": cfg.audio_kernel, "fc": cfg.fc},
+                         "audio_filters": cfg.audio_filters, "audio_kernel": cfg.audio_kernel, "fc": cfg.fc,
+                         "frame_delta": cfg.frame_delta},
               "parameters": count_parameters(model), "repeats": repeats}
     with torch.no_grad():
         if cfg.uses_vision:
-            stems = model.frame_stem(frames[0]).unsqueeze(0)  # (1, T, *stem_shape), as a monitor caches them
+            reference = frames[0, :1].expand_as(frames[0]) if cfg.frame_delta else None  # the sequence's first frame
+            stems = model.frame_stem(frames[0], reference).unsqueeze(0)  # (1, T, *stem_shape), as a monitor caches them
             timed = {
-                "frame_stem": lambda: model.frame_stem(frames[:, 0]),
+                "frame_stem": lambda: model.frame_stem(frames[:, 0], frames[:, 0] if cfg.frame_delta else None),
                 "decision": lambda: model.forward_from_stem(stems, mfcc),
             }
             result["macs_frame_stem"] = macs["frame_stem"]

@@ -28,7 +28,8 @@ PAPER_TABLE_III = {
     "rgbda": {"detect": (0.8665, 0.8648, 0.8656), "classify": (0.8085, 0.7837, 0.7959)},
 }
 ROW_NAMES = {"rgb": "FINO-Net-RGB", "depth": "FINO-Net-D", "rgbd": "FINO-Net-RGB-D", "audio": "FINO-Net-A",
-             "rgbda": "FINO-Net-RGB-D-A", "majority": "Majority class", "mfcc_svm": "MFCC statistics + SVM"}
+             "rgbda": "FINO-Net-RGB-D-A", "majority": "Majority class", "mfcc_svm": "MFCC statistics + SVM",
+             "change_trees": "Frame change + MFCC trees (not in the paper)"}
 TABLE_TASKS = ("detect", "classify")
 
 
@@ -130,7 +131,7 @@ def table3_markdown(table: dict) -> str:
         "| Network | Det. Pr | Det. Re | Det. F1 | paper Det. F1 | Cls. Pr | Cls. Re | Cls. F1 | paper Cls. F1 |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for row in [*MODALITIES, "majority", "mfcc_svm"]:
+    for row in [*MODALITIES, "majority", "mfcc_svm", "change_trees"]:
         if row not in table["ours"]:
             continue
         cells = [ROW_NAMES[row]]

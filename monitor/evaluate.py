@@ -99,10 +99,16 @@ class SequencePredictor:
         _, first, inverse = np.unique(np.hstack([idx, heard]), axis=0, return_index=True, return_inverse=True)
         stems = mfcc = None
         if self.mcfg.uses_vision:
-            needed, position = np.unique(idx[first], return_inverse=True)
-            frames = torch.from_numpy(np.asarray(feat.frames[needed], np.float32))[:, self.mcfg.vision_slice].to(self.device)
-            per_frame = torch.cat([self.model.frame_stem(c) for c in frames.split(self.chunk)])
-            stems = per_frame[torch.from_numpy(position.reshape(len(first), -1))]  # (U, T, *stem_shape)
+            rows = idx[first]  # (U, T) frames of each distinct sequence
+            # a stem depends on its frame and, with frame_delta, on its sequence's first frame
+            refs = np.repeat(rows[:, :1], rows.shape[1], axis=1) if self.mcfg.frame_delta else np.zeros_like(rows)
+            needed, position = np.unique(np.stack([rows.ravel(), refs.ravel()], axis=1), axis=0, return_inverse=True)
+            per_frame = []
+            for chunk in np.array_split(needed, max(1, -(-len(needed) // self.chunk))):
+                x, ref = (torch.from_numpy(np.asarray(feat.frames[chunk[:, k]], np.float32))[:, self.mcfg.vision_slice]
+                          .to(self.device) for k in (0, 1))
+                per_frame.append(self.model.frame_stem(x, ref if self.mcfg.frame_delta else None))
+            stems = torch.cat(per_frame)[torch.from_numpy(position.reshape(rows.shape))]  # (U, T, *stem_shape)
         if self.mcfg.uses_audio:
             mfcc = torch.from_numpy(np.stack([D.audio_input(feat, self.features, until=requests[i][0], name=name)
                                               for i in first])).to(self.device)

@@ -61,6 +61,12 @@ class FinoNetConfig:
     block_dropout: float = 0.4
     """Dropout after every conv and ConvLSTM except block 1's first conv and block 3's ConvLSTM (the paper's
     "central dropout"), and after both audio convs."""
+    frame_delta: bool = False
+    """Each frame enters the network with its difference from the sequence's first frame as extra channels:
+    what changed since the action began (a displaced neighbour, a tipped object, grains on the table) made
+    explicit, not left for the recurrence to find. Not in the paper. Gradient-boosted trees on such first-to-last frame differences
+    reached weighted F1 0.83 (detection) and 0.75 (classification) in 5-fold cross-validation on 498 twin
+    episodes, while the compact FINO-Net without it reached 0.60 and 0.51 on their test split."""
     spatial_dropout: bool = False
     """Block dropout drops whole feature maps (Dropout2d/1d) instead of single activations (the paper's).
     On a CPU it is ~10x cheaper: element-wise masks over every pixel cost ~40% of a compact training step."""
@@ -104,6 +110,11 @@ class FinoNetConfig:
         return VISION_CHANNELS[self.modalities]
 
     @property
+    def stem_channels(self) -> int:
+        """Channels block 1's first conv takes: the frame's, doubled by `frame_delta`."""
+        return self.vision_channels * (2 if self.frame_delta else 1)
+
+    @property
     def vision_slice(self) -> slice:
         """Which of the 4 preprocessed R, G, B, D channels this variant takes."""
         return {"rgb": slice(0, 3), "depth": slice(3, 4)}.get(self.modalities, slice(0, 4))
@@ -139,7 +150,8 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     """The paper's configuration (GPU scale, ~100 GMAC per decision) or the compact CPU default.
 
     compact: 64x64 crop, filters (16, 32, 32), padded convs, pooled features, audio filters 32 with kernel 16,
-    FC 128, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small). Chosen with
+    FC 128, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small), and
+    `frame_delta` (the change since the first frame as input of block 1's ConvLSTM). Chosen with
     benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
     CPU thread.
     """
@@ -149,7 +161,7 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     if name == "compact":
         return replace(
             paper, image_size=64, filters=(16, 32, 32), padded=True, pooled=True,
-            audio_filters=32, audio_kernel=16, fc=128, block_dropout=0.1, spatial_dropout=True,
+            audio_filters=32, audio_kernel=16, fc=128, block_dropout=0.1, spatial_dropout=True, frame_delta=True,
         )
     raise ValueError(f"unknown FinoNet preset {name!r}; choose one of {PRESETS}")
 
@@ -208,7 +220,7 @@ class VisionBlock(nn.Module):
     """conv-BN-ReLU, conv-BN-ReLU, maxpool 2 (per frame), then a ConvLSTM over the sequence."""
 
     def __init__(
-        self, c_in: int, c_out: int, *, padded: bool, first_drop: float, lstm_drop: float, drop: float, spatial: bool
+        self, c_in: int, c_out: int, *, padded: bool, first_drop: float, lstm_drop: float, drop: float, spatial: bool,
     ):
         super().__init__()
         self.convs = nn.Sequential(  # (N, c_in, H, W) -> (N, c_out, H', W')
@@ -253,7 +265,7 @@ class FinoNet(nn.Module):
         if cfg.uses_vision:
             self.blocks = nn.ModuleList([
                 # the paper: no dropout after block 1's first conv, none after block 3's ConvLSTM
-                VisionBlock(cfg.vision_channels, f1, first_drop=0.0, lstm_drop=drop, **common),
+                VisionBlock(cfg.stem_channels, f1, first_drop=0.0, lstm_drop=drop, **common),
                 VisionBlock(f1, f2, first_drop=drop, lstm_drop=drop, **common),
                 VisionBlock(f2, f3, first_drop=drop, lstm_drop=0.0, **common),
             ])
@@ -283,19 +295,27 @@ class FinoNet(nn.Module):
             C, S = cfg.vision_channels, cfg.image_size
             frames = _expect("frames", frames, (None, cfg.n_frames, C, S, S), f"FinoNet-{cfg.modalities}")
             B, T = frames.shape[:2]
-            stem = self._stem(frames.flatten(0, 1)).unflatten(0, (B, T))
+            reference = frames[:, :1].expand_as(frames).flatten(0, 1)
+            stem = self._stem(frames.flatten(0, 1), reference).unflatten(0, (B, T))
         else:
             self._refuse("frames", frames)
         return self._from_stem(stem, mfcc)
 
-    def frame_stem(self, x: Tensor) -> Tensor:
-        """(N, C, S, S) independent frames -> (N, *config.stem_shape): block 1's convs and pool."""
+    def frame_stem(self, x: Tensor, reference: Tensor | None = None) -> Tensor:
+        """(N, C, S, S) independent frames -> (N, *config.stem_shape): block 1's convs and pool. With
+        `frame_delta`, `reference` (N or 1, C, S, S) is the first frame of each frame's sequence."""
         cfg = self.config
         if not cfg.uses_vision:
             raise ValueError(f"FinoNet-{cfg.modalities} has no vision branch, hence no frame_stem")
         S = cfg.image_size
         x = _expect("frames", x, (None, cfg.vision_channels, S, S), "frame_stem")
-        return self._stem(x)
+        if cfg.frame_delta:
+            if reference is None:
+                raise ValueError(f"FinoNet with frame_delta needs the sequence's first frame as frame_stem's reference")
+            reference = _expect("reference", reference, (None, cfg.vision_channels, S, S), "frame_stem")
+        elif reference is not None:
+            raise ValueError("frame_stem takes a reference only with frame_delta")
+        return self._stem(x, reference)
 
     def forward_from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
         """stem (B, T, *config.stem_shape) from `frame_stem`, mfcc (B, W, n_mfcc) -> logits (B, num_classes)."""
@@ -311,7 +331,9 @@ class FinoNet(nn.Module):
         if x is not None:
             raise ValueError(f"FinoNet-{self.config.modalities} takes no {name}; pass None")
 
-    def _stem(self, x: Tensor) -> Tensor:
+    def _stem(self, x: Tensor, reference: Tensor | None) -> Tensor:
+        if self.config.frame_delta:
+            x = torch.cat([x, x - reference], dim=1)
         return self.blocks[0].convs(_channels_last(x))
 
     def _from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
@@ -360,7 +382,7 @@ def estimate_macs(config: FinoNetConfig) -> dict[str, int]:
     with torch.no_grad():
         if config.uses_vision:
             with FlopCounterMode(display=False) as counter:
-                model.frame_stem(frames[:, 0])
+                model.frame_stem(frames[:, 0], frames[:, 0] if config.frame_delta else None)
             out["frame_stem"] = counter.get_total_flops() // 2
         with FlopCounterMode(display=False) as counter:
             model(frames if config.uses_vision else None, mfcc if config.uses_audio else None)

@@ -1,7 +1,8 @@
 """On-demand online failure monitoring: feed sensor data as it arrives, ask for a verdict at any moment.
 
 Per update the cost is constant: the one new frame is preprocessed and, unless the arm occludes it, run
-through the network's per-frame stem (`FinoNet.frame_stem`, block 1's convs and pool) and cached; the MFCC
+through the network's per-frame stem (`FinoNet.frame_stem`, block 1's convs and pool; with `frame_delta`
+beside its difference from the first visible frame, the first frame of every evaluation sequence) and cached; the MFCC
 grows by the windows the new audio completes. `predict()` samples the cached stems exactly as the batch
 pipeline samples frames for the execution seen so far (evenly spaced, 4 approach + 4 retreat) and runs only
 the recurrent rest of the network (`forward_from_stem`), so its answer equals the batch model's on the same
@@ -48,7 +49,8 @@ class StreamingMonitor:
         self.phases = phases
         self._times: list[float] = []
         self._visible: list[bool] = []
-        self._stems: dict[int, torch.Tensor] = {}  # frame number -> (stem C, H, W) of each visible frame
+        self._frames: dict[int, torch.Tensor] = {}  # frame number -> (1, C, S, S) input of each visible frame
+        self._stems: dict[tuple[int, int], torch.Tensor] = {}  # (frame, reference frame) -> (stem C, H, W)
         self._pending = np.zeros(0, np.float32)  # audio samples not yet part of a complete window
         self._windows: list[np.ndarray] = []  # normalised MFCC windows so far (at most audio_windows)
         self._n_windows = 0
@@ -68,14 +70,23 @@ class StreamingMonitor:
             frame = F.preprocess_frames(np.asarray(rgb)[None], np.asarray(depth)[None], self.features, region=self.region)
             seen = bool(F.visible(F.mean_depth_m(frame, self.features), self.features)[0])
             if seen:
-                x = torch.from_numpy(frame)[:, self.mcfg.vision_slice]
-                self._stems[len(self._times)] = self.model.frame_stem(x)[0]
+                i = len(self._times)
+                self._frames[i] = torch.from_numpy(frame)[:, self.mcfg.vision_slice]
+                self._stem(i, min(self._frames))  # now, so that a decision costs little (the first frame is the usual reference)
         else:
             seen = True
         self._times.append(float(t))
         self._visible.append(seen)
         if self.mcfg.uses_audio and audio_chunk is not None and len(audio_chunk):
             self._extend_audio(F.mono(audio_chunk, "audio_chunk"))
+
+    def _stem(self, i: int, reference: int) -> torch.Tensor:
+        """Stem of visible frame i in a sequence that begins with frame `reference` (cached)."""
+        key = (i, reference if self.mcfg.frame_delta else i)
+        if key not in self._stems:
+            ref = self._frames[reference] if self.mcfg.frame_delta else None
+            self._stems[key] = self.model.frame_stem(self._frames[i], ref)[0]
+        return self._stems[key]
 
     def _extend_audio(self, chunk: np.ndarray) -> None:
         cfg = self.features
@@ -94,11 +105,11 @@ class StreamingMonitor:
         """Class probabilities from what has been seen so far."""
         stem = mfcc = None
         if self.mcfg.uses_vision:
-            if not self._stems:
+            if not self._frames:
                 raise ValueError(f"no visible frame yet ({self.frames_seen} updates, all occluded or none)")
             idx = F.sample_indices(np.array(self._times), np.array(self._visible), self.features.n_frames,
                                    phases=self.phases, until=self._times[-1])
-            stem = torch.stack([self._stems[int(i)] for i in idx])[None]
+            stem = torch.stack([self._stem(int(i), int(idx[0])) for i in idx])[None]
         if self.mcfg.uses_audio:
             if not self._windows and self._pending.size == 0:
                 raise ValueError("no audio yet: an audio model needs the audio chunks in update()")

@@ -17,6 +17,7 @@ trained (written atomically).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import random
 import time
@@ -216,7 +217,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
         bar.close()
         if pool is not None:
             pool.shutdown()
-    meta = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "progress"}
+    # No paths of this machine in the file: the monitor by name and digest (a table fits one monitor's verdicts).
+    meta = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "out", "monitor")}
+    meta["monitor"] = {"file": Path(cfg.monitor).name, "sha256": hashlib.sha256(Path(cfg.monitor).read_bytes()).hexdigest()}
     meta.update(seconds=round(time.perf_counter() - started, 1), states=len(learner.q),
                 success_while_exploring=float(np.mean(successes)) if successes else None)
     learner.meta = meta

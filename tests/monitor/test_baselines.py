@@ -4,7 +4,9 @@ from conftest import TINY
 
 from monitor import data as D
 from monitor.ablate import AblateConfig, ablate
-from monitor.baselines import majority, mfcc_stats, run_baselines
+import numpy as np
+
+from monitor.baselines import frame_change, majority, mfcc_stats, run_baselines
 from monitor.features import FeatureConfig
 
 
@@ -20,6 +22,20 @@ def test_mfcc_svm_baseline_hears_the_classes(native_dir, tmp_path):
     assert mfcc_stats(cache.features(parts["train"][0]).mfcc).shape == (40,)
     scores = run_baselines(parts, "classify", cache, seed=0)
     assert scores["mfcc_svm"]["f1"] > 0.9 > scores["majority"]["f1"]  # each class has its own pitch
+    assert scores["change_trees"]["f1"] > 0.9  # ... and its own patch colour, shown in the retreat only
+
+
+def test_frame_change_statistics_see_what_changed():
+    first = np.zeros((4, 8, 8), np.float32)
+    first[3] = 0.4  # 1.2 m at depth_max 3 m
+    last = first.copy()
+    last[0, 2:4, 2:4] = 1.0  # a red 2x2 patch appears ...
+    last[3, 2:4, 2:4] = 0.39  # ... 3 cm nearer
+    stats = frame_change(first, last, depth_max_m=3.0)
+    assert stats[:3].tolist() == [4 / 64] * 3 and stats[3] == 0  # a mean change of 1/3: past 0.06, 0.12, 0.24, not 0.4
+    assert stats[4:7].tolist() == [0, 0, 0] and stats[7:10].tolist() == [4 / 64, 4 / 64, 0]  # nearer by 1 and 2 cm
+    assert stats[12] == 1.0 and stats[13] == stats[14] == 0  # the change is red
+    assert not frame_change(first, first, 3.0)[:10].any()
 
 
 def test_ablate_writes_table_iii_beside_the_paper(native_dir, tmp_path):
@@ -29,7 +45,7 @@ def test_ablate_writes_table_iii_beside_the_paper(native_dir, tmp_path):
     assert "| FINO-Net-RGB-D-A |" in md and "0.8656" in md and "0.7959" in md and "MFCC statistics + SVM" in md
     on_disk = json.loads((tmp_path / "ablate" / "table3.json").read_text())
     assert on_disk["paper"]["audio"]["detect"]["f1"] == 0.6640
-    assert set(on_disk["ours"]) == {"depth", "rgbda", "majority", "mfcc_svm"}
+    assert set(on_disk["ours"]) == {"depth", "rgbda", "majority", "mfcc_svm", "change_trees"}
     for task in ("detect", "classify"):
         assert 0.0 <= table["ours"]["rgbda"][task]["f1"] <= 1.0
         assert (tmp_path / "ablate" / f"{task}-depth" / "metrics.json").exists()

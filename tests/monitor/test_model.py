@@ -125,9 +125,10 @@ def test_forward_equals_forward_from_stem(modalities):
     model = FinoNet(cfg).eval()
     frames, mfcc = inputs(cfg, 3)
     with torch.no_grad():
-        stem = model.frame_stem(frames.flatten(0, 1)).unflatten(0, (3, cfg.n_frames))
+        first = frames[:, :1].expand_as(frames)  # each frame's reference: its sequence's first frame
+        stem = model.frame_stem(frames.flatten(0, 1), first.flatten(0, 1)).unflatten(0, (3, cfg.n_frames))
         # a stem computed frame by frame (as the streaming monitor does) is the same
-        one_by_one = torch.stack([model.frame_stem(frames[:, t]) for t in range(cfg.n_frames)], dim=1)
+        one_by_one = torch.stack([model.frame_stem(frames[:, t], frames[:, 0]) for t in range(cfg.n_frames)], dim=1)
         torch.testing.assert_close(one_by_one, stem, atol=1e-6, rtol=1e-5)
         torch.testing.assert_close(model.forward_from_stem(stem, mfcc), model(frames, mfcc), atol=1e-6, rtol=1e-5)
     assert stem.shape == (3, cfg.n_frames, *cfg.stem_shape)
@@ -186,6 +187,10 @@ def test_bad_inputs_are_named():
         model.forward_from_stem(torch.zeros(1, 8, 16, 31, 31), mfcc)
     with pytest.raises(ValueError, match=r"frames must be \(B, 4, 64, 64\), got \(1, 8, 4, 64, 64\)"):
         model.frame_stem(frames)
+    with pytest.raises(ValueError, match="needs the sequence's first frame"):
+        model.frame_stem(frames[:, 0])
+    with pytest.raises(ValueError, match=r"reference must be \(B, 4, 64, 64\)"):
+        model.frame_stem(frames[:, 0], frames[:, 0, :3])
 
     audio = FinoNet(preset("compact", "audio", 2)).eval()
     with pytest.raises(ValueError, match="FinoNet-audio takes no frames; pass None"):

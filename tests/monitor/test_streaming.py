@@ -29,7 +29,7 @@ def test_streaming_predictions_equal_the_batch_model(trained_run, phases):
     monitor.reset(phases=phases)
     stems = []
     original = ckpt.model.frame_stem
-    ckpt.model.frame_stem = lambda x: stems.append(x.shape[0]) or original(x)
+    ckpt.model.frame_stem = lambda x, reference=None: stems.append(x.shape[0]) or original(x, reference)
     heard = 0
     checked = 0
     for i, t in enumerate(ep["frame_t"]):
