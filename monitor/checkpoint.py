@@ -8,14 +8,14 @@ that is why `features` and `extra` must hold plain Python values (numpy scalars 
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 
+from monitor.data import write_atomic
 from monitor.model import FinoNet, FinoNetConfig
 
 FORMAT = "fino-twin/finonet-checkpoint"
@@ -61,20 +61,6 @@ def save_checkpoint(
         "extra": _plain(dict(extra or {}), "extra"),
     }
     write_atomic(path, lambda tmp: torch.save(payload, tmp))
-
-
-def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call write(tmp) on a temporary file beside `path`, then rename it over `path` (all or nothing)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; the output is shared like any other
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_checkpoint(
@@ -174,4 +160,4 @@ def _plain(value: Any, where: str) -> Any:
     )
 
 
-__all__ = ["Checkpoint", "TASKS", "load_checkpoint", "save_checkpoint", "write_atomic"]
+__all__ = ["Checkpoint", "TASKS", "load_checkpoint", "save_checkpoint"]

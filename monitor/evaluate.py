@@ -20,8 +20,6 @@ every sampling and fraction, as the streaming monitor does.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -333,12 +331,11 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
 def _save(fig, path: Path) -> str:
     import matplotlib.pyplot as plt
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
     fig.tight_layout()
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        D.write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
     return str(path)
 
 

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import torch
 
-from monitor.checkpoint import load_checkpoint, write_atomic
+from monitor.checkpoint import load_checkpoint
+from monitor.data import write_atomic
 from monitor.model import FinoNetConfig
 
 EXPORT_BATCH = 2  # example batch for tracing; the parity check runs another size to prove the axis is dynamic

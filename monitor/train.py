@@ -282,7 +282,8 @@ def train(cfg: TrainConfig) -> Path:
                             seed=cfg.seed, extra=extra)
         save_checkpoint(last_path, model, task=cfg.task, labels=labels, features=features.to_dict(),
                         seed=cfg.seed, extra=extra)
-        _atomic_torch_save(state_path, {**state, "optimizer": optimizer.state_dict()})
+        resume = {**state, "optimizer": optimizer.state_dict()}
+        D.write_atomic(state_path, lambda tmp: torch.save(resume, tmp))
         history.append(entry)
         D.atomic_write_text(out / "metrics.jsonl", "".join(json.dumps(h) + "\n" for h in history))
         if cfg.progress:
@@ -321,16 +322,6 @@ def _read_metrics(path: Path, upto: int) -> list[dict]:
     if not path.exists():
         return []
     return [e for line in path.read_text().splitlines() if line.strip() and (e := json.loads(line))["epoch"] <= upto]
-
-
-def _atomic_torch_save(path: Path, obj) -> None:
-    import os
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "wb") as fh:
-        torch.save(obj, fh)
-    os.replace(tmp, path)
 
 
 def _progress(cfg: TrainConfig, epoch: int, total: int):

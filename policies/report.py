@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.checkpoint import write_atomic  # a temporary file beside the target, then a rename
+from monitor.data import write_atomic  # a temporary file beside the target, then a rename
 from monitor.data import atomic_write_text as write_text
 from policies.evaluate import fmt, headline
 

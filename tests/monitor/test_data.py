@@ -113,3 +113,17 @@ def test_cache_returns_what_decoding_gives(tmp_path, native_dir):
     np.testing.assert_allclose(np.asarray(again.frames, np.float32), direct.frames, atol=2e-3)  # float16 storage
     np.testing.assert_array_equal(first.mfcc, direct.mfcc)
     assert again.phases == direct.phases and np.array_equal(again.mean_depth, direct.mean_depth)
+
+
+def test_atomic_writes_leave_a_shared_file_or_nothing(tmp_path):
+    target = tmp_path / "out" / "table.json"
+    D.atomic_write_text(target, "{}\n")
+    assert target.read_text() == "{}\n" and target.stat().st_mode & 0o777 == 0o644  # mkstemp's 0600 is not kept
+
+    def fail(tmp):
+        tmp.write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        D.write_atomic(target, fail)
+    assert target.read_text() == "{}\n" and [p.name for p in target.parent.iterdir()] == ["table.json"]

@@ -121,3 +121,13 @@ def test_make_policy_names_the_valid_ones():
         make_policy("greedy")
     with pytest.raises(ValueError, match="env"):
         make_policy("oracle")
+
+
+def test_the_shipped_learned_policy_was_learned_with_the_shipped_monitor():
+    import hashlib
+
+    from policies.env import DEFAULT_LEARNED, DEFAULT_MONITOR
+
+    table = QPolicy.load(DEFAULT_LEARNED)
+    assert table.q and table.meta["monitor"] == {
+        "file": DEFAULT_MONITOR.name, "sha256": hashlib.sha256(DEFAULT_MONITOR.read_bytes()).hexdigest()}
