@@ -49,7 +49,7 @@ class StreamingMonitor:
         self.phases = phases
         self._times: list[float] = []
         self._visible: list[bool] = []
-        self._frames: dict[int, torch.Tensor] = {}  # frame number -> (1, C, S, S) input of each visible frame
+        self._frames: dict[int, torch.Tensor] = {}  # frame number -> (1, C, S, S) input of each visible frame (frame_delta)
         self._stems: dict[tuple[int, int], torch.Tensor] = {}  # (frame, reference frame) -> (stem C, H, W)
         self._pending = np.zeros(0, np.float32)  # audio samples not yet part of a complete window
         self._windows: list[np.ndarray] = []  # normalised MFCC windows so far (at most audio_windows)
@@ -73,6 +73,8 @@ class StreamingMonitor:
                 i = len(self._times)
                 self._frames[i] = torch.from_numpy(frame)[:, self.mcfg.vision_slice]
                 self._stem(i, min(self._frames))  # now, so that a decision costs little (the first frame is the usual reference)
+                if not self.mcfg.frame_delta:
+                    del self._frames[i]  # its stem is all a decision needs
         else:
             seen = True
         self._times.append(float(t))
@@ -105,7 +107,7 @@ class StreamingMonitor:
         """Class probabilities from what has been seen so far."""
         stem = mfcc = None
         if self.mcfg.uses_vision:
-            if not self._frames:
+            if not any(self._visible):
                 raise ValueError(f"no visible frame yet ({self.frames_seen} updates, all occluded or none)")
             idx = F.sample_indices(np.array(self._times), np.array(self._visible), self.features.n_frames,
                                    phases=self.phases, until=self._times[-1])
