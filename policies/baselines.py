@@ -75,11 +75,14 @@ class Oracle(Policy):
 class RuleConfig:
     """Thresholds of the rule policy on the monitor's probabilities.
 
-    The defaults suit the shipped monitor (test weighted F1 0.51), whose verdict on the first part of an
-    action is a guess: at 0.5 / at once / from the start, it stopped every episode of the main job (100%
-    false stops); these stopped none of 20 (seeds 0 and 1), so the rule does no harm, and little good."""
+    The defaults suit the shipped monitor (test weighted F1 0.58), whose verdict on the first part of an
+    action is a guess: at 0.5 / at once / from the start, an earlier monitor stopped every episode of the
+    main job (100% false stops). Chosen on 30 episodes of the paper mix (seed 3, not the evaluation's):
+    with pour_stop 0.7 the rule stopped 5 of 14 nominal executions (all pours: this monitor is often sure
+    of an overflow that is not happening), with 0.85 4, with 0.95 1, at the same task success; raising
+    `failure` from 0.9 to 0.97 changed nothing there. So the rule does little harm, and little good."""
 
-    pour_stop: float = 0.7
+    pour_stop: float = 0.95
     """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either)."""
     failure: float = 0.9
     """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
