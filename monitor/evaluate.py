@@ -101,11 +101,14 @@ class SequencePredictor:
             # a stem depends on its frame and, with frame_delta, on its sequence's first frame
             refs = np.repeat(rows[:, :1], rows.shape[1], axis=1) if self.mcfg.frame_delta else np.zeros_like(rows)
             needed, position = np.unique(np.stack([rows.ravel(), refs.ravel()], axis=1), axis=0, return_inverse=True)
+            def frames_of(rows: np.ndarray) -> torch.Tensor:
+                return torch.from_numpy(np.asarray(feat.frames[rows], np.float32))[:, self.mcfg.vision_slice].to(self.device)
+
             per_frame = []
-            for chunk in np.array_split(needed, max(1, -(-len(needed) // self.chunk))):
-                x, ref = (torch.from_numpy(np.asarray(feat.frames[chunk[:, k]], np.float32))[:, self.mcfg.vision_slice]
-                          .to(self.device) for k in (0, 1))
-                per_frame.append(self.model.frame_stem(x, ref if self.mcfg.frame_delta else None))
+            for start in range(0, len(needed), self.chunk):
+                chunk = needed[start:start + self.chunk]
+                ref = frames_of(chunk[:, 1]) if self.mcfg.frame_delta else None  # read only when used
+                per_frame.append(self.model.frame_stem(frames_of(chunk[:, 0]), ref))
             stems = torch.cat(per_frame)[torch.from_numpy(position.reshape(rows.shape))]  # (U, T, *stem_shape)
         if self.mcfg.uses_audio:
             mfcc = torch.from_numpy(np.stack([D.audio_input(feat, self.features, until=requests[i][0], name=name)

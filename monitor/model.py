@@ -295,7 +295,8 @@ class FinoNet(nn.Module):
             C, S = cfg.vision_channels, cfg.image_size
             frames = _expect("frames", frames, (None, cfg.n_frames, C, S, S), f"FinoNet-{cfg.modalities}")
             B, T = frames.shape[:2]
-            reference = frames[:, :1].expand_as(frames).flatten(0, 1)
+            # frame_delta: each frame's reference is its sequence's first (a copy the size of frames: only then)
+            reference = frames[:, :1].expand_as(frames).flatten(0, 1) if cfg.frame_delta else None
             stem = self._stem(frames.flatten(0, 1), reference).unflatten(0, (B, T))
         else:
             self._refuse("frames", frames)

@@ -90,9 +90,12 @@ class EvalConfig:
         if "learned" in self.policies and self.learned is None:
             raise ValueError("policy 'learned' needs its file (--learned FILE, written by fino-twin train-policy)")
         if "learned" in self.policies:
-            from policies.learned import QPolicy
+            from policies.learned import QPolicy, learned_with
 
-            QPolicy.load(self.learned)  # a missing or foreign file is named before any episode runs
+            table = QPolicy.load(self.learned)  # a missing or foreign file is named before any episode runs
+            if self.monitor is not None and learned_with(table, self.monitor) is False:
+                print(f"note: the learned policy {self.learned} was learned with another monitor than {self.monitor} "
+                      f"({table.meta['monitor']['file']}); its table may not fit this monitor's verdicts", file=sys.stderr)
         if self.monitor is None and any(p in ("rule", "learned") for p in self.policies):
             raise ValueError("the rule and learned policies act on the monitor's verdict: give a monitor checkpoint")
         if self.gifs and self.out is None:

@@ -35,6 +35,21 @@ P_FAIL_BINS = (0.2, 0.4, 0.6, 0.8)
 """Edges of the failure-probability (1 - p(success)) bins."""
 
 
+def monitor_record(path: str | Path) -> dict:
+    """How a table names the monitor it was learned with: file name and SHA-256 (a table fits one monitor's
+    verdicts; no path of the machine that learned it)."""
+    path = Path(path)
+    return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def learned_with(table: "QPolicy", monitor: str | Path) -> bool | None:
+    """Whether `table` was learned with `monitor` (None: the table does not say)."""
+    record = table.meta.get("monitor")
+    if not isinstance(record, dict) or "sha256" not in record:
+        return None
+    return record["sha256"] == monitor_record(monitor)["sha256"]
+
+
 def state_key(obs: dict) -> str:
     """The discretised observation, as the table's key."""
     probs = np.asarray(obs["probs"], dtype=float)
@@ -217,9 +232,8 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
         bar.close()
         if pool is not None:
             pool.shutdown()
-    # No paths of this machine in the file: the monitor by name and digest (a table fits one monitor's verdicts).
     meta = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "out", "monitor")}
-    meta["monitor"] = {"file": Path(cfg.monitor).name, "sha256": hashlib.sha256(Path(cfg.monitor).read_bytes()).hexdigest()}
+    meta["monitor"] = monitor_record(cfg.monitor)
     meta.update(seconds=round(time.perf_counter() - started, 1), states=len(learner.q),
                 success_while_exploring=float(np.mean(successes)) if successes else None)
     learner.meta = meta

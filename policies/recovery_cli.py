@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from policies import ENV_IDS, POLICIES as POLICY_NAMES, TASKS
@@ -155,13 +154,10 @@ def _recover(args) -> int:
     monitor = _resolve_monitor(args, needed=any(p in ("rule", "learned") for p in policies))
     learned = args.learned
     if learned is None and "learned" in policies:
-        from policies.env import DEFAULT_LEARNED, DEFAULT_MONITOR
+        from policies.env import DEFAULT_LEARNED
 
         if not DEFAULT_LEARNED.is_file():
             raise SystemExit(f"error: the shipped learned policy {DEFAULT_LEARNED} is missing; pass --learned FILE")
-        if monitor != DEFAULT_MONITOR:
-            print(f"note: the shipped learned policy was learned with the shipped monitor, not {monitor}",
-                  file=sys.stderr)
         learned = DEFAULT_LEARNED
     cfg = EvalConfig(policies=policies, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
                      seed=args.seed, workers=args.workers, env_id=args.env, env=_env_overrides(args),

@@ -10,7 +10,7 @@ import pytest
 from policies.baselines import Oracle, Rule, RuleConfig, make_policy
 from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv
 from policies.evaluate import bootstrap_mean, wilson
-from policies.learned import QPolicy, state_key
+from policies.learned import QPolicy, learned_with, state_key
 from twin.labels import ACTIONS, LABELS
 
 
@@ -131,3 +131,4 @@ def test_the_shipped_learned_policy_was_learned_with_the_shipped_monitor():
     table = QPolicy.load(DEFAULT_LEARNED)
     assert table.q and table.meta["monitor"] == {
         "file": DEFAULT_MONITOR.name, "sha256": hashlib.sha256(DEFAULT_MONITOR.read_bytes()).hexdigest()}
+    assert learned_with(table, DEFAULT_MONITOR) is True and learned_with(QPolicy(), DEFAULT_MONITOR) is None
