@@ -7,9 +7,11 @@ warm-started there and may restart). PyBullet runs twice: plain DLS, and with it
 (joint limits, ranges, rest poses = ready). Solutions are scored by Pinocchio FK, which agrees with
 PyBullet's to 1e-6 m (tests/twin/test_kinematics.py). Goal (issue 2): Pinocchio both faster and more
 accurate. PyBullet's cost grows with the body's movable joints: `--both-arms` measures it on the full
-robot. Prints one JSON object.
+robot. Times are per call, from the median of `--repeats` passes over the targets (solvers
+interleaved, after a warm-up pass): this machine's timings drift by tens of percent between runs.
+Prints one JSON object.
 
-    python benchmarks/ik.py [--targets 200] [--seed 0] [--iterations 100] [--threshold 1e-5] [--both-arms]
+    python benchmarks/ik.py [--targets 200] [--seed 0] [--iterations 100] [--threshold 1e-5] [--repeats 5] [--both-arms]
 """
 
 from __future__ import annotations
@@ -60,6 +62,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--iterations", type=int, default=100, help="PyBullet maxNumIterations")
     parser.add_argument("--threshold", type=float, default=1e-5, help="PyBullet residualThreshold")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="timed passes over the targets per solver (after one warm-up pass); the median pass is reported")
     parser.add_argument("--both-arms", action="store_true",
                         help="load Baxter with both arms active (19 links) instead of the twin's default, whose idle "
                              "left arm is frozen (10 links); PyBullet's IK works over every movable joint of the body")
@@ -81,20 +85,12 @@ def main() -> None:
     def outside(q: np.ndarray) -> bool:
         return bool(np.any(q < arm.lower - 1e-9) or np.any(q > arm.upper + 1e-9))
 
-    # --- Pinocchio ---------------------------------------------------------------------
-    times, errors, violations = [], [], 0
-    for position, quat in targets:
-        start = time.perf_counter()
+    def pinocchio_ik(position, quat) -> np.ndarray:
         try:
-            q = arm.ik(position, quat, ready)
+            return arm.ik(position, quat, ready)
         except IKError as err:
-            q = err.q_best
-        times.append(time.perf_counter() - start)
-        errors.append(score(q, position, quat))
-        violations += outside(q)
-    results = {"pinocchio": summarise(times, errors, violations)}
+            return err.q_best
 
-    # --- PyBullet ------------------------------------------------------------------------
     movable = [j for j in range(client.getNumJoints(robot.id))
                if client.getJointInfo(robot.id, j)[2] != pybullet.JOINT_FIXED]  # the IK's DOF order
     columns = [movable.index(j) for j in robot.arm_ids[side]]
@@ -107,31 +103,50 @@ def main() -> None:
     wrist, gripper = world.link_pose(robot.name, f"{side}_wrist"), world.link_pose(robot.name, f"{side}_gripper")
     inv_wrist = client.invertTransform(*wrist)
     offset = client.invertTransform(*client.multiplyTransforms(*inv_wrist, *gripper))
-    variants = {
-        "pybullet": {},
-        "pybullet_nullspace": {"lowerLimits": lower, "upperLimits": upper,
-                               "jointRanges": [u - lo for lo, u in zip(lower, upper)], "restPoses": rest},
-    }
-    for name, options in variants.items():
-        times, errors, violations = [], [], 0
-        for position, quat in targets:
-            for j, value in zip(robot.arm_ids[side], ready):
-                client.resetJointState(robot.id, j, value)
-            start = time.perf_counter()
+
+    def pybullet_ik(**options):
+        def solve(position, quat) -> np.ndarray:
             wrist_position, wrist_quat = client.multiplyTransforms(position, quat, *offset)
             solution = client.calculateInverseKinematics(
                 robot.id, link, wrist_position, wrist_quat, maxNumIterations=args.iterations,
                 residualThreshold=args.threshold, **options)
-            times.append(time.perf_counter() - start)
-            q = np.array(solution)[columns]
-            errors.append(score(q, position, quat))
-            violations += outside(q)
-        results[name] = summarise(times, errors, violations)
+            return np.array(solution)[columns]
+        return solve
+
+    solvers = {
+        "pinocchio": pinocchio_ik,
+        "pybullet": pybullet_ik(),
+        "pybullet_nullspace": pybullet_ik(lowerLimits=lower, upperLimits=upper, restPoses=rest,
+                                          jointRanges=[u - lo for lo, u in zip(lower, upper)]),
+    }
+    # Timed passes over all targets, the solvers interleaved so that a slow spell of the machine
+    # hits them alike; each solver's per-call times are its median pass's. The first pass warms up.
+    times = {name: [] for name in solvers}
+    solutions = {}
+    for repeat in range(args.repeats + 1):
+        for name, solve in solvers.items():
+            pass_times, pass_solutions = [], []
+            for position, quat in targets:
+                for j, value in zip(robot.arm_ids[side], ready):  # PyBullet starts from the body's state
+                    client.resetJointState(robot.id, j, value)
+                start = time.perf_counter()
+                pass_solutions.append(solve(position, quat))
+                pass_times.append(time.perf_counter() - start)
+            if repeat:
+                times[name].append(pass_times)
+            solutions[name] = pass_solutions  # every pass solves alike (seeded restarts)
+    results = {}
+    for name in solvers:
+        median_pass = sorted(times[name], key=sum)[len(times[name]) // 2]
+        errors = [score(q, position, quat) for q, (position, quat) in zip(solutions[name], targets)]
+        results[name] = summarise(median_pass, errors, sum(outside(q) for q in solutions[name]))
+    variants = [name for name in solvers if name != "pinocchio"]
 
     pin_ms, pb_ms = results["pinocchio"]["ms_mean"], min(results[v]["ms_mean"] for v in variants)
     print(json.dumps({
         "benchmark": "ik", "arm": side, "targets": args.targets, "seed": args.seed,
         "pybullet_options": {"maxNumIterations": args.iterations, "residualThreshold": args.threshold},
+        "timed_passes": args.repeats,
         "success_criterion": f"<= {ACCEPT_MM} mm and <= {ACCEPT_DEG} deg",
         **results,
         "robot_links": client.getNumJoints(robot.id),

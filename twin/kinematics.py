@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv
+from scipy.spatial import cKDTree
 
 from twin.robot import ARM_JOINTS, READY_RIGHT, SIDES, TUCKED_LEFT, arm_joint_names, check_side, finger_joint_names, gripper_frame
 
@@ -41,7 +42,7 @@ class IKConfig:
     """... and its orientation error at most this; otherwise `IKError`."""
     max_iterations: int = 100
     """Damped-least-squares iterations per start (warm start and each restart)."""
-    stall_iterations: int = 5
+    stall_iterations: int = 3
     """Every this many iterations a start's error is compared with the previous checkpoint ..."""
     stall_ratio: float = 0.8
     """... and the start is abandoned (for the next restart) unless the error shrank below this fraction."""
@@ -50,8 +51,9 @@ class IKConfig:
     configurations whose gripper poses lie nearest the target, then random ones within the limits."""
     table_restarts: int = 10
     """How many of the restarts come from the pose table (the rest are uniform random)."""
-    table_size: int = 2000
-    """Random configurations (seeded) whose gripper poses are tabulated at construction for restarts."""
+    table_size: int = 10000
+    """Random configurations (seeded) whose gripper poses are tabulated for restarts (once per process
+    and model: the table is shared by every `ArmKinematics` of the same URDF, side and seed)."""
     step_size: float = 1.0
     """Fraction of the damped Newton step taken per iteration (1 = full step)."""
     max_step_rad: float = 1.0
@@ -86,6 +88,7 @@ class ArmKinematics:
         if not urdf_path.is_file():
             raise FileNotFoundError(f"URDF not found: {urdf_path}")
         self.side = side
+        self.urdf_path = urdf_path
         self.config = config or IKConfig()
         self.joint_names = arm_joint_names(side)
         full = pin.buildModelFromUrdf(str(urdf_path))
@@ -106,26 +109,33 @@ class ArmKinematics:
     def _tabulate_poses(self) -> None:
         """Gripper poses (model frame) of `config.table_size` seeded random configurations: restart seeds
         near the target converge far more often than uniform ones, which saves most restarts."""
-        rng = np.random.default_rng(self.config.seed)
-        self._table_q = rng.uniform(self.lower, self.upper, size=(self.config.table_size, self.model.nq))
-        placements = []
-        for q in self._table_q:
-            pin.forwardKinematics(self.model, self.data, q)
-            placements.append(pin.updateFramePlacement(self.model, self.data, self.frame_id).homogeneous[:3])
-        placements = np.array(placements)
-        self._table_position, self._table_rotation = placements[:, :, 3], placements[:, :, :3]
+        key = (str(self.urdf_path.resolve()), self.side, self.config.seed, self.config.table_size)
+        if key not in _POSE_TABLES:
+            # The generator is keyed apart from `seed` itself, so that targets a user draws from
+            # `default_rng(seed)` are not, by coincidence, tabulated answers.
+            rng = np.random.default_rng([self.config.seed, 0x7AB1E])
+            q = rng.uniform(self.lower, self.upper, size=(self.config.table_size, self.model.nq))
+            placements = np.empty((len(q), 3, 4))
+            for row, configuration in zip(placements, q):
+                pin.forwardKinematics(self.model, self.data, configuration)
+                row[:] = pin.updateFramePlacement(self.model, self.data, self.frame_id).homogeneous[:3]
+            _POSE_TABLES[key] = _PoseTable(q, placements)
+        self._table = _POSE_TABLES[key]
 
     def _table_seeds(self, target: pin.SE3, count: int, use_orientation: bool, free_yaw: bool) -> np.ndarray:
-        """The `count` tabulated configurations whose gripper poses are nearest `target` (world frame)."""
+        """The `count` tabulated configurations whose gripper poses are nearest `target` (world frame),
+        nearest first. Distance: Euclidean over the position (m) and the rotation matrix's entries
+        (all nine, only the z column with `free_yaw`, none for position-only targets) weighted by
+        `_TABLE_ROTATION_WEIGHT`."""
+        count = min(count, len(self._table.q))
+        if count == 0:
+            return self._table.q[:0]
         local = self.base.actInv(target)
-        distance = np.linalg.norm(self._table_position - local.translation, axis=1)
-        if use_orientation:  # 0.1 m per unit of chordal rotation distance
-            rotation = self._table_rotation[:, :, 2:] if free_yaw else self._table_rotation
-            goal = local.rotation[:, 2:] if free_yaw else local.rotation
-            distance += 0.1 * np.linalg.norm((rotation - goal).reshape(len(distance), -1), axis=1)
-        count = min(count, len(distance))
-        nearest = np.argpartition(distance, count - 1)[:count] if count else []
-        return self._table_q[nearest[np.argsort(distance[nearest])]] if count else self._table_q[:0]
+        mode = "pose" if use_orientation and not free_yaw else "z" if use_orientation else "position"
+        rotation = local.rotation[:, 2] if mode == "z" else local.rotation.ravel() if mode == "pose" else ()
+        _, nearest = self._table.trees[mode].query(np.r_[local.translation, _TABLE_ROTATION_WEIGHT * np.asarray(rotation)],
+                                                  k=count)
+        return self._table.q[np.atleast_1d(nearest)]
 
     @staticmethod
     def _reference_configuration(full: pin.Model) -> np.ndarray:
@@ -210,57 +220,68 @@ class ArmKinematics:
     def _solve(self, q: np.ndarray, target: pin.SE3, use_orientation: bool, free_yaw: bool):
         """One damped-least-squares descent from `q`; returns (q, (position error, orientation error)).
 
-        Written for speed (about 20 numpy/pinocchio calls per iteration): the Jacobian call also
-        updates the frame placement, and limits are only examined when a step would cross one.
+        Written for speed: each numpy call on these tiny arrays costs about a microsecond, so the loop
+        makes as few as it can (`.dot`, not `@`; scalar tests in Python; limits examined only when a
+        step crosses one). Position-only targets solve the 3-row system.
         """
         cfg = self.config
         model, data, fid, lower, upper = self.model, self.data, self.frame_id, self.lower, self.upper
         target_local = self.base.actInv(target)  # the model's root is the torso frame
         goal_position, goal_rotation = target_local.translation, target_local.rotation
-        checkpoint = np.inf
+        err = np.zeros(6 if use_orientation else 3)
+        err_position, err_rotation = err[:3], err[3:]
+        rotation_error = 0.0
+        checkpoint = math.inf
         for iteration in range(cfg.max_iterations + 1):
             jac = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)  # also updates oMf
             frame = data.oMf[fid]
-            rotation = frame.rotation
-            dp = goal_position - frame.translation
-            dw = _rotation_error(rotation, goal_rotation, use_orientation, free_yaw)
-            if not use_orientation:
-                jac[3:] = 0.0
-            elif free_yaw:
-                z = rotation[:, 2]
-                jac[3:] -= np.outer(z, z @ jac[3:])  # rotation about the gripper's z does not count
-            err_norms = (math.sqrt(dp @ dp), math.sqrt(dw @ dw))
-            if err_norms[0] <= cfg.position_tolerance_m and err_norms[1] <= cfg.orientation_tolerance_rad:
+            np.subtract(goal_position, frame.translation, out=err_position)
+            position_error = math.sqrt(err_position.dot(err_position))
+            if use_orientation:
+                rotation = frame.rotation
+                if free_yaw:
+                    err_rotation[:] = _rotation_error(rotation, goal_rotation, True, True)
+                    z = rotation[:, 2]
+                    jac[3:] -= np.outer(z, z.dot(jac[3:]))  # rotation about the gripper's z does not count
+                else:
+                    err_rotation[:] = pin.log3(goal_rotation.dot(rotation.T))
+                rotation_error = math.sqrt(err_rotation.dot(err_rotation))
+            else:
+                jac = jac[:3]
+            if position_error <= cfg.position_tolerance_m and rotation_error <= cfg.orientation_tolerance_rad:
                 break
-            score = _score(err_norms)
+            score = position_error + rotation_error * _MM_PER_DEG  # _score, inlined
             if iteration % cfg.stall_iterations == 0:  # a start that stopped improving will not converge
-                if score > cfg.stall_ratio * checkpoint and not self._accepted(err_norms):
+                if score > cfg.stall_ratio * checkpoint and not self._accepted((position_error, rotation_error)):
                     break
                 checkpoint = score
-            err = np.concatenate((dp, dw))
             damping = cfg.damping * min(1.0, max(1e-4, score / cfg.damping_error_m))
-            dq = self._damped_step(jac, err, damping)
-            q_next = q + dq if cfg.step_size == 1.0 else q + cfg.step_size * dq
-            if (q_next < lower).any() or (q_next > upper).any():
+            q_next = q + self._damped_step(jac, err, damping)
+            clipped = np.minimum(np.maximum(q_next, lower), upper)
+            if clipped.tolist() != q_next.tolist():
                 # Joints pinned at a limit and pushed outwards drop out; the others re-solve without them.
                 blocked = ((q_next < lower) & (q <= lower)) | ((q_next > upper) & (q >= upper))
                 if blocked.any():
+                    jac = jac.copy()
                     jac[:, blocked] = 0.0
-                    dq = self._damped_step(jac, err, damping)
-                    dq[blocked] = 0.0
-                    q_next = q + cfg.step_size * dq
-                q_next = np.minimum(np.maximum(q_next, lower), upper)
-            q = q_next
-        return q, err_norms
+                    step = self._damped_step(jac, err, damping)
+                    step[blocked] = 0.0
+                    clipped = np.minimum(np.maximum(q + step, lower), upper)
+            q = clipped
+        return q, (position_error, rotation_error)
 
     def _damped_step(self, jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
-        """dq = J^T (J J^T + damping I)^-1 err, capped at `max_step_rad` (LAPACK's Cholesky solve: no numpy overhead)."""
-        gram = jac @ jac.T
-        gram.flat[::7] += damping
+        """dq = step_size J^T (J J^T + damping I)^-1 err, capped at `max_step_rad` (LAPACK's Cholesky solve)."""
+        gram = jac.dot(jac.T)
+        gram.flat[::len(gram) + 1] += damping
         _, x, info = dposv(gram, err)
-        dq = jac.T @ (x if info == 0 else np.linalg.lstsq(gram, err, rcond=None)[0])
-        largest = max(dq.max(), -dq.min())
-        return dq * (self.config.max_step_rad / largest) if largest > self.config.max_step_rad else dq
+        if info:
+            x = np.linalg.lstsq(gram, err, rcond=None)[0]
+        step = x.dot(jac)
+        if self.config.step_size != 1.0:
+            step *= self.config.step_size
+        largest = max(map(abs, step.tolist()))
+        return step * (self.config.max_step_rad / largest) if largest > self.config.max_step_rad else step
 
     def _accepted(self, err: tuple[float, float]) -> bool:
         return err[0] <= self.config.accept_position_m and err[1] <= self.config.accept_orientation_rad
@@ -308,4 +329,26 @@ _NO_ROTATION = np.zeros(3)
 
 def _score(err: tuple[float, float]) -> float:
     """Orders failed solutions: metres plus radians scaled so 1 deg weighs like 1 mm."""
-    return err[0] + err[1] * (1e-3 / np.deg2rad(1.0))
+    return err[0] + err[1] * _MM_PER_DEG
+
+
+_MM_PER_DEG = 1e-3 / math.radians(1.0)
+
+
+_TABLE_ROTATION_WEIGHT = 0.1
+"""Metres per unit of chordal (rotation matrix) distance when restart seeds are looked up in the pose table."""
+
+
+class _PoseTable:
+    """Seeded random configurations and their gripper poses (model frame), with a KD-tree per lookup mode."""
+
+    def __init__(self, q: np.ndarray, placements: np.ndarray) -> None:
+        self.q = q
+        position, rotation = placements[:, :, 3], _TABLE_ROTATION_WEIGHT * placements[:, :, :3]
+        self.trees = {"position": cKDTree(position),
+                      "z": cKDTree(np.hstack((position, rotation[:, :, 2]))),
+                      "pose": cKDTree(np.hstack((position, rotation.reshape(len(q), 9))))}
+
+
+_POSE_TABLES: dict[tuple, _PoseTable] = {}
+"""Restart tables by (URDF, side, seed, size): every episode builds an `ArmKinematics`; one table serves them all."""
