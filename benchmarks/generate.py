@@ -98,15 +98,15 @@ def split(episodes: int, seed: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes", type=int, default=20, help="episodes per throughput run")
+    parser.add_argument("--episodes", type=int, default=20, help="episodes per throughput run (0: no throughput run)")
     parser.add_argument("--workers", type=int, nargs="+", default=[2, 1], help="worker counts to measure")
     parser.add_argument("--profile-episodes", type=int, default=10,
                         help="episodes of the single-process time split (0: no split)")
     parser.add_argument("--seed", type=int, default=0, help="plan seed")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
-        runs = [throughput(args.episodes, k, args.seed, Path(tmp)) for k in args.workers]
-    agreement = max(runs, key=lambda r: r["episodes"])["agreement"]
+        runs = [throughput(args.episodes, k, args.seed, Path(tmp)) for k in args.workers] if args.episodes > 0 else []
+    agreement = max(runs, key=lambda r: r["episodes"])["agreement"] if runs else None
     for run in runs:
         del run["agreement"]
     result = {"mix": "paper", "cpu_count": os.cpu_count(), "throughput": runs,

@@ -8,6 +8,7 @@ body and joint is looked up by name rather than by index.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import sys
 from dataclasses import dataclass
@@ -36,6 +37,20 @@ with _native_output_silenced():  # pybullet prints its build time on import
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
+
+
+class _Client(BulletClient):
+    """A `BulletClient` that keeps the functions it binds to its connection.
+
+    `BulletClient` builds a new `functools.partial` on every attribute look-up; the sensors call
+    PyBullet tens of thousands of times per episode, and the look-ups alone cost ~5% of it.
+    """
+
+    def __getattr__(self, name: str):
+        attribute = super().__getattr__(name)
+        if name != "disconnect" and isinstance(attribute, functools.partial):  # disconnect must reset the id
+            self.__dict__[name] = attribute
+        return attribute
 
 
 class PhysicsError(RuntimeError):
@@ -67,7 +82,7 @@ class World:
         self.config = config or WorldConfig()
         mode = pybullet.GUI if self.config.gui else pybullet.DIRECT
         with _native_output_silenced():
-            self.client = BulletClient(connection_mode=mode)
+            self.client = _Client(connection_mode=mode)
         self.client.setTimeStep(self.config.timestep_s)
         self.client.setGravity(0.0, 0.0, self.config.gravity)
         self.client.setPhysicsEngineParameter(numSolverIterations=self.config.solver_iterations)
