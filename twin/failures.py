@@ -195,7 +195,12 @@ def _block_the_path(spec, fraction: float) -> None:
 
 
 def _overfill(spec, ratio: float, radius: float) -> None:
-    """Fill the source to the brim and make the target a narrow cup holding about `1 / ratio` of it."""
+    """Fill the source to the brim and make the target a narrow cup holding about `1 / ratio` of it.
+
+    The target is lowered first (to 16 mm at least) and then narrowed (to an inner radius of three
+    particle radii at least) until its packed capacity times `ratio` fits in the source: a small
+    source holds only a few dozen particles, and lowering alone stops short of the ratio.
+    """
     from twin import shapes
 
     particles = spec.particles
@@ -203,10 +208,16 @@ def _overfill(spec, ratio: float, radius: float) -> None:
     target = spec.by_role("target")[0]
     holds = len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, particles.radius))
     particles.count = holds
-    inner = radius - target.wall
+
+    def too_big(outer_radius: float, height: float) -> bool:
+        inner = outer_radius - target.wall
+        return len(shapes.pack_spheres_in_cylinder(inner, height - target.wall, particles.radius)) * ratio > holds
+
     height = target.size[2]
-    while height > 0.016 and len(shapes.pack_spheres_in_cylinder(inner, height - target.wall, particles.radius)) * ratio > holds:
+    while height > 0.016 and too_big(radius, height):
         height -= 0.002
+    while radius - target.wall > 3 * particles.radius and too_big(radius, height):
+        radius -= 0.001
     bottom = target.z - 0.5 * target.size[2]
     target.size = (round(2 * radius, 6), round(2 * radius, 6), round(height, 6))
     target.z = round(bottom + 0.5 * height, 6)

@@ -134,7 +134,8 @@ class OutcomeOracle:
     - overflow / spill: content fell outside both containers below the target's rim (onset: the
       first such particle); overflow if the target ended full, spill otherwise.
     Only the failures the paper's Table II lists for the action are considered; of several, the
-    earliest wins. A failed success check with no evidence falls back to `miss` (`spill` for pour).
+    earliest wins. A failed success check with no evidence falls back to `miss` (for pour: `overflow`
+    when the target is full, content heaped above its rim; `spill` otherwise).
     """
 
     def __init__(self, action: str, world, scene, robot, config: OracleConfig | None = None) -> None:
@@ -254,7 +255,9 @@ class OutcomeOracle:
             return Outcome(label, float(candidates[label]), evidence)
         if success:
             return Outcome("success", None, evidence)
-        fallback = "spill" if self.action == "pour" else "miss"
+        fallback = "miss"
+        if self.action == "pour":  # content ended outside the target, none of it below the rim: heaped up or left over
+            fallback = "overflow" if evidence["target_full"] else "spill"
         evidence["fallback"] = True
         # No moment of evidence: the failure is known when the manipulation should have achieved its goal.
         onset = phases["manipulate"][1] if phases and "manipulate" in phases else None

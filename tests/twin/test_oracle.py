@@ -106,3 +106,26 @@ def test_particles_outside_the_target_are_overflow_when_full_else_spill(make, fu
     assert outcome.evidence["particles_spilled"] == n - inside_n
     assert outcome.label == label
     assert outcome.onset_s is not None
+
+
+@pytest.mark.parametrize("full, label", [(True, "overflow"), (False, "spill")])
+def test_content_that_never_left_the_containers_falls_back_to_overflow_when_full_else_spill(make, full, label) -> None:
+    """Nothing fell below the rim, yet not all content is in the target: what is left in the source
+    did not fit (overflow) when the target is full; otherwise the pour fell short (spill, as before)."""
+    world, robot, scene, oracle = make("pour", 1)
+    target = scene.spec.object(scene.target)
+    tpos, _ = world.pose(scene.target)
+    r = scene.spec.particles.radius
+    moved = len(scene.particles) - 3  # three stay in the source cup
+    oracle.capacity = moved if full else 4 * len(scene.particles)
+    bottom = tpos[2] - 0.5 * target.size[2] + target.wall
+    ring = np.linspace(0, 2 * np.pi, moved, endpoint=False)
+    inside = np.column_stack([tpos[0] + 0.4 * target.inner_radius * np.cos(ring),
+                              tpos[1] + 0.4 * target.inner_radius * np.sin(ring),
+                              bottom + r + 0.001 + 2.2 * r * np.arange(moved) / moved])
+    _place_particles(world, scene, inside)
+    watch(world, oracle, 0.3)
+    outcome = oracle.outcome(None)
+    assert outcome.evidence["particles_spilled"] == 0 and outcome.evidence["fallback"]
+    assert int(scene.particles_inside(world, scene.primary).sum()) == 3
+    assert outcome.label == label
