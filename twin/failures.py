@@ -38,7 +38,7 @@ class Cause:
 CAUSES: dict[str, Cause] = {c.name: c for c in (
     Cause("misaligned_grasp", "the grasp pose is offset along the gripper's jaw so the fingers close beside the object",
           "miss", ("pick_place", "put_in_container", "stack_tower"),
-          {"offset_m": (0.045, 0.07), "side": (-1.0, 1.0)}),
+          {"offset_m": (0.064, 0.08), "side": (-1.0, 1.0)}),
     Cause("wrong_position_estimate", "perception places the object several centimetres from where it is",
           "miss", ("push", "pick_place", "put_in_container", "stack_tower"),
           {"error_m": (0.055, 0.08), "angle_rad": (-math.pi, math.pi)}),
@@ -47,7 +47,7 @@ CAUSES: dict[str, Cause] = {c.name: c for c in (
           {"height_error_m": (0.06, 0.09)}),
     Cause("push_contact_too_high", "the pusher meets a tall object near its top edge and tips it over",
           "overturn", ("push",),
-          {"contact_fraction": (0.9, 1.0), "height_scale": (1.8, 2.3), "speed_m_s": (0.12, 0.2)}),
+          {"contact_fraction": (0.75, 0.88), "height_scale": (1.8, 2.3), "aspect": (2.6, 3.2), "speed_m_s": (0.12, 0.2)}),
     Cause("release_too_high", "a tall object, held askew (a wrong orientation estimate), is let go above the "
           "surface and topples", "overturn", ("pick_place", "stack_tower"),
           {"release_height_m": (0.03, 0.06), "height_scale": (2.0, 2.6), "tilt_deg": (28.0, 38.0)}),
@@ -101,7 +101,7 @@ class FailureSpec:
         """Change the scene spec where the cause is a property of the world (in place, before building)."""
         p = self.parameters
         if self.cause in ("push_contact_too_high", "release_too_high"):
-            _make_tall(spec, spec.by_role("primary")[-1], p["height_scale"])
+            _make_tall(spec, spec.by_role("primary")[-1], p["height_scale"], p.get("aspect", 0.0))
         elif self.cause == "sweep_through_secondary":
             _block_the_path(spec, p["path_fraction"])
         elif self.cause == "contents_underestimated":
@@ -156,13 +156,16 @@ def sample_failure(action: str, intended: str, rng: np.random.Generator) -> Fail
 
 
 # --- scene edits ------------------------------------------------------------------------------
-def _make_tall(spec, obj, scale: float) -> None:
-    """A taller, narrower-footprint object of the same kind stands where the original stood."""
+def _make_tall(spec, obj, scale: float, aspect: float = 0.0) -> None:
+    """A taller object of the same kind and footprint stands where the original stood: `scale` times
+    its height, and at least `aspect` times its longest footprint side (a push tips an object over,
+    rather than sliding it, only if it is tall against its depth along the push, whichever way that is)."""
     sx, sy, sz = obj.size
-    obj.size = (sx, sy, round(sz * scale, 6))
-    obj.z = round(obj.z + 0.5 * sz * (scale - 1.0), 6)
+    height = max(sz * scale, aspect * max(sx, sy))
+    obj.size = (sx, sy, round(height, 6))
+    obj.z = round(obj.z + 0.5 * (height - sz), 6)
     if spec.goal is not None:
-        spec.goal.z = round(spec.goal.z + 0.5 * sz * (scale - 1.0), 6)
+        spec.goal.z = round(spec.goal.z + 0.5 * (height - sz), 6)
 
 
 def _block_the_path(spec, fraction: float) -> None:

@@ -265,8 +265,13 @@ class Primitive(abc.ABC):
             return self.ctx.safe_height
         return self.ctx.table_z + self.params.carry_clearance_m + held_above_bottom
 
-    def _carry_and_release(self, grasp, orientation, obj_bottom_z, obj_yaw, dest_xy, dest_yaw, surface_z) -> Iterator:
-        """Carry a held object above `dest_xy`, lower its bottom to `surface_z` + release height, open."""
+    def _carry_and_release(self, grasp, orientation, obj_bottom_z, obj_yaw, dest_xy, dest_yaw, surface_z,
+                           rise_within_m: float = 0.0) -> Iterator:
+        """Carry a held object above `dest_xy`, lower its bottom to `surface_z` + release height, open.
+
+        A low carry (`carry_clearance_m`) stays low until `rise_within_m` (horizontally) from the
+        destination and rises there, straight up, over a raised destination (a container's rim, a
+        tower's top): a path that slopes up all the way would pass above what stands halfway."""
         p = self.params
         held_below = grasp[2] - obj_bottom_z  # the gripper frame sits this far above the object's bottom
         turn = dest_yaw - obj_yaw
@@ -277,7 +282,15 @@ class Primitive(abc.ABC):
         if p.carry_clearance_m is None:
             yield from self._move([dest[0], dest[1], max(self.ctx.safe_height, dest[2] + p.approach_height_m)], place_q)
         else:  # carried low, in a straight line, through whatever stands in the way
-            yield from self._line([dest[0], dest[1], max(self._carry_z(held_below), dest[2] + 0.02)], place_q)
+            low = self._carry_z(held_below)
+            high = max(low, dest[2] + 0.02)
+            offset = dest[:2] - np.asarray(grasp[:2], dtype=float)
+            distance = float(np.linalg.norm(offset))
+            if high > low and distance > rise_within_m > 0:
+                via = np.asarray(grasp[:2], dtype=float) + offset * (1.0 - rise_within_m / distance)
+                yield from self._line([via[0], via[1], low], place_q)
+                yield from self._line([via[0], via[1], high], place_q)
+            yield from self._line([dest[0], dest[1], high], place_q)
         if p.release_tilt_deg:  # about the jaw axis, to whichever side the wrist can reach
             upright_q = place_q
             for sign in (1.0, -1.0):
@@ -357,8 +370,9 @@ class PutInContainer(Primitive):
         grasp, orientation = yield from self._pick(t.object_position, t.object_size, t.object_yaw)
         rim_z = t.goal_position[2] + t.goal_size[2]  # goal_position is the container's bottom centre
         bottom_z = t.object_position[2] - t.object_size[2] / 2
+        clear = 0.5 * max(t.goal_size[:2]) + 0.5 * float(np.hypot(*t.object_size[:2])) + 0.02  # rim to held edge
         _, place_q = yield from self._carry_and_release(
-            grasp, orientation, bottom_z, t.object_yaw, t.goal_position[:2], t.object_yaw, rim_z + 0.015)
+            grasp, orientation, bottom_z, t.object_yaw, t.goal_position[:2], t.object_yaw, rim_z + 0.015, clear)
         yield from self._retreat()
 
 
@@ -377,8 +391,9 @@ class StackTower(Primitive):
             position, size, yaw = (np.asarray(block["position"], float), np.asarray(block["size"], float),
                                    float(block["yaw"]))
             grasp, orientation = yield from self._pick(position, size, yaw, first=i == 0)
+            clear = 0.5 * float(np.hypot(*t.goal_size[:2])) + 0.5 * float(np.hypot(*size[:2])) + 0.02
             _, place_q = yield from self._carry_and_release(
-                grasp, orientation, position[2] - size[2] / 2, yaw, t.goal_position[:2], t.goal_yaw, top_z)
+                grasp, orientation, position[2] - size[2] / 2, yaw, t.goal_position[:2], t.goal_yaw, top_z, clear)
             top_z += size[2]
             if i + 1 < len(blocks):
                 up = self.ctx.robot.gripper_pose(self.ctx.side)[0] + [0, 0, self.params.approach_height_m]
