@@ -24,7 +24,8 @@ def add_commands(subparsers) -> None:
     """Register train, evaluate, ablate and export on an argparse subparsers object."""
     p = subparsers.add_parser(
         "train", formatter_class=_FORMATTER, help="train a FINO-Net failure monitor",
-        description="Train FINO-Net (Adam, early stopping on validation weighted F1) on a 70/10/20 split "
+        description="Train FINO-Net (Adam, the learning rate cut when validation weighted F1 stalls, early "
+                    "stopping on it) on a 70/10/20 split "
                     "stratified by action and label. Resumes when --out already holds an unfinished run.")
     p.add_argument("--data", type=Path, required=True, help=_DATA_HELP)
     p.add_argument("--task", choices=TASKS, required=True,
@@ -38,6 +39,10 @@ def add_commands(subparsers) -> None:
     p.add_argument("--batch-size", type=int, default=8, help="sequences per optimizer step")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3 compact, 1e-5 paper)")
     p.add_argument("--patience", type=int, default=10, help="early-stopping patience, epochs")
+    p.add_argument("--min-epochs", type=int, default=10, help="never stop early before this many epochs")
+    p.add_argument("--lr-patience", type=int, default=4,
+                   help="epochs without a better validation F1 before the learning rate is cut")
+    p.add_argument("--lr-decay", type=float, default=0.5, help="factor of each learning-rate cut (1: constant)")
     p.add_argument("--split", type=Path, default=None,
                    help="reuse this split.json (e.g. the detection run's, when training a cascade)")
     p.add_argument("--cache", type=Path, default=None, help="feature cache folder (default <data>/.monitor_cache)")
@@ -97,7 +102,7 @@ def _train(args: argparse.Namespace) -> int:
     run = train(TrainConfig(
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
-        split=args.split, cache=args.cache, use_cache=not args.no_cache, threads=args.threads, workers=args.workers,
+        min_epochs=args.min_epochs, lr_patience=args.lr_patience, lr_decay=args.lr_decay, split=args.split, cache=args.cache, use_cache=not args.no_cache, threads=args.threads, workers=args.workers,
         device=args.device, progress=not args.quiet,
     ))
     print(f"run: {run}")

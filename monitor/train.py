@@ -54,7 +54,14 @@ class TrainConfig:
     lr: float | None = None
     """Adam learning rate; default 1e-3 for compact, the paper's 1e-5 for paper."""
     patience: int = 10
-    """Stop after this many epochs without a better validation weighted F1."""
+    """Stop after this many epochs without a better validation weighted F1 ..."""
+    min_epochs: int = 10
+    """... but never before this many epochs (a small validation set can make epoch 1 look best)."""
+    lr_patience: int = 4
+    """Multiply the learning rate by `lr_decay` after this many epochs without a better validation F1
+    (ReduceLROnPlateau): the later epochs then refine rather than wander."""
+    lr_decay: float = 0.5
+    """Factor of each learning-rate reduction (1 = a constant rate)."""
     split: Path | None = None
     """An existing split.json to use (e.g. a detection run's, for a cascade); default <out>/split.json,
     made on the first start."""
@@ -82,8 +89,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.task must be one of {TASKS}, got {self.task!r}")
         if self.modalities not in MODALITIES:
             raise ValueError(f"TrainConfig.modalities must be one of {MODALITIES}, got {self.modalities!r}")
-        if self.epochs < 1 or self.batch_size < 1 or self.patience < 1:
-            raise ValueError("TrainConfig.epochs, batch_size and patience must be >= 1")
+        if self.epochs < 1 or self.batch_size < 1 or self.patience < 1 or self.lr_patience < 1:
+            raise ValueError("TrainConfig.epochs, batch_size, patience and lr_patience must be >= 1")
+        if not 0 < self.lr_decay <= 1:
+            raise ValueError(f"TrainConfig.lr_decay must be in (0, 1], got {self.lr_decay}")
         if self.out is None:
             self.out = Path("runs") / f"{self.task}-{self.modalities}-{self.config}-s{self.seed}"
         self.out = Path(self.out)
@@ -99,7 +108,7 @@ class TrainConfig:
 
 
 # What may change when a run is resumed; anything else would make a different run.
-_RESUMABLE = {"epochs", "patience", "threads", "workers", "device", "progress", "cache", "use_cache", "data", "out"}
+_RESUMABLE = {"epochs", "patience", "min_epochs", "threads", "workers", "device", "progress", "cache", "use_cache", "data", "out"}
 
 
 def seed_everything(seed: int) -> None:
@@ -241,10 +250,13 @@ def train(cfg: TrainConfig) -> Path:
                              f"{len(run.recset.records)} recordings are not enough")
 
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, mode="max", factor=cfg.lr_decay,
+                                                           patience=cfg.lr_patience - 1)
     if state["optimizer"] is not None:
         optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
     history = _read_metrics(out / "metrics.jsonl", upto=state["epoch"])
-    if state["bad_epochs"] >= cfg.patience:
+    if _stops(state, cfg):
         print(f"{out}: already stopped early at epoch {state['epoch']} (best epoch {state['best_epoch']})")
         return out
     if resumed and state["epoch"] < cfg.epochs:
@@ -274,25 +286,32 @@ def train(cfg: TrainConfig) -> Path:
             state.update(best_f1=val_f1, best_epoch=epoch)
         entry = {
             "epoch": epoch, "train_loss": total_loss / len(train_set), "train_accuracy": correct / len(train_set),
-            "val_f1": val_f1, "best_val_f1": state["best_f1"], "seconds": time.perf_counter() - started,
+            "val_f1": val_f1, "best_val_f1": state["best_f1"], "lr": optimizer.param_groups[0]["lr"],
+            "seconds": time.perf_counter() - started,
         }
+        scheduler.step(val_f1)
         extra = {"epoch": epoch, "val_f1": val_f1, "train_config": cfg.to_json()}
         if improved:
             save_checkpoint(out / "best.pt", model, task=cfg.task, labels=labels, features=features.to_dict(),
                             seed=cfg.seed, extra=extra)
         save_checkpoint(last_path, model, task=cfg.task, labels=labels, features=features.to_dict(),
                         seed=cfg.seed, extra=extra)
-        resume = {**state, "optimizer": optimizer.state_dict()}
+        resume = {**state, "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
         D.write_atomic(state_path, lambda tmp: torch.save(resume, tmp))
         history.append(entry)
         D.atomic_write_text(out / "metrics.jsonl", "".join(json.dumps(h) + "\n" for h in history))
         if cfg.progress:
             print(f"epoch {epoch}: loss {entry['train_loss']:.4f}  train acc {entry['train_accuracy']:.3f}  "
                   f"val F1 {val_f1:.4f}  (best {state['best_f1']:.4f} @ {state['best_epoch']})")
-        if state["bad_epochs"] >= cfg.patience:
+        if _stops(state, cfg):
             print(f"early stop: no better validation F1 for {cfg.patience} epochs")
             break
     return out
+
+
+def _stops(state: dict, cfg: TrainConfig) -> bool:
+    """Early stopping: `patience` epochs without a better validation F1, and `min_epochs` done."""
+    return state["bad_epochs"] >= cfg.patience and state["epoch"] >= cfg.min_epochs
 
 
 def train_step(model: FinoNet, optimizer: torch.optim.Optimizer, loss_fn: nn.Module, frames: torch.Tensor | None,

@@ -63,3 +63,14 @@ def test_training_needs_data_that_holds_the_task(tmp_path):
     root = write_native(tmp_path / "one", ["success", "miss"])
     with pytest.raises(ValueError, match="split"):
         train(tiny_train_config(root, tmp_path / "run", epochs=1))
+
+
+def test_a_stalled_run_cuts_its_learning_rate_and_stops_only_after_min_epochs(small_dir, tmp_path):
+    # A learning rate this small changes no prediction: validation F1 never improves after epoch 1.
+    run = train(tiny_train_config(small_dir, tmp_path / "stalled", epochs=12, lr=1e-7, patience=2, min_epochs=5,
+                                  lr_patience=2, lr_decay=0.5, task="detect", modalities="rgbd"))
+    log = read_metrics(run)
+    assert [e["epoch"] for e in log] == [1, 2, 3, 4, 5]  # 2 epochs without progress, but min_epochs is 5
+    rates = [e["lr"] for e in log]
+    assert rates[:3] == [1e-7] * 3 and rates[3] == pytest.approx(5e-8)  # cut after 2 epochs without progress
+    assert all(b <= a for a, b in zip(rates, rates[1:]))
