@@ -917,7 +917,11 @@ def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
     call and stacked inside their container.
     """
     client = world.client
-    floor = client.createMultiBody(0.0, client.createCollisionShape(pybullet.GEOM_PLANE), -1, [0.0, 0.0, 0.0],
+    # The floor collides as an infinite plane but is drawn as a 10 m slab: TinyRenderer draws the two
+    # alike (same pixels) but pays ~1.5 ms of a 64x64 frame for the plane.
+    slab = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=[5.0, 5.0, 0.005], visualFramePosition=[0, 0, -0.005],
+                                    rgbaColor=[1.0, 1.0, 1.0, 1.0])
+    floor = client.createMultiBody(0.0, client.createCollisionShape(pybullet.GEOM_PLANE), slab, [0.0, 0.0, 0.0],
                                    useMaximalCoordinates=True)
     ids = {"floor": world.add_body("floor", floor)}
     table = spec.table
