@@ -384,30 +384,42 @@ class _ShapeCuller:
                 self.shapes.append((v[1], index))
                 self.colours.append(list(v[7]))
         self.corners = np.concatenate(boxes) if boxes else np.zeros((0, 8, 3))  # (B, 8, 3), link frames
-        self.owner = np.array(owners, dtype=int)  # (B,) shape of each box
+        self.owner = np.array(owners, dtype=int)  # (B,) shape of each box; a shape's boxes are consecutive
+        self.box_counts = np.bincount(self.owner, minlength=len(self.shapes))  # (S,)
         self.links = sorted({link for link, _ in self.shapes if link >= 0})
         frame_of = {-1: 0, **{link: i + 1 for i, link in enumerate(self.links)}}  # base, then the links
         self.box_frame = np.array([frame_of[self.shapes[i][0]] for i in owners], dtype=int)  # (B,)
+        self.shape_frame = np.array([frame_of[link] for link, _ in self.shapes], dtype=int)  # (S,)
+        # One box around each shape's boxes: most shapes lie wholly outside the view, and one test settles them.
+        self.shape_corners = np.array([_box_corners(b.reshape(-1, 3).min(0), b.reshape(-1, 3).max(0)) for b in boxes]
+                                      ).reshape(-1, 8, 3)  # (S, 8, 3)
         self._never_seen_key: bytes | None = None
         self._never_seen: list[int] = []
 
-    def _optical_corners(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-        """(B, 8, 3) corners of every box in the camera's optical frame."""
+    def _to_optical(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per frame (base, then links): the rotation (F, 3, 3) and offset (F, 3) taking link coordinates,
+        as row vectors, to the camera's optical frame."""
         base = self.world.link_pose(self.body_name, self.base_name)
         states = self.world.client.getLinkStates(self.body, self.links, computeForwardKinematics=True)
         origins = np.array([base[0], *(s[4] for s in states)])
         rotations = Rotation.from_quat([base[1], *(s[5] for s in states)]).as_matrix()
-        # Each frame's link -> optical transform first (a dozen frames), then one batched product per box.
-        to_optical = np.swapaxes(rotations, 1, 2) @ rotation  # (F, 3, 3): link coordinates -> optical, as row vectors
-        offsets = (origins - position) @ rotation  # (F, 3)
-        return self.corners @ to_optical[self.box_frame] + offsets[self.box_frame][:, None, :]
+        return np.swapaxes(rotations, 1, 2) @ rotation, (origins - position) @ rotation
+
+    @staticmethod
+    def _optical(corners: np.ndarray, frames: np.ndarray, transform: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """(N, 8, 3) corners, given in the link frames `frames` (N,), in the optical frame."""
+        to_optical, offsets = transform
+        return corners @ to_optical[frames] + offsets[frames][:, None, :]
 
     def outside(self, position: np.ndarray, rotation: np.ndarray, config: CameraConfig) -> list[int]:
         """Indices (into `self.shapes`) of the shapes whose bounding boxes are all outside the rendered frustum."""
         if not self.shapes:
             return []
-        out = boxes_outside_view(self._optical_corners(position, rotation), config)
-        seen = np.bincount(self.owner, weights=(~out).astype(float), minlength=len(self.shapes))
+        transform = self._to_optical(position, rotation)
+        maybe = ~boxes_outside_view(self._optical(self.shape_corners, self.shape_frame, transform), config)
+        boxes = np.repeat(maybe, self.box_counts)  # the boxes of the shapes that may show
+        out = boxes_outside_view(self._optical(self.corners[boxes], self.box_frame[boxes], transform), config)
+        seen = np.bincount(self.owner[boxes], weights=(~out).astype(float), minlength=len(self.shapes))
         return np.flatnonzero(seen == 0).tolist()
 
     def never_seen(self, position: np.ndarray, rotation: np.ndarray, config: CameraConfig,
@@ -430,7 +442,8 @@ class _ShapeCuller:
             outside = set(self.outside(position, rotation, config))
             candidates = [i for i, (link, _) in enumerate(self.shapes) if link == -1 and i not in outside]
             farthest = np.full(len(self.shapes), -np.inf)
-            np.maximum.at(farthest, self.owner, self._optical_corners(position, rotation)[..., 2].max(axis=1))
+            corners = self._optical(self.corners, self.box_frame, self._to_optical(position, rotation))
+            np.maximum.at(farthest, self.owner, corners[..., 2].max(axis=1))
             hidden = list(range(len(self.shapes)))  # the arm too: it moves, and it may be near the eye now
             rgb, depth = draw(hidden)
             for i in candidates:
@@ -454,7 +467,12 @@ class _ShapeCuller:
                                     rgbaColor=self.colours[i])
 
 
-# Corner k of a box takes lo or hi by bits 2, 1, 0 of k (x, y, z); edges join corners one bit apart.
+def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(8, 3) corners of the axis-aligned box lo..hi, corner k taking lo or hi by bits 2, 1, 0 of k (x, y, z)."""
+    return np.array([[(lo, hi)[(k >> 2) & 1][0], (lo, hi)[(k >> 1) & 1][1], (lo, hi)[k & 1][2]] for k in range(8)])
+
+
+# Corners are numbered as in `_box_corners`; edges join corners one bit apart.
 _BOX_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8) if bin(i ^ j).count("1") == 1])
 
 def boxes_outside_view(corners: np.ndarray, config: CameraConfig) -> np.ndarray:
@@ -526,8 +544,7 @@ def _bounding_boxes(visual) -> np.ndarray | None:
     for lo, hi in ranges:
         margin = 1e-3 + 0.01 * np.linalg.norm(hi - lo)  # float slack at the region's border
         lo, hi = lo - margin, hi + margin
-        corners = np.array([[(lo, hi)[(k >> 2) & 1][0], (lo, hi)[(k >> 1) & 1][1], (lo, hi)[k & 1][2]] for k in range(8)])
-        boxes.append(np.asarray(pos) + rotation.apply(corners))
+        boxes.append(np.asarray(pos) + rotation.apply(_box_corners(lo, hi)))
     return np.array(boxes)
 
 
