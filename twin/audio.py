@@ -116,6 +116,9 @@ class AudioConfig:
     """Pass band of the broadband motor noise."""
     max_joint_speed_rad_s: float = 6.0
     """Summed joint speeds are clipped here for the ego-noise."""
+    joint_speed_rate_hz: float = 60.0
+    """The ego-noise follows the joint speeds read at this rate (and interpolated between): an arm's speed
+    changes over tenths of a second, and reading the joint states every physics tick costs ~5% of an episode."""
     # --- room and output ------------------------------------------------------------------------
     room_noise_exponent: float = 1.0
     """Colour of the room noise: power spectrum ~ 1/f^exponent (0 white, 1 pink, 2 brown), in [-2, 4]."""
@@ -132,7 +135,7 @@ class AudioConfig:
     def __post_init__(self) -> None:
         positive = ("sample_rate", "reference_distance_m", "min_distance_m", "block_s", "reference_speed_m_s",
                     "reference_mass_kg", "max_mass_kg", "scrape_highpass_hz", "max_ring_s", "reference_force_n", "max_force_n",
-                    "max_impact_speed_m_s", "output_gain", "max_joint_speed_rad_s")
+                    "max_impact_speed_m_s", "output_gain", "max_joint_speed_rad_s", "joint_speed_rate_hz")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"AudioConfig.{name} must be positive, got {getattr(self, name)!r}")
@@ -347,8 +350,9 @@ class Microphone:
         self._touching: set = set()
         self._kinematics: dict[tuple[int, int], tuple] = {}
         self._room = FilteredNoise(power_law_sos(self.config.room_noise_exponent, self.sample_rate), self._rng_room)
-        # Ego-noise state: joint speed per pending tick, whine phase, motor-noise filter.
-        self._joint_speeds: list[float] = []
+        # Ego-noise state: (tick, joint speed) read since the last render, whine phase, motor-noise filter.
+        self._joint_every = max(1, round(1.0 / (self.config.joint_speed_rate_hz * self._dt)))
+        self._joint_speeds: list[tuple[int, float]] = []
         self._last_joint_speed = 0.0
         self._whine_phase = 0.0
         band = sps.butter(2, self.config.motor_noise_band_hz, "bandpass", fs=self.sample_rate, output="sos")
@@ -465,8 +469,8 @@ class Microphone:
         self._ticks = tick
         self._kinematics.clear()
         self._listen(tick)
-        if self.robot is not None:
-            self._joint_speeds.append(self.robot.joint_speed())
+        if self.robot is not None and tick % self._joint_every == 0:
+            self._joint_speeds.append((tick, self.robot.joint_speed()))
         if tick - self._rendered >= self._block_ticks:
             self._render()
 
@@ -603,7 +607,7 @@ class Microphone:
         self._reserve(end)
         self._buffer[start:end] += self.config.room_noise_rms * self._room.draw(end - start)
         if self.robot is not None:
-            self._render_ego(first, start, end)
+            self._render_ego(start, end)
         self._render_scrapes()
         self._render_grain()
         self._rendered = last
@@ -613,14 +617,17 @@ class Microphone:
         starts = self._sample(ticks - 1)
         return starts, self._sample(ticks) - starts
 
-    def _render_ego(self, first: int, start: int, end: int) -> None:
+    def _render_ego(self, start: int, end: int) -> None:
         c = self.config
-        speeds = np.minimum(np.asarray(self._joint_speeds), c.max_joint_speed_rad_s)
+        ticks = np.array([tick for tick, _ in self._joint_speeds], dtype=int)
+        speeds = np.minimum([speed for _, speed in self._joint_speeds], c.max_joint_speed_rad_s)
         self._joint_speeds.clear()
-        # Joint speed per sample: linear from the last rendered tick's speed (at `start`) through each tick's.
-        knots = np.concatenate([[0], self._sample(np.arange(first, first + len(speeds))) - start])
+        # Joint speed per sample: linear from the last reading (held at `start`) through each reading since,
+        # held after the last one.
+        knots = np.concatenate([[0], self._sample(ticks) - start])
         speed = np.interp(np.arange(end - start), knots, np.concatenate([[self._last_joint_speed], speeds]))
-        self._last_joint_speed = float(speeds[-1])
+        if len(speeds):
+            self._last_joint_speed = float(speeds[-1])
         pitch = c.whine_base_hz + c.whine_hz_per_rad_s * speed
         phase = self._whine_phase + 2 * math.pi * np.cumsum(pitch) / self.sample_rate
         self._whine_phase = float(phase[-1] % (2 * math.pi))
