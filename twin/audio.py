@@ -349,6 +349,7 @@ class Microphone:
         self._pair_info: dict[tuple, tuple[_Part, _Part, bool]] = {}  # (part a, part b, either is grain)
         self._touching: set = set()
         self._kinematics: dict[tuple[int, int], tuple] = {}
+        self._velocities: dict[tuple[int, int], tuple] = {}
         self._room = FilteredNoise(power_law_sos(self.config.room_noise_exponent, self.sample_rate), self._rng_room)
         # Ego-noise state: (tick, joint speed) read since the last render, whine phase, motor-noise filter.
         self._joint_every = max(1, round(1.0 / (self.config.joint_speed_rate_hz * self._dt)))
@@ -429,20 +430,30 @@ class Microphone:
         key = (body, link)
         kin = self._kinematics.get(key)
         if kin is None:
-            client = self.world.client
             if link == -1:
-                kin = (client.getBasePositionAndOrientation(body)[0], *client.getBaseVelocity(body))
+                kin = (self.world.client.getBasePositionAndOrientation(body)[0], *self._velocity_of(body, link))
             else:
-                state = client.getLinkState(body, link, computeLinkVelocity=1)
+                state = self.world.client.getLinkState(body, link, computeLinkVelocity=1)
                 kin = (state[0], state[6], state[7])
+                self._velocities[key] = kin[1:]
             self._kinematics[key] = kin
         return kin
+
+    def _velocity_of(self, body: int, link: int) -> tuple:
+        """(linear velocity, angular velocity) of a moving part this tick, cached per tick (a body's
+        velocity alone is one call: most parts' speed is only bounded, never needed at a point)."""
+        key = (body, link)
+        velocity = self._velocities.get(key)
+        if velocity is None:
+            velocity = self._velocities[key] = (self.world.client.getBaseVelocity(body) if link == -1
+                                                else self._kinematics_of(body, link)[1:])
+        return velocity
 
     def _speed_bound(self, body: int, link: int, part: _Part) -> float:
         """An upper bound on the speed of any point of the part: |v| + |w| x its size."""
         if not part.moves:
             return 0.0
-        _, v, w = self._kinematics_of(body, link)
+        v, w = self._velocity_of(body, link)
         return math.hypot(*v) + math.hypot(*w) * part.size_m
 
     def _velocity_at(self, body: int, link: int, part: _Part, point: tuple) -> tuple[float, float, float]:
@@ -468,6 +479,7 @@ class Microphone:
                                "(restore_state?); a Microphone follows one continuous run, make a new one")
         self._ticks = tick
         self._kinematics.clear()
+        self._velocities.clear()
         self._listen(tick)
         if self.robot is not None and tick % self._joint_every == 0:
             self._joint_speeds.append((tick, self.robot.joint_speed()))
