@@ -289,7 +289,7 @@ class ArmKinematics:
     # --- argument checks -------------------------------------------------------------------
     def _check_q(self, q, name: str) -> np.ndarray:
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
+        if q.shape != (self.model.nq,) or not np.isfinite(q).all():
             raise ValueError(f"{name} must be {self.model.nq} finite joint angles ({', '.join(ARM_JOINTS)}), got {q!r}")
         return q
 
@@ -297,16 +297,15 @@ class ArmKinematics:
     def target_placement(position, quaternion_xyzw) -> pin.SE3:
         """World placement of a target pose (identity rotation when `quaternion_xyzw` is None); checks the input."""
         position = np.asarray(position, dtype=float)
-        if position.shape != (3,) or not np.all(np.isfinite(position)):
+        if position.shape != (3,) or not np.isfinite(position).all():
             raise ValueError(f"target position must be 3 finite numbers (m), got {position!r}")
         if quaternion_xyzw is None:
             return pin.SE3(np.eye(3), position)
         quat = np.asarray(quaternion_xyzw, dtype=float)
-        norm = np.linalg.norm(quat) if quat.shape == (4,) else 0.0
-        if not np.isfinite(norm) or norm < 1e-6:
+        norm = math.sqrt(quat.dot(quat)) if quat.shape == (4,) else 0.0
+        if not math.isfinite(norm) or norm < 1e-6:
             raise ValueError(f"target quaternion_xyzw must be 4 finite numbers (x, y, z, w), not all zero; got {quat!r}")
-        quat = quat / norm
-        return pin.SE3(pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix(), position)
+        return pin.XYZQUATToSE3(np.concatenate((position, quat / norm)))  # x, y, z, qx, qy, qz, qw
 
 
 def _rotation_error(rotation: np.ndarray, goal: np.ndarray, use_orientation: bool, free_yaw: bool) -> np.ndarray:
