@@ -205,7 +205,7 @@ class ArmKinematics:
                 if attempt > len(seeds) and rng is None:  # made only when needed: a Generator costs ~30 us
                     rng = np.random.default_rng(cfg.seed)
                 q_start = seeds[attempt - 1] if attempt <= len(seeds) else rng.uniform(self.lower, self.upper)
-            q, err = self._solve(q_start, target, use_orientation, free_yaw)
+            q, err = self._solve(q_start, target, use_orientation, free_yaw, last=attempt == restarts)
             if self._accepted(err):
                 return q
             if _score(err) < _score(best_err):
@@ -217,8 +217,11 @@ class ArmKinematics:
             f" after {restarts + 1} starts: the best stayed {pos_err * 1e3:.2f} mm and "
             f"{np.rad2deg(rot_err):.2f} deg off", pos_err, rot_err, best_q)
 
-    def _solve(self, q: np.ndarray, target: pin.SE3, use_orientation: bool, free_yaw: bool):
+    def _solve(self, q: np.ndarray, target: pin.SE3, use_orientation: bool, free_yaw: bool, last: bool = False):
         """One damped-least-squares descent from `q`; returns (q, (position error, orientation error)).
+
+        A start that stalls is abandoned for the next one, unless it is the `last`: then it runs its
+        `max_iterations` (a waypoint near the edge of reach converges slowly, and has no other start).
 
         Written for speed: each numpy call on these tiny arrays costs about a microsecond, so the loop
         makes as few as it can (`.dot`, not `@`; scalar tests in Python; limits examined only when a
@@ -251,7 +254,7 @@ class ArmKinematics:
             if position_error <= cfg.position_tolerance_m and rotation_error <= cfg.orientation_tolerance_rad:
                 break
             score = position_error + rotation_error * _MM_PER_DEG  # _score, inlined
-            if iteration % cfg.stall_iterations == 0:  # a start that stopped improving will not converge
+            if iteration % cfg.stall_iterations == 0 and not last:  # a start that stopped improving will not converge
                 if score > cfg.stall_ratio * checkpoint and not self._accepted((position_error, rotation_error)):
                     break
                 checkpoint = score
