@@ -62,6 +62,9 @@ class TrainConfig:
     (ReduceLROnPlateau): the later epochs then refine rather than wander."""
     lr_decay: float = 0.5
     """Factor of each learning-rate reduction (1 = a constant rate)."""
+    class_weights: str = "none"
+    """"none", or "balanced": the loss weighs each class by the inverse of its share of the training
+    set (a detector on a mix with 28% successes otherwise settles on always answering "failure")."""
     split: Path | None = None
     """An existing split.json to use (e.g. a detection run's, for a cascade); default <out>/split.json,
     made on the first start."""
@@ -91,6 +94,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.modalities must be one of {MODALITIES}, got {self.modalities!r}")
         if self.epochs < 1 or self.batch_size < 1 or self.patience < 1 or self.lr_patience < 1:
             raise ValueError("TrainConfig.epochs, batch_size, patience and lr_patience must be >= 1")
+        if self.class_weights not in ("none", "balanced"):
+            raise ValueError(f"TrainConfig.class_weights must be 'none' or 'balanced', got {self.class_weights!r}")
         if not 0 < self.lr_decay <= 1:
             raise ValueError(f"TrainConfig.lr_decay must be in (0, 1], got {self.lr_decay}")
         if self.out is None:
@@ -262,7 +267,8 @@ def train(cfg: TrainConfig) -> Path:
     if resumed and state["epoch"] < cfg.epochs:
         print(f"{out}: resuming after epoch {state['epoch']}")
 
-    loss_fn = nn.CrossEntropyLoss()
+    loss_fn = nn.CrossEntropyLoss(weight=class_weights(train_set.targets, len(labels), device)
+                                  if cfg.class_weights == "balanced" else None)
     for epoch in range(state["epoch"] + 1, cfg.epochs + 1):
         started = time.perf_counter()
         seed_everything(cfg.seed * 100_003 + epoch)  # dropout and shuffling of this epoch, independent of resumes
@@ -307,6 +313,13 @@ def train(cfg: TrainConfig) -> Path:
             print(f"early stop: no better validation F1 for {cfg.patience} epochs")
             break
     return out
+
+
+def class_weights(targets, num_classes: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """Inverse-frequency class weights (scikit-learn's "balanced": n / (classes x count)); absent classes weigh 0."""
+    counts = np.bincount(np.asarray(targets, dtype=int), minlength=num_classes).astype(np.float64)
+    weights = np.divide(len(targets), num_classes * counts, out=np.zeros(num_classes), where=counts > 0)
+    return torch.tensor(weights, dtype=torch.float32, device=device)
 
 
 def _stops(state: dict, cfg: TrainConfig) -> bool:

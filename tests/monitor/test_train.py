@@ -74,3 +74,10 @@ def test_a_stalled_run_cuts_its_learning_rate_and_stops_only_after_min_epochs(sm
     rates = [e["lr"] for e in log]
     assert rates[:3] == [1e-7] * 3 and rates[3] == pytest.approx(5e-8)  # cut after 2 epochs without progress
     assert all(b <= a for a, b in zip(rates, rates[1:]))
+
+
+def test_balanced_class_weights_are_inverse_frequencies():
+    from monitor.train import class_weights
+
+    # n / (classes x count): 4 / (3 x 3) and 4 / (3 x 1); a class absent from the training set weighs 0
+    np.testing.assert_allclose(class_weights([0, 0, 0, 1], 3).numpy(), [4 / 9, 4 / 3, 0.0], rtol=1e-6)
