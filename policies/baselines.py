@@ -75,16 +75,17 @@ class Oracle(Policy):
 class RuleConfig:
     """Thresholds of the rule policy on the monitor's probabilities.
 
-    The defaults suit the shipped monitor (test weighted F1 0.58), whose verdict on the first part of an
-    action is a guess: at 0.5 / at once / from the start, an earlier monitor stopped every episode of the
-    main job (100% false stops). Chosen on 30 episodes of the paper mix (seed 3, not the evaluation's):
-    with pour_stop 0.7 the rule stopped 5 of 14 nominal executions (all pours: this monitor is often sure
-    of an overflow that is not happening), with 0.85 4, with 0.95 1, at the same task success; raising
-    `failure` from 0.9 to 0.97 changed nothing there. So the rule does little harm, and little good."""
+    The defaults suit the shipped monitor (test weighted F1 0.61, expected calibration error 0.05), whose
+    verdict on the first part of an action is a guess: at 0.5 / at once / from the start, an earlier
+    monitor stopped every episode of the main job (100% false stops). Chosen on 30 episodes of the paper
+    mix (seed 3, not the evaluation's): at failure 0.9 / pour_stop 0.95 the rule never acted (53% task
+    success, as open-loop); at 0.8 / 0.9 it reached 60% with no false stop (0 of 14 nominal runs); at
+    0.7 / 0.8, 63% but it stopped 4 of 14 nominal runs. On the evaluation seed (2, 40 episodes), 0.8 / 0.9
+    gave 52.5% against open-loop's 47.5%, with no false stop of 19."""
 
-    pour_stop: float = 0.95
+    pour_stop: float = 0.9
     """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either)."""
-    failure: float = 0.9
+    failure: float = 0.8
     """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
     patience: int = 3
     """Consecutive decisions over the threshold before acting (1: at once)."""
