@@ -1,0 +1,39 @@
+"""Failure causes that edit the world: the edited scene really sets up the failure asked for."""
+
+import numpy as np
+import pytest
+
+from twin import shapes
+from twin.failures import FailureSpec, sample_failure
+from twin.scene import sample_scene
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_underestimated_contents_leave_the_target_too_small(seed) -> None:
+    spec = sample_scene("pour", None, seed)
+    failure = sample_failure("pour", "overflow", np.random.default_rng(seed))
+    assert failure.cause == "contents_underestimated"
+    failure.prepare_scene(spec)
+    radius = spec.particles.radius
+    target = spec.by_role("target")[0]
+    holds = len(shapes.pack_spheres_in_cylinder(target.inner_radius, target.inner_depth, radius))
+    # lowering alone stopped at 16 mm with the target still holding the whole (small) source
+    assert holds * failure.parameters["fill_ratio"] <= spec.particles.count
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_pushed_object_made_tall_stands_tall_against_its_longest_side(seed) -> None:
+    spec = sample_scene("push", None, seed)
+    failure = sample_failure("push", "overturn", np.random.default_rng(seed))
+    failure.prepare_scene(spec)
+    sx, sy, sz = spec.by_role("primary")[-1].size
+    assert sz >= failure.parameters["aspect"] * max(sx, sy) - 1e-6
+
+
+def test_a_cause_without_aspect_keeps_scaling_the_height_only() -> None:
+    spec = sample_scene("pick_place", None, 0)
+    before = spec.by_role("primary")[-1].size
+    FailureSpec("release_too_high", "overturn", {"release_height_m": 0.04, "height_scale": 2.0, "tilt_deg": 30.0}
+                ).prepare_scene(spec)
+    after = spec.by_role("primary")[-1].size
+    assert after[:2] == before[:2] and after[2] == pytest.approx(2.0 * before[2], abs=1e-6)
