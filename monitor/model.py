@@ -67,6 +67,15 @@ class FinoNetConfig:
     explicit, not left for the recurrence to find. Not in the paper. Gradient-boosted trees on such first-to-last frame differences
     reached weighted F1 0.83 (detection) and 0.75 (classification) in 5-fold cross-validation on 498 twin
     episodes, while the compact FINO-Net without it reached 0.60 and 0.51 on their test split."""
+    input_norm: bool = False
+    """A BatchNorm over the input channels before block 1's first conv, so that each enters at unit scale. Not
+    in the paper. Without it a depth change is invisible beside a colour change: depth is metres / 3, so an
+    object moved by 1 cm changes its channel by 0.003, colour changes by 0.1 and more."""
+    stem_shortcut: bool = False
+    """The last frame's stem (block 1's convs and pool), mean- and max-pooled over space, joins the fusion
+    beside the recurrent features (2 x filters[0] more): with `frame_delta` it holds what changed since the
+    action began, a short path from the evidence to the verdict that the three stacked ConvLSTMs are slow
+    to learn from a few hundred recordings. Not in the paper."""
     spatial_dropout: bool = False
     """Block dropout drops whole feature maps (Dropout2d/1d) instead of single activations (the paper's).
     On a CPU it is ~10x cheaper: element-wise masks over every pixel cost ~40% of a compact training step."""
@@ -139,7 +148,8 @@ class FinoNetConfig:
         """Length of the vision feature vector: 128*24*24 = 73728 for the paper, filters[2] when pooled."""
         if not self.uses_vision:
             return 0
-        return self.filters[2] if self.pooled else self.filters[2] * self.block_sizes[2] ** 2
+        shortcut = 2 * self.filters[0] if self.stem_shortcut else 0
+        return (self.filters[2] if self.pooled else self.filters[2] * self.block_sizes[2] ** 2) + shortcut
 
     @property
     def audio_features(self) -> int:
@@ -150,8 +160,10 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     """The paper's configuration (GPU scale, ~100 GMAC per decision) or the compact CPU default.
 
     compact: 64x64 crop, filters (16, 32, 32), padded convs, pooled features, audio filters 32 with kernel 16,
-    FC 128, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small), and
-    `frame_delta` (the change since the first frame as input of block 1's ConvLSTM). Chosen with
+    FC 128, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small),
+    `frame_delta` (the change since the first frame as input of block 1's ConvLSTM), `input_norm` and
+    `stem_shortcut` (on 992 twin episodes they reached the plain compact model's validation F1 about ten
+    epochs sooner). Chosen with
     benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
     CPU thread.
     """
@@ -162,6 +174,7 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
         return replace(
             paper, image_size=64, filters=(16, 32, 32), padded=True, pooled=True,
             audio_filters=32, audio_kernel=16, fc=128, block_dropout=0.1, spatial_dropout=True, frame_delta=True,
+            input_norm=True, stem_shortcut=True,
         )
     raise ValueError(f"unknown FinoNet preset {name!r}; choose one of {PRESETS}")
 
@@ -263,6 +276,7 @@ class FinoNet(nn.Module):
         drop, spatial = cfg.block_dropout, cfg.spatial_dropout
         common = dict(padded=cfg.padded, drop=drop, spatial=spatial)
         if cfg.uses_vision:
+            self.input_norm = nn.BatchNorm2d(cfg.stem_channels) if cfg.input_norm else nn.Identity()
             self.blocks = nn.ModuleList([
                 # the paper: no dropout after block 1's first conv, none after block 3's ConvLSTM
                 VisionBlock(cfg.stem_channels, f1, first_drop=0.0, lstm_drop=drop, **common),
@@ -335,7 +349,7 @@ class FinoNet(nn.Module):
     def _stem(self, x: Tensor, reference: Tensor | None) -> Tensor:
         if self.config.frame_delta:
             x = torch.cat([x, x - reference], dim=1)
-        return self.blocks[0].convs(_channels_last(x))
+        return self.blocks[0].convs(_channels_last(self.input_norm(x)))
 
     def _from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
         cfg = self.config
@@ -359,7 +373,10 @@ class FinoNet(nn.Module):
         for block in self.blocks[1:]:
             x = block.recur(block.convs(_channels_last(x.flatten(0, 1))).unflatten(0, (B, T)))  # (B, T, f_i, s_i, s_i)
         last = x[:, -1]  # the ConvLSTM's last step (B, f3, s3, s3)
-        return last.mean(dim=(2, 3)) if self.config.pooled else last.flatten(1)
+        features = last.mean(dim=(2, 3)) if self.config.pooled else last.flatten(1)
+        if not self.config.stem_shortcut:
+            return features
+        return torch.cat([features, stem[:, -1].mean(dim=(2, 3)), stem[:, -1].amax(dim=(2, 3))], dim=1)
 
     def _audio(self, mfcc: Tensor) -> Tensor:
         # mfcc (B, W, n_mfcc) -> (B, audio_filters): max over time of the second conv

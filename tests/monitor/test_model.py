@@ -30,7 +30,8 @@ def test_paper_shape_arithmetic():
     assert cfg.audio_features == 64
     assert preset("paper", "audio", 2).vision_features == 0
     compact = preset("compact", "rgbd", 2)
-    assert compact.block_sizes == (32, 16, 8) and compact.vision_features == 32  # padded, pooled
+    assert compact.block_sizes == (32, 16, 8)
+    assert compact.vision_features == 32 + 2 * 16  # padded, pooled; the last stem's mean and max beside it
 
 
 @pytest.mark.parametrize("task", TASK_CLASSES)
@@ -132,6 +133,25 @@ def test_forward_equals_forward_from_stem(modalities):
         torch.testing.assert_close(one_by_one, stem, atol=1e-6, rtol=1e-5)
         torch.testing.assert_close(model.forward_from_stem(stem, mfcc), model(frames, mfcc), atol=1e-6, rtol=1e-5)
     assert stem.shape == (3, cfg.n_frames, *cfg.stem_shape)
+
+
+def test_stem_shortcut_feeds_the_last_frames_pooled_stem_to_the_fusion():
+    cfg = preset("compact", "rgbda", 6)
+    assert cfg.stem_shortcut and cfg.input_norm
+    model = FinoNet(cfg).eval()
+    frames, mfcc = inputs(cfg, 2)
+    fused = []
+    model.head[0].register_forward_hook(lambda module, args, out: fused.append(args[0]))
+    with torch.no_grad():
+        model(frames, mfcc)
+        stem = model.frame_stem(frames[:, -1], frames[:, 0])  # (B, f1, s1, s1) of the last frame
+    f1 = cfg.filters[0]
+    shortcut = fused[0][:, cfg.filters[2]:cfg.filters[2] + 2 * f1]  # after the recurrent features, before audio
+    torch.testing.assert_close(shortcut, torch.cat([stem.mean(dim=(2, 3)), stem.amax(dim=(2, 3))], dim=1))
+    plain = replace(cfg, stem_shortcut=False, input_norm=False)
+    assert plain.vision_features == cfg.vision_features - 2 * f1
+    assert isinstance(model.input_norm, nn.BatchNorm2d) and model.input_norm.num_features == cfg.stem_channels
+    assert isinstance(FinoNet(plain).input_norm, nn.Identity)
 
 
 def test_dropout_only_in_training():

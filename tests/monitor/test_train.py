@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import balanced, tiny_train_config, write_native
+from conftest import TINY, balanced, tiny_train_config, write_native
 
 from monitor import data as D
 from monitor.checkpoint import load_checkpoint
@@ -66,9 +66,12 @@ def test_training_needs_data_that_holds_the_task(tmp_path):
 
 
 def test_a_stalled_run_cuts_its_learning_rate_and_stops_only_after_min_epochs(small_dir, tmp_path):
-    # A learning rate this small changes no prediction: validation F1 never improves after epoch 1.
+    # A learning rate this small changes no prediction: validation F1 never improves after epoch 1 (in the
+    # model without the input BatchNorm and the stem shortcut, through which the batch statistics, still
+    # settling, would move the predictions).
     run = train(tiny_train_config(small_dir, tmp_path / "stalled", epochs=12, lr=1e-7, patience=2, min_epochs=5,
-                                  lr_patience=2, lr_decay=0.5, task="detect", modalities="rgbd"))
+                                  lr_patience=2, lr_decay=0.5, task="detect", modalities="rgbd",
+                                  model_overrides={**TINY, "input_norm": False, "stem_shortcut": False}))
     log = read_metrics(run)
     assert [e["epoch"] for e in log] == [1, 2, 3, 4, 5]  # 2 epochs without progress, but min_epochs is 5
     rates = [e["lr"] for e in log]
