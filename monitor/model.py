@@ -162,8 +162,8 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     compact: 64x64 crop, filters (16, 32, 32), padded convs, pooled features, audio filters 32 with kernel 16,
     FC 128, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small),
     `frame_delta` (the change since the first frame as input of block 1's ConvLSTM), `input_norm` and
-    `stem_shortcut` (on 992 twin episodes they reached the plain compact model's validation F1 about ten
-    epochs sooner). Chosen with
+    `stem_shortcut` (trained alike on 992 twin episodes, with them: validation weighted F1 0.735, test
+    0.652; without: 0.659, 0.609). Chosen with
     benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
     CPU thread.
     """

@@ -10,7 +10,7 @@ import pytest
 from scipy import ndimage
 
 from twin.camera import (CameraConfig, DepthNoiseConfig, HeadCamera, SensorClock, axial_sigma,
-                         boxes_outside_view, sense_depth)
+                         boxes_outside_view, pixel_normal, sense_depth, sense_rgb)
 from twin.domain import Domain
 from twin.robot import READY_RIGHT, Baxter, BaxterConfig
 from twin.world import World
@@ -289,3 +289,16 @@ def test_bad_configuration_is_named(scene):
         CameraConfig(min_range_m=0.01)
     with pytest.raises(KeyError, match="no_such_link"):
         scene.camera(mount_link="no_such_link")
+
+
+def test_pixel_noise_is_standard_normal_and_colour_noise_has_its_deviation():
+    rng = np.random.default_rng(0)
+    z = pixel_normal(rng, (400, 500)).astype(np.float64)
+    assert abs(z.mean()) < 0.01 and abs(z.std() - 1.0) < 0.01
+    assert abs(np.mean(np.abs(z) > 1.96) - 0.05) < 0.003  # Gaussian tails, not merely unit variance
+    grey = np.full((200, 200, 3), 128, np.uint8)
+    noisy = sense_rgb(grey, 2.0, rng).astype(np.float64) - 128
+    assert abs(noisy.mean()) < 0.02 and abs(noisy.std() - np.sqrt(4 + 1 / 12)) < 0.05  # plus rounding's 1/12
+    assert sense_rgb(grey, 0.0, rng) is grey
+    dark = sense_rgb(np.zeros((50, 50, 3), np.uint8), 2.0, rng)
+    assert dark.min() == 0 and dark.max() < 20 and dark.dtype == np.uint8  # clipped, not wrapped around
