@@ -77,8 +77,8 @@ class RuleConfig:
 
     The defaults were chosen for the monitor shipped before the present one (test weighted F1 0.61,
     expected calibration error 0.05), whose verdict on the first part of an action is a guess: at 0.5 / at
-    once / from the start, an earlier monitor stopped every episode of the main job (100% false stops). Chosen on 30 episodes of the paper
-    mix (seed 3, not the evaluation's): at failure 0.9 / pour_stop 0.95 the rule never acted (53% task
+    once / from the start, an earlier monitor stopped every episode of the main job (100% false stops).
+    Chosen on 30 episodes of the paper mix (seed 3, not the evaluation's): at failure 0.9 / pour_stop 0.95 the rule never acted (53% task
     success, as open-loop); at 0.8 / 0.9 it reached 60% with no false stop (0 of 14 nominal runs); at
     0.7 / 0.8, 63% but it stopped 4 of 14 nominal runs. On the evaluation seed (2, 40 episodes), 0.8 / 0.9
     gave 52.5% against open-loop's 47.5%, with no false stop of 19. With the present monitor (test weighted

@@ -264,7 +264,7 @@ def sense_depth(z: np.ndarray, config: CameraConfig, rng: np.random.Generator) -
         missing |= (spread > noise.edge_jump_m) & (rng.random(out.shape, dtype=np.float32) < noise.edge_dropout)
         missing |= rng.random(out.shape, dtype=np.float32) < noise.dropout
         safe = np.where(missing, np.float32(1.0), out)
-        noisy = safe + pixel_normal(rng, out.shape) * axial_sigma(safe, noise).astype(np.float32)
+        noisy = safe + pixel_normal(rng, out.shape) * axial_sigma(safe, noise).astype(np.float32, copy=False)
         # Disparity d = f b / z is measured in steps of disparity_step_px: z snaps to f b / (k step).
         fb = np.float32(config.focal_px * noise.baseline_m)
         step = np.float32(noise.disparity_step_px)

@@ -284,10 +284,10 @@ class Primitive(abc.ABC):
         else:  # carried low, in a straight line, through whatever stands in the way
             low = self._carry_z(held_below)
             high = max(low, dest[2] + 0.02)
-            start = np.asarray(grasp[:2], dtype=float)
-            distance = float(np.linalg.norm(dest[:2] - start))
+            offset = dest[:2] - np.asarray(grasp[:2], dtype=float)
+            distance = float(np.linalg.norm(offset))
             if high > low and distance > rise_within_m > 0:
-                via = start + (dest[:2] - start) * (1.0 - rise_within_m / distance)
+                via = dest[:2] - offset * (rise_within_m / distance)  # rise_within_m short of the destination
                 yield from self._line([via[0], via[1], low], place_q)
                 yield from self._line([via[0], via[1], high], place_q)
             yield from self._line([dest[0], dest[1], high], place_q)
