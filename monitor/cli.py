@@ -45,6 +45,10 @@ def add_commands(subparsers) -> None:
     p.add_argument("--lr-decay", type=float, default=0.5, help="factor of each learning-rate cut (1: constant)")
     p.add_argument("--class-weights", choices=("none", "balanced"), default="none",
                    help="balanced: weigh the loss by inverse class frequency (for an imbalanced task, e.g. detection)")
+    p.add_argument("--prefixes", type=float, default=0.0,
+                   help="share of training items cut to a random first part of the execution and labelled "
+                        "with what had happened by the cut (0: whole executions, as the paper; 0.5 for a "
+                        "streaming monitor in the recovery loop)")
     p.add_argument("--split", type=Path, default=None,
                    help="reuse this split.json (e.g. the detection run's, when training a cascade)")
     p.add_argument("--cache", type=Path, default=None, help="feature cache folder (default <data>/.monitor_cache)")
@@ -105,7 +109,8 @@ def _train(args: argparse.Namespace) -> int:
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
         min_epochs=args.min_epochs, lr_patience=args.lr_patience, lr_decay=args.lr_decay,
-        class_weights=args.class_weights, split=args.split, cache=args.cache, use_cache=not args.no_cache,
+        class_weights=args.class_weights, prefixes=args.prefixes, split=args.split, cache=args.cache,
+        use_cache=not args.no_cache,
         threads=args.threads, workers=args.workers, device=args.device, progress=not args.quiet,
     ))
     print(f"run: {run}")

@@ -427,22 +427,39 @@ def until_fraction(feat: EpisodeFeatures, fraction: float) -> float:
     return F.observed_until(feat.frame_t, fraction)
 
 
+def observed_label(label: str, onset_s: float | None, until: float) -> str:
+    """The label of an execution seen up to sim time `until`: its outcome once the failure's evidence has
+    appeared (onset at or before `until`, or unknown), else success (nothing has gone wrong yet)."""
+    if label == "success" or onset_s is None or until >= onset_s:
+        return label
+    return "success"
+
+
 class SequenceDataset:
     """Map-style dataset of (frames, mfcc, target) for one task and modality variant.
 
     Items are dicts: "frames" (n_frames, 4, S, S) float32 or None, "mfcc" (audio_windows, n_mfcc) float32
-    or None, "target" int. With train=True frames are sampled at random and augmented; the randomness of
+    or None, "target" int, "until" float or None (where a prefix item was cut). With train=True frames are sampled at random and augmented; the randomness of
     item i in epoch e comes from (seed, e, i) alone, so a resumed run sees the same data as an unbroken one.
+
+    `prefixes` (training only): the share of items that are a random first part of their execution, cut
+    anywhere after its first visible frame, labelled with what had happened by the cut (`observed_label`):
+    a failure whose onset lies after the cut is still a success. A streaming monitor asked mid-action then
+    answers "nothing has failed yet" instead of guessing the end from the first frames. Recordings whose
+    failure onset is unknown, and the cascade task (failures only), always use the whole execution.
     """
 
     def __init__(self, records: list[Recording], task: str, modalities: str, cache: FeatureCache, *,
-                 train: bool = False, seed: int = 0):
+                 train: bool = False, seed: int = 0, prefixes: float = 0.0):
+        if not 0.0 <= prefixes <= 1.0:
+            raise ValueError(f"SequenceDataset prefixes must be a share in [0, 1], got {prefixes}")
         self.records = [r for r in records if in_task(task, r.label)]
         self.targets = [task_target(task, r.label) for r in self.records]
-        self.cache, self.cfg = cache, cache.cfg
+        self.task, self.cache, self.cfg = task, cache, cache.cfg
         self.vision = modalities != "audio"
         self.audio = needs_audio(modalities)
         self.train, self.seed, self.epoch = train, seed, 0
+        self.prefixes = prefixes if train and task != "cascade" else 0.0
 
     def __len__(self) -> int:
         return len(self.records)
@@ -450,8 +467,17 @@ class SequenceDataset:
     def __getitem__(self, i: int) -> dict:
         rec = self.records[i]
         feat = self.cache.features(rec)
-        rng = np.random.default_rng([self.seed, self.epoch, i]) if self.train else None
-        return {**self.inputs(feat, rec, rng=rng), "target": self.targets[i]}
+        if not self.train:
+            return {**self.inputs(feat, rec), "target": self.targets[i], "until": None}
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        whole = not self.prefixes or rng.random() >= self.prefixes  # no draw at 0: older runs stay as they were
+        if whole or (rec.label != "success" and rec.onset_s is None):
+            return {**self.inputs(feat, rec, rng=rng), "target": self.targets[i], "until": None}
+        seen = feat.frame_t[F.visible(feat.mean_depth, self.cfg)] if self.vision else feat.frame_t
+        start = float(seen[0]) if seen.size else float(feat.frame_t[0])
+        until = float(rng.uniform(start, feat.frame_t[-1]))
+        target = task_target(self.task, observed_label(rec.label, rec.onset_s, until))
+        return {**self.inputs(feat, rec, until=until, rng=rng), "target": target, "until": until}
 
     def inputs(self, feat: EpisodeFeatures, rec: Recording, *, until: float | None = None,
                rng: np.random.Generator | None = None) -> dict:

@@ -206,6 +206,11 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
                             if k in ("precision", "recall", "f1", "accuracy")}}
         for i, f in enumerate(FRACTIONS)
     ]
+    if ckpt.task != "cascade":  # against what had happened by then: the verdict a recovery policy acts on
+        for i, point in enumerate(metrics["fraction_curve"]):
+            so_far = [task_target(ckpt.task, D.observed_label(r.label, r.onset_s, until))
+                      for r, until in zip(records, rows["untils"][:, i])]
+            point["f1_so_far"] = summary(np.array(so_far), rows["fractions"][i].argmax(1), labels)["f1"]
     per_sampling = [summary(y_true, rows["samplings"][s][task_mask].argmax(1), labels) for s in range(samplings)]
     metrics["sampling"] = {"n": samplings, "seed": seed, **{
         k: {"mean": float(np.mean([m[k] for m in per_sampling])), "std": float(np.std([m[k] for m in per_sampling]))}
@@ -229,22 +234,23 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
 def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: list[D.Recording],
                  samplings: int, seed: int) -> dict[str, np.ndarray]:
     """full (N, C); fractions (len(FRACTIONS), N, C); samplings (samplings, N, C); onset_fraction (N,) (NaN:
-    unknown)."""
+    unknown); untils (N, len(FRACTIONS)): the sim time each fraction was observed up to."""
     from tqdm import tqdm
 
-    full, fractions, sampled, onsets = [], [], [], []
+    full, fractions, sampled, onsets, untils = [], [], [], [], []
     for i, rec in enumerate(tqdm(records, desc="evaluating", unit="rec", leave=False)):
         feat = cache.features(rec)
         span = feat.frame_t[-1] - feat.frame_t[0]
         onsets.append(np.nan if rec.onset_s is None or span <= 0 else (rec.onset_s - feat.frame_t[0]) / span)
-        requests = [(None, None)] + [(D.until_fraction(feat, f), None) for f in FRACTIONS]
+        untils.append([D.until_fraction(feat, f) for f in FRACTIONS])
+        requests = [(None, None)] + [(until, None) for until in untils[-1]]
         requests += [(None, np.random.default_rng([seed, s, i])) for s in range(samplings)]
         probs = predictor.predict(feat, requests, name=rec.id)
         full.append(probs[0])
         fractions.append(probs[1:1 + len(FRACTIONS)])
         sampled.append(probs[1 + len(FRACTIONS):])
     return {"full": np.stack(full), "fractions": np.stack(fractions, axis=1), "samplings": np.stack(sampled, axis=1),
-            "onset_fraction": np.array(onsets, np.float64)}
+            "onset_fraction": np.array(onsets, np.float64), "untils": np.array(untils, np.float64)}
 
 
 def _test_records(run_dir: Path, recset: D.RecordSet) -> tuple[list[D.Recording], str]:
@@ -294,6 +300,9 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     ax.plot([100 * c["fraction"] for c in curve], [c["f1"] for c in curve], marker="o", label="weighted F1")
     ax.plot([100 * c["fraction"] for c in curve], [c["precision"] for c in curve], ls="--", alpha=0.6, label="precision")
     ax.plot([100 * c["fraction"] for c in curve], [c["recall"] for c in curve], ls=":", alpha=0.6, label="recall")
+    if "f1_so_far" in curve[0]:
+        ax.plot([100 * c["fraction"] for c in curve], [c["f1_so_far"] for c in curve], marker="s", alpha=0.8,
+                label="weighted F1 against what had happened by then")
     if "onset_fraction" in metrics:
         ax.axvline(100 * metrics["onset_fraction"]["median"], color="tab:red", alpha=0.5, label="median failure onset")
     ax.set(xlabel="execution observed (%)", ylabel="score", ylim=(0, 1.02), title=f"{title}: on-demand prediction")
@@ -350,7 +359,11 @@ def print_summary(metrics: dict) -> None:
           f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f}")
     s = metrics["sampling"]
     print(f"  {s['n']} random samplings: F1 {s['f1']['mean']:.4f} +/- {s['f1']['std']:.4f}")
-    print("  F1 by execution observed: " + "  ".join(f"{int(100 * c['fraction'])}% {c['f1']:.3f}" for c in metrics["fraction_curve"]))
+    curve = metrics["fraction_curve"]
+    print("  F1 by execution observed: " + "  ".join(f"{int(100 * c['fraction'])}% {c['f1']:.3f}" for c in curve))
+    if "f1_so_far" in curve[0]:
+        print("  ... against what had happened by then: "
+              + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_so_far']:.3f}" for c in curve))
     if "cascade_pipeline" in metrics:
         print(f"  cascade (detector + type): weighted F1 {metrics['cascade_pipeline']['f1']:.4f}")
     for name, path in metrics["plots"].items():

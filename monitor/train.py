@@ -65,6 +65,10 @@ class TrainConfig:
     class_weights: str = "none"
     """"none", or "balanced": the loss weighs each class by the inverse of its share of the training
     set (a detector on a mix with 28% successes otherwise settles on always answering "failure")."""
+    prefixes: float = 0.0
+    """Share of training items that are a random first part of an execution, labelled with what had
+    happened by then (`SequenceDataset`): 0 trains on whole executions as the paper; ~0.5 makes the
+    streaming verdict mid-action mean "failed so far", what a recovery policy acts on."""
     split: Path | None = None
     """An existing split.json to use (e.g. a detection run's, for a cascade); default <out>/split.json,
     made on the first start."""
@@ -96,6 +100,8 @@ class TrainConfig:
             raise ValueError("TrainConfig.epochs, batch_size, patience and lr_patience must be >= 1")
         if self.class_weights not in ("none", "balanced"):
             raise ValueError(f"TrainConfig.class_weights must be 'none' or 'balanced', got {self.class_weights!r}")
+        if not 0.0 <= self.prefixes <= 1.0:
+            raise ValueError(f"TrainConfig.prefixes must be a share in [0, 1], got {self.prefixes}")
         if not 0 < self.lr_decay <= 1:
             raise ValueError(f"TrainConfig.lr_decay must be in (0, 1], got {self.lr_decay}")
         if self.out is None:
@@ -247,7 +253,8 @@ def train(cfg: TrainConfig) -> Path:
         model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}
     cache = feature_cache(cfg, features)
-    train_set = D.SequenceDataset(run.parts["train"], cfg.task, cfg.modalities, cache, train=True, seed=cfg.seed)
+    train_set = D.SequenceDataset(run.parts["train"], cfg.task, cfg.modalities, cache, train=True, seed=cfg.seed,
+                                  prefixes=cfg.prefixes)
     val_set = D.SequenceDataset(run.parts["val"], cfg.task, cfg.modalities, cache)
     for name, ds in (("training", train_set), ("validation", val_set)):
         if len(ds) == 0:

@@ -7,7 +7,7 @@ from conftest import balanced, write_failure, write_native
 
 from monitor import data as D
 from monitor.features import FeatureConfig
-from monitor.labels import CLASSES, UNTYPED_FAILURE
+from monitor.labels import CLASSES, UNTYPED_FAILURE, task_target
 
 CFG = FeatureConfig(image_size=16, audio_windows=64)
 
@@ -127,3 +127,36 @@ def test_atomic_writes_leave_a_shared_file_or_nothing(tmp_path):
     with pytest.raises(OSError, match="disk full"):
         D.write_atomic(target, fail)
     assert target.read_text() == "{}\n" and [p.name for p in target.parent.iterdir()] == ["table.json"]
+
+
+def test_observed_label_is_the_outcome_only_once_its_evidence_has_appeared():
+    assert D.observed_label("collision", 0.8, 0.5) == "success"  # cut before the onset: nothing failed yet
+    assert D.observed_label("collision", 0.8, 0.8) == "collision"
+    assert D.observed_label("collision", None, 0.1) == "collision"  # onset unknown: the outcome, as the paper
+    assert D.observed_label("success", None, 0.1) == "success"
+
+
+def test_prefix_items_are_cut_and_labelled_with_what_had_happened(tmp_path, native_dir):
+    records = D.load_records(native_dir).records
+    cache = D.FeatureCache(tmp_path / "cache", CFG)
+    whole = D.SequenceDataset(records, "classify", "rgbda", cache, train=True, seed=1)
+    cut = D.SequenceDataset(records, "classify", "rgbda", cache, train=True, seed=1, prefixes=1.0)
+    early = late = 0
+    for i, rec in enumerate(cut.records):
+        item = cut[i]
+        assert item["until"] is not None and 0.0 <= item["until"] <= 2.0
+        assert item["target"] == task_target("classify", D.observed_label(rec.label, rec.onset_s, item["until"]))
+        if rec.label != "success":
+            early += item["target"] == 0
+            late += item["target"] != 0
+        np.testing.assert_array_equal(cut[i]["frames"], item["frames"])  # seeded: the same item again
+        # the frames and audio are those of the execution up to the cut
+        idx = D.frame_indices(cache.features(rec), CFG, until=item["until"], rng=np.random.default_rng())
+        assert idx.size == CFG.n_frames and cache.features(rec).frame_t[idx].max() <= item["until"]
+        assert np.abs(item["mfcc"]).sum() < np.abs(whole[i]["mfcc"]).sum() or item["until"] > 1.9
+    assert early > 5 and late > 5  # onsets at 0.8 s of 2 s: failures cut before and after them
+    assert all(whole[i]["until"] is None and whole[i]["target"] == whole.targets[i] for i in range(len(whole)))
+    cascade = D.SequenceDataset(records, "cascade", "rgbda", cache, train=True, prefixes=1.0)
+    assert cascade[0]["until"] is None  # failures only: a cut before the onset has no label in the task
+    with pytest.raises(ValueError, match="prefixes"):
+        D.SequenceDataset(records, "classify", "rgbda", cache, prefixes=1.5)

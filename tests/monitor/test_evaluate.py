@@ -19,6 +19,7 @@ def test_evaluate_writes_metrics_and_plots(trained_run):
     assert [c["fraction"] for c in m["fraction_curve"]] == list(FRACTIONS)
     assert m["fraction_curve"][-1]["f1"] == m["f1"]  # 100 % observed is the full execution
     assert m["fraction_curve"][0]["f1"] < m["f1"]  # the class patch appears only in the retreat
+    assert m["fraction_curve"][-1]["f1_so_far"] == m["f1"]  # by the end every onset (0.8 s) has passed
     assert m["sampling"]["n"] == 5 and 0 <= m["sampling"]["f1"]["std"] <= m["sampling"]["f1"]["mean"]
     assert m["onset_fraction"]["median"] == pytest.approx(0.8 / 1.95)  # manifest onset_s on the frames' clock
     assert 0.0 <= m["ece"] <= 1.0 and sum(b["count"] for b in m["calibration"]["bins"]) == 12

@@ -7,6 +7,7 @@ from conftest import TINY, balanced, tiny_train_config, write_native
 
 from monitor import data as D
 from monitor.checkpoint import load_checkpoint
+from monitor.evaluate import evaluate
 from monitor.features import FeatureConfig
 from monitor.labels import CLASSES, FAILURES
 from monitor.train import predict_proba, train
@@ -84,3 +85,16 @@ def test_balanced_class_weights_are_inverse_frequencies():
 
     # n / (classes x count): 4 / (3 x 3) and 4 / (3 x 1); a class absent from the training set weighs 0
     np.testing.assert_allclose(class_weights([0, 0, 0, 1], 3).numpy(), [4 / 9, 4 / 3, 0.0], rtol=1e-6)
+
+
+def test_prefix_training_teaches_the_verdict_so_far(small_dir, tmp_path):
+    # The synthetic classes show only after the onset (0.8 s of 2 s): cut there, an execution has not failed
+    # yet. A monitor trained on whole executions guesses the outcome from the first 30%; one trained with
+    # prefixes answers success, which is what had happened by then.
+    scores = {}
+    for share in (0.0, 1.0):
+        run = train(tiny_train_config(small_dir, tmp_path / f"p{share}", epochs=8, prefixes=share, task="detect"))
+        scores[share] = next(c for c in evaluate(run, samplings=1)["fraction_curve"] if c["fraction"] == 0.3)
+    assert scores[1.0]["f1_so_far"] > scores[0.0]["f1_so_far"] + 0.2, scores
+    with pytest.raises(ValueError, match="prefixes"):
+        tiny_train_config(small_dir, tmp_path / "bad", prefixes=1.5)
