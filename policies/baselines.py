@@ -75,23 +75,26 @@ class Oracle(Policy):
 class RuleConfig:
     """Thresholds of the rule policy on the monitor's probabilities.
 
-    The defaults were chosen for the monitor shipped before the present one (test weighted F1 0.61,
-    expected calibration error 0.05), whose verdict on the first part of an action is a guess: at 0.5 / at
-    once / from the start, an earlier monitor stopped every episode of the main job (100% false stops).
-    Chosen on 30 episodes of the paper mix (seed 3, not the evaluation's): at failure 0.9 / pour_stop 0.95 the rule never acted (53% task
-    success, as open-loop); at 0.8 / 0.9 it reached 60% with no false stop (0 of 14 nominal runs); at
-    0.7 / 0.8, 63% but it stopped 4 of 14 nominal runs. On the evaluation seed (2, 40 episodes), 0.8 / 0.9
-    gave 52.5% against open-loop's 47.5%, with no false stop of 19. With the present monitor (test weighted
-    F1 0.80, calibration error 0.05) the same 40 episodes gave 52% against 48%, one false stop of 19."""
+    Chosen for the shipped monitor, trained with prefixes (`fino-twin train --prefixes`): its verdict
+    mid-action is "what has failed so far", near 0 before a failure's onset and rising after it, so the
+    rule may react early. Chosen on 30 episodes of the paper mix (seed 3, not the evaluation's; open-loop
+    53%, oracle 80%) with the same network at its 30th epoch: failure 0.8 / patience 2 gave 77% task
+    success with one intervention in 14 nominal runs (a pour stopped full, still a success); failure 0.9
+    gave 63%, patience 3 73%, failure 0.75 73% with two interventions. The shipped checkpoint (epoch 34)
+    gives 73% there with the same one intervention. An earlier monitor, trained on whole executions only,
+    guessed the outcome from the first frames (p(failure) ~0.99 at 0.5 s): with it the rule had to wait
+    for 80% of the action and three confident decisions, and reached 52% against open-loop's 48% (seed 2,
+    40 episodes)."""
 
     pour_stop: float = 0.9
     """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either)."""
     failure: float = 0.8
     """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
-    patience: int = 3
+    patience: int = 2
     """Consecutive decisions over the threshold before acting (1: at once)."""
-    min_progress: float = 0.8
-    """No reaction before this fraction of the action has run (a verdict on the first frames is a guess)."""
+    min_progress: float = 0.1
+    """No reaction before this fraction of the action has run (a guard for monitors whose verdict on the
+    first frames is a guess: ~0.8 for one trained on whole executions only)."""
 
 
 class Rule(Policy):
