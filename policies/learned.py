@@ -9,11 +9,14 @@ end, and one-step updates carry that reward back one decision per visit, so afte
 still preferred an immediate stop (whose small cost is learned at once) to continuing (measured here).
 
 State: (action, phase, failure-probability bin, the action's most likely failure type, can_retry), read from
-the observation alone (never from the oracle). Only actions tried in a state compete for it (with per-step
-time costs an untried action's initial 0 would beat every tried one); a state or an action never tried
-falls back to continue. The file is JSON: the values, the visit counts, the discretisation and how it was
-trained (written atomically).
-"""
+the observation alone (never from the oracle). Only actions tried at least `min_visits` times in a state
+compete for it (with per-step time costs an untried action's initial 0 would beat every tried one); where
+the table knows too little the policy follows its base: the `rule` policy (the default, so that learning
+improves on the rule where the returns say so) or continue (`base="none"`). Learned from scratch with a
+continue base, 160 episodes settled on stopping most actions in their approach (a stop's near-zero return
+beat the early, noisy returns of continuing: 25% task success against the rule's 62%, seed 2); around
+the rule, the same 160 episodes gave 57%. The file is JSON: the values, the visit counts, the
+discretisation, the base and how it was trained (written atomically)."""
 
 from __future__ import annotations
 
@@ -26,13 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from policies.baselines import Policy
+from policies.baselines import Policy, Rule
 from policies.env import ACTION_NAMES, CONTINUE, PHASES
 from twin.labels import ACTIONS, LABELS, possible_labels
 
 FORMAT = "fino-twin/q-table"
 P_FAIL_BINS = (0.2, 0.4, 0.6, 0.8)
 """Edges of the failure-probability (1 - p(success)) bins."""
+BASES = ("rule", "none")
+"""What a learned policy does where its table knows too little: the rule policy's action, or continue."""
 
 
 def monitor_record(path: str | Path) -> dict:
@@ -75,24 +80,35 @@ class QPolicy(Policy):
         self.meta = meta or {}
         self.epsilon = epsilon
         self.rng = random.Random(seed)
+        base = self.meta.get("base", "none")
+        if base not in BASES:
+            raise ValueError(f"learned policy base {base!r} unknown; valid: {', '.join(BASES)}")
+        self.base = Rule() if base == "rule" else None
+        """The policy followed where the table knows too little (None: continue)."""
+        self.min_visits = int(self.meta.get("min_visits", 1))
+        """Tries of an action in a state before its value counts."""
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         if seed is not None:
             self.rng.seed(seed)
+        if self.base is not None:
+            self.base.reset(seed)
 
     def act(self, obs: dict) -> int:
+        default = self.base.act(obs) if self.base is not None else CONTINUE  # every decision: the rule counts
         if self.epsilon and self.rng.random() < self.epsilon:
             return self.rng.randrange(len(ACTION_NAMES))
-        return self.best(state_key(obs))
+        return self.best(state_key(obs), default)
 
-    def best(self, state: str) -> int:
-        """The tried action of highest value in `state` (continue first on a tie; continue if none was tried)."""
+    def best(self, state: str, default: int = CONTINUE) -> int:
+        """The action of highest value in `state` among those tried `min_visits` times (`default` first on a
+        tie); `default` where it was tried fewer times (the table does not know it well enough to beat it)."""
         q, n = self.q.get(state), self.n.get(state)
-        if q is None:
-            return CONTINUE
-        tried = [a for a in range(len(ACTION_NAMES)) if n[a] > 0 or a == CONTINUE]
-        return max(tried, key=lambda a: (q[a], -a))
+        if q is None or n[default] < self.min_visits:
+            return default
+        known = [a for a in range(len(ACTION_NAMES)) if n[a] >= self.min_visits]
+        return max(known, key=lambda a: (q[a], a == default))
 
     def update(self, episode: list[tuple[str, int, float]], gamma: float) -> None:
         """Every-visit Monte Carlo: each (state, action) of an episode's [(state, action, reward)] moves its value
@@ -159,6 +175,11 @@ class TrainPolicyConfig:
     """Exploration rate (a uniformly random action per decision) at the first episode ..."""
     epsilon_end: float = 0.0
     """... falling linearly to this at the last."""
+    base: str = "rule"
+    """Followed where the table knows too little, and so the behaviour explored around: "rule" (the rule
+    policy with its default thresholds) or "none" (continue)."""
+    min_visits: int = 3
+    """Tries of an action in a state before its learned value may overrule the base."""
     env: dict = field(default_factory=dict)
     """EnvConfig fields to override."""
     progress: bool = True
@@ -170,10 +191,11 @@ def collect(job) -> dict:
 
     from monitor.train import seed_everything
 
-    q, n, epsilon, seed, options, overrides = job
+    q, n, meta, epsilon, seed, options, overrides = job
     seed_everything(seed)
     env = _env_for(overrides)
-    policy = QPolicy(q, n, epsilon=epsilon, seed=seed)
+    policy = QPolicy(q, n, meta, epsilon=epsilon, seed=seed)
+    policy.reset(seed)
     obs, info = env.reset(seed=seed, options=options or None)
     transitions = []
     while True:
@@ -209,7 +231,10 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     _check_env_builds(overrides)
     episodes = episode_options(ev)
     workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(episodes)))
-    learner = QPolicy()
+    if cfg.base not in BASES or cfg.min_visits < 1:
+        raise ValueError(f"TrainPolicyConfig: base must be one of {BASES} and min_visits >= 1, "
+                         f"got {cfg.base!r}, {cfg.min_visits}")
+    learner = QPolicy(meta={"base": cfg.base, "min_visits": cfg.min_visits})
     successes = []
     bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
     pool = None if workers == 1 else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
@@ -221,7 +246,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
                 fraction = i / max(1, len(episodes) - 1)
                 epsilon = cfg.epsilon_start + fraction * (cfg.epsilon_end - cfg.epsilon_start)
                 seed, options = episodes[i]
-                jobs.append((learner.q, learner.n, epsilon, seed, options, overrides))
+                jobs.append((learner.q, learner.n, learner.meta, epsilon, seed, options, overrides))
             results = list(pool.map(collect, jobs)) if pool else [collect(job) for job in jobs]
             for result in results:  # in episode order: the same table whatever the timing
                 learner.update(result["transitions"], cfg.gamma)

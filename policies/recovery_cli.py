@@ -94,6 +94,11 @@ def add_commands(subparsers) -> None:
     _common(p)
     p.set_defaults(episodes=200)
     p.add_argument("--seed", type=int, default=1, help="training episode i is reset with seed SEED*1000000+i")
+    p.add_argument("--base", choices=("rule", "none"), default="rule",
+                   help="what the policy does where its table knows too little (and explores around): the rule "
+                        "policy's action, or continue")
+    p.add_argument("--min-visits", type=int, default=3, metavar="N",
+                   help="tries of an action in a state before its learned value may overrule the base")
     p.add_argument("--json", action="store_true", help="end with the summary as one JSON line")
     p.set_defaults(func=_train_policy)
 
@@ -182,8 +187,8 @@ def _train_policy(args) -> int:
 
     monitor = _resolve_monitor(args, needed=True)
     cfg = TrainPolicyConfig(out=args.out, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
-                            seed=args.seed, workers=args.workers, env=_env_overrides(args),
-                            progress=not args.no_progress)
+                            seed=args.seed, workers=args.workers, env=_env_overrides(args), base=args.base,
+                            min_visits=args.min_visits, progress=not args.no_progress)
     try:
         summary = train_policy(cfg)
     except (ValueError, FileNotFoundError) as exc:

@@ -106,6 +106,26 @@ def test_monte_carlo_table_and_file(tmp_path):
         QPolicy.load(tmp_path / "nothing.json")
 
 
+def test_a_rule_based_table_follows_the_rule_until_it_knows_better(tmp_path):
+    obs = obs_with("push", miss=0.9)
+    key = state_key(obs)
+    policy = QPolicy(meta={"base": "rule", "min_visits": 2})
+    policy.reset(0)
+    assert [policy.act(obs) for _ in range(2)] == [CONTINUE, RETRY]  # the rule's patience of 2, then its retry
+    policy.update([(key, RETRY, -0.5)] * 2 + [(key, STOP, 0.0)], gamma=1.0)
+    policy.reset(0)
+    assert [policy.act(obs) for _ in range(2)] == [CONTINUE, RETRY]  # one stop is not evidence enough
+    policy.update([(key, STOP, 0.0)], gamma=1.0)
+    policy.reset(0)
+    # the rule's retry is overruled; its continue (never tried in this state) is followed
+    assert policy.best(key, RETRY) == STOP and [policy.act(obs) for _ in range(2)] == [CONTINUE, STOP]
+    path = tmp_path / "q.json"
+    policy.save(path)
+    assert QPolicy.load(path).base is not None and QPolicy.load(path).min_visits == 2
+    with pytest.raises(ValueError, match="base 'magic' unknown"):
+        QPolicy(meta={"base": "magic"})
+
+
 def test_confidence_intervals():
     rate = wilson(8, 10)
     assert rate["value"] == 0.8 and 0.4 < rate["low"] < 0.8 < rate["high"] < 1.0
