@@ -439,8 +439,9 @@ class SequenceDataset:
     """Map-style dataset of (frames, mfcc, target) for one task and modality variant.
 
     Items are dicts: "frames" (n_frames, 4, S, S) float32 or None, "mfcc" (audio_windows, n_mfcc) float32
-    or None, "target" int, "until" float or None (where a prefix item was cut). With train=True frames are sampled at random and augmented; the randomness of
-    item i in epoch e comes from (seed, e, i) alone, so a resumed run sees the same data as an unbroken one.
+    or None, "target" int, "until" float or None (where a prefix item was cut). With train=True frames
+    are sampled at random and augmented; the randomness of item i in epoch e comes from (seed, e, i)
+    alone, so a resumed run sees the same data as an unbroken one.
 
     `prefixes` (training only): the share of items that are a random first part of their execution, cut
     anywhere after its first visible frame, labelled with what had happened by the cut (`observed_label`):

@@ -15,6 +15,8 @@ from twin.labels import ACTIONS
 
 POLICIES = ("open_loop", "rule", "oracle", "learned")
 """The recovery policies (policies.baselines, policies.learned)."""
+LEARNED_BASES = ("rule", "none")
+"""What a learned policy does where its table knows too little: the rule policy's action, or continue."""
 TASKS = ("mix", *ACTIONS, "compound")
 """What an episode is: one action drawn from the mix, one given action, or the compound sequence."""
 

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from policies import LEARNED_BASES as BASES
 from policies.baselines import Policy, Rule
 from policies.env import ACTION_NAMES, CONTINUE, PHASES
 from twin.labels import ACTIONS, LABELS, possible_labels
@@ -36,8 +37,6 @@ from twin.labels import ACTIONS, LABELS, possible_labels
 FORMAT = "fino-twin/q-table"
 P_FAIL_BINS = (0.2, 0.4, 0.6, 0.8)
 """Edges of the failure-probability (1 - p(success)) bins."""
-BASES = ("rule", "none")
-"""What a learned policy does where its table knows too little: the rule policy's action, or continue."""
 
 
 def monitor_record(path: str | Path) -> dict:
@@ -231,10 +230,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     _check_env_builds(overrides)
     episodes = episode_options(ev)
     workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(episodes)))
-    if cfg.base not in BASES or cfg.min_visits < 1:
-        raise ValueError(f"TrainPolicyConfig: base must be one of {BASES} and min_visits >= 1, "
-                         f"got {cfg.base!r}, {cfg.min_visits}")
-    learner = QPolicy(meta={"base": cfg.base, "min_visits": cfg.min_visits})
+    if cfg.min_visits < 1:
+        raise ValueError(f"TrainPolicyConfig.min_visits must be >= 1, got {cfg.min_visits}")
+    learner = QPolicy(meta={"base": cfg.base, "min_visits": cfg.min_visits})  # an unknown base is named here
     successes = []
     bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
     pool = None if workers == 1 else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),

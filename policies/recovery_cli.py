@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from policies import ENV_IDS, POLICIES as POLICY_NAMES, TASKS
+from policies import ENV_IDS, LEARNED_BASES, POLICIES as POLICY_NAMES, TASKS
 _FORMATTER = argparse.ArgumentDefaultsHelpFormatter
 
 
@@ -94,7 +94,7 @@ def add_commands(subparsers) -> None:
     _common(p)
     p.set_defaults(episodes=200)
     p.add_argument("--seed", type=int, default=1, help="training episode i is reset with seed SEED*1000000+i")
-    p.add_argument("--base", choices=("rule", "none"), default="rule",
+    p.add_argument("--base", choices=LEARNED_BASES, default="rule",
                    help="what the policy does where its table knows too little (and explores around): the rule "
                         "policy's action, or continue")
     p.add_argument("--min-visits", type=int, default=3, metavar="N",
