@@ -150,7 +150,12 @@ def test_prefix_items_are_cut_and_labelled_with_what_had_happened(tmp_path, nati
             early += item["target"] == 0
             late += item["target"] != 0
         np.testing.assert_array_equal(cut[i]["frames"], item["frames"])  # seeded: the same item again
-        # the frames and audio are those of the execution up to the cut
+        # the frames and audio are those of the execution up to the cut, drawn from the item's own generator
+        rng = np.random.default_rng([1, 0, i])
+        rng.random(), rng.uniform()  # the share draw and the cut
+        again = cut.inputs(cache.features(rec), rec, until=item["until"], rng=rng)
+        np.testing.assert_array_equal(again["frames"], item["frames"])
+        np.testing.assert_array_equal(again["mfcc"], item["mfcc"])
         idx = D.frame_indices(cache.features(rec), CFG, until=item["until"], rng=np.random.default_rng())
         assert idx.size == CFG.n_frames and cache.features(rec).frame_t[idx].max() <= item["until"]
         assert np.abs(item["mfcc"]).sum() < np.abs(whole[i]["mfcc"]).sum() or item["until"] > 1.9
