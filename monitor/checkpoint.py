@@ -96,7 +96,8 @@ def load_checkpoint(
     labels = tuple(payload["labels"])
     _check_task_labels(payload["task"], labels, config.num_classes, f"checkpoint {path}")
 
-    state = payload["state_dict"]
+    # Checkpoints written before temperature scaling hold no temperature: theirs was 1.
+    state = {"temperature": torch.ones(()), **payload["state_dict"]}
     with torch.device("meta"):  # no memory, no init: every tensor is replaced by the file's below
         model = FinoNet(config)
     _check_state_matches(model, state, config, path)

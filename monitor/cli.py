@@ -1,4 +1,4 @@
-"""`fino-twin train | evaluate | ablate | export`: the monitor's subcommands.
+"""`fino-twin train | evaluate | calibrate | ablate | export`: the monitor's subcommands.
 
 `add_commands(subparsers)` registers them on the top-level parser's subparsers; each sets `func`, which
 the entry point calls as `args.func(args)` (returns the exit status). Each handler parses its arguments
@@ -21,7 +21,7 @@ _DATA_HELP = ("data folder: a fino-twin native data set (dataset.json + manifest
 
 
 def add_commands(subparsers) -> None:
-    """Register train, evaluate, ablate and export on an argparse subparsers object."""
+    """Register train, evaluate, calibrate, ablate and export on an argparse subparsers object."""
     p = subparsers.add_parser(
         "train", formatter_class=_FORMATTER, help="train a FINO-Net failure monitor",
         description="Train FINO-Net (Adam, the learning rate cut when validation weighted F1 stalls, early "
@@ -49,6 +49,9 @@ def add_commands(subparsers) -> None:
                    help="share of training items cut to a random first part of the execution and labelled "
                         "with what had happened by the cut (0: whole executions, as the paper; 0.5 for a "
                         "streaming monitor in the recovery loop)")
+    p.add_argument("--no-calibrate", action="store_true",
+                   help="leave best.pt uncalibrated (by default its temperature is fitted on the validation split "
+                        "when training ends; see `fino-twin calibrate`)")
     p.add_argument("--split", type=Path, default=None,
                    help="reuse this split.json (e.g. the detection run's, when training a cascade)")
     p.add_argument("--cache", type=Path, default=None, help="feature cache folder (default <data>/.monitor_cache)")
@@ -76,6 +79,25 @@ def add_commands(subparsers) -> None:
     p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object on the last line")
     p.set_defaults(func=_evaluate)
+
+    p = subparsers.add_parser(
+        "calibrate", formatter_class=_FORMATTER, help="fit a trained run's temperature on its validation split",
+        description="Temperature scaling: fit the one scalar that divides the checkpoint's logits so that its "
+                    "probabilities match its accuracy on the run's validation split (minimum negative "
+                    "log-likelihood), and write it into the checkpoint. The argmax, hence every F1, is unchanged; "
+                    "the probabilities the recovery loop acts on become calibrated. `train` does this itself "
+                    "when it ends.")
+    p.add_argument("--run", type=Path, required=True, help="run folder (or a checkpoint file in one); rewritten in place")
+    p.add_argument("--data", type=Path, default=None,
+                   help=_DATA_HELP + "; default the run's training data (it must hold the run's validation split)")
+    p.add_argument("--cuts", type=float, nargs="*", default=None,
+                   help="fractions of the execution at which validation recordings are also cut and labelled with "
+                        "what had happened by then (default 0.25 0.5 0.75 for a run trained with --prefixes, "
+                        "none otherwise)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object on the last line")
+    p.set_defaults(func=_calibrate)
 
     p = subparsers.add_parser(
         "ablate", formatter_class=_FORMATTER, help="the paper's Table III: five modality variants x two tasks",
@@ -109,7 +131,8 @@ def _train(args: argparse.Namespace) -> int:
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
         min_epochs=args.min_epochs, lr_patience=args.lr_patience, lr_decay=args.lr_decay,
-        class_weights=args.class_weights, prefixes=args.prefixes, split=args.split, cache=args.cache,
+        class_weights=args.class_weights, prefixes=args.prefixes, calibrate=not args.no_calibrate, split=args.split,
+        cache=args.cache,
         use_cache=not args.no_cache,
         threads=args.threads, workers=args.workers, device=args.device, progress=not args.quiet,
     ))
@@ -126,6 +149,18 @@ def _evaluate(args: argparse.Namespace) -> int:
     print_summary(metrics)
     if args.json:
         print(json.dumps(metrics))
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from monitor.calibrate import CalibrateConfig, calibrate, describe
+
+    cfg = CalibrateConfig(run=args.run, data=args.data, cuts=None if args.cuts is None else tuple(args.cuts),
+                          threads=args.threads, device=args.device)
+    fit = calibrate(**asdict(cfg))
+    print(describe(fit))
+    if args.json:
+        print(json.dumps(fit))
     return 0
 
 

@@ -472,11 +472,27 @@ class SequenceDataset:
             return {**self.inputs(feat, rec), "target": self.targets[i], "until": None}
         rng = np.random.default_rng([self.seed, self.epoch, i])
         whole = not self.prefixes or rng.random() >= self.prefixes  # no draw at 0: older runs stay as they were
-        if whole or (rec.label != "success" and rec.onset_s is None):
+        if whole or not self.cuttable(rec):
             return {**self.inputs(feat, rec, rng=rng), "target": self.targets[i], "until": None}
+        return self.prefix_item(i, float(rng.uniform(*self.cut_range(feat))), rng=rng, feat=feat)
+
+    def cuttable(self, rec: Recording) -> bool:
+        """Whether a prefix of `rec` has a known label: a success, or a failure whose onset is recorded
+        (and the task is not the cascade's, whose classes are failures only)."""
+        return self.task != "cascade" and (rec.label == "success" or rec.onset_s is not None)
+
+    def cut_range(self, feat: EpisodeFeatures) -> tuple[float, float]:
+        """Sim times between which a prefix may end: the first visible frame and the last frame."""
         seen = feat.frame_t[F.visible(feat.mean_depth, self.cfg)] if self.vision else feat.frame_t
-        start = float(seen[0]) if seen.size else float(feat.frame_t[0])
-        until = float(rng.uniform(start, feat.frame_t[-1]))
+        return float(seen[0]) if seen.size else float(feat.frame_t[0]), float(feat.frame_t[-1])
+
+    def prefix_item(self, i: int, until: float, rng: np.random.Generator | None = None,
+                    feat: EpisodeFeatures | None = None) -> dict:
+        """Item `i` observed up to sim time `until`, labelled with what had happened by then (frames
+        evenly spaced, no augmentation, unless `rng` is given). `cuttable` must hold for its recording;
+        `feat`, its features when already read."""
+        rec = self.records[i]
+        feat = self.cache.features(rec) if feat is None else feat
         target = task_target(self.task, observed_label(rec.label, rec.onset_s, until))
         return {**self.inputs(feat, rec, until=until, rng=rng), "target": target, "until": until}
 

@@ -173,19 +173,12 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
             raise ValueError(f"detector {gate_path} is a {gate.ckpt.task!r} run, not a detection run")
         _same_test_split(run_dir, gate_dir)
 
-    train_cfg = _train_config(run_dir)
-    data = Path(data) if data is not None else (Path(train_cfg["data"]) if train_cfg else None)
-    if data is None:
-        raise ValueError(f"{run_dir} has no train_config.json; pass the data folder")
     need_audio = predictor.mcfg.uses_audio or (gate is not None and gate.mcfg.uses_audio)
-    recset = D.load_records(data, need_audio=need_audio)
+    data, recset, cache_root = run_data(run_dir, data, need_audio=need_audio, use_cache=use_cache)
     test, test_source = _test_records(run_dir, recset)
     records = [r for r in test if gate is not None or in_task(ckpt.task, r.label)]
     if not records:
         raise ValueError(f"the test set of {run_dir} on {data} has no recording for task {ckpt.task!r}")
-    cache_root = None
-    if use_cache:
-        cache_root = Path(train_cfg["cache"]) if train_cfg and train_cfg.get("cache") else D.default_cache_root(data)
     cache = D.FeatureCache(cache_root, predictor.features)
 
     rows = _predict_all(predictor, cache, records, samplings, seed)
@@ -198,7 +191,7 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         "labels": list(labels), "data": str(data),
         "test_set": {"source": test_source, "n": int(task_mask.sum()), "skipped_no_audio": len(recset.skipped_no_audio)},
         **summary(y_true, full.argmax(1), labels),
-        "calibration": calibration(full, y_true),
+        "calibration": calibration(full, y_true), "temperature": float(ckpt.model.temperature),
     }
     metrics["ece"] = metrics["calibration"]["ece"]
     metrics["fraction_curve"] = [
@@ -272,9 +265,25 @@ def _same_test_split(run_dir: Path, gate_dir: Path) -> None:
                          f"with --split {b}")
 
 
-def _train_config(run_dir: Path) -> dict | None:
+def read_train_config(run_dir: Path) -> dict | None:
+    """The run's train_config.json as a dict (None when it has none)."""
     path = run_dir / "train_config.json"
     return json.loads(path.read_text()) if path.exists() else None
+
+
+def run_data(run_dir: Path, data: Path | None, *, need_audio: bool, use_cache: bool = True
+             ) -> tuple[Path, D.RecordSet, Path | None]:
+    """(data folder, its recordings, feature cache root) for a run: `data`, default the run's training
+    data, and the run's feature cache (None without `use_cache`)."""
+    train_cfg = read_train_config(run_dir)
+    data = Path(data) if data is not None else (Path(train_cfg["data"]) if train_cfg else None)
+    if data is None:
+        raise ValueError(f"{run_dir} has no train_config.json; pass the data folder")
+    recset = D.load_records(data, need_audio=need_audio)
+    cache_root = None
+    if use_cache:
+        cache_root = Path(train_cfg["cache"]) if train_cfg and train_cfg.get("cache") else D.default_cache_root(data)
+    return data, recset, cache_root
 
 
 # -- plots ------------------------------------------------------------------------------------------------------
@@ -356,7 +365,7 @@ def print_summary(metrics: dict) -> None:
     print(f"{metrics['task']} / {metrics['modalities']} on {metrics['test_set']['n']} test recordings "
           f"({metrics['test_set']['source']})")
     print(f"  weighted precision {metrics['precision']:.4f}  recall {metrics['recall']:.4f}  F1 {metrics['f1']:.4f}  "
-          f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f}")
+          f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f} (temperature {metrics['temperature']:.3g})")
     s = metrics["sampling"]
     print(f"  {s['n']} random samplings: F1 {s['f1']['mean']:.4f} +/- {s['f1']['std']:.4f}")
     curve = metrics["fraction_curve"]

@@ -267,7 +267,7 @@ def _expect(name: str, x: Tensor | None, shape: tuple, what: str) -> Tensor:
 
 
 class FinoNet(nn.Module):
-    """FINO-Net for one modality variant; outputs logits (B, num_classes)."""
+    """FINO-Net for one modality variant; outputs logits (B, num_classes), divided by its `temperature` buffer."""
 
     def __init__(self, config: FinoNetConfig):
         super().__init__()
@@ -298,6 +298,9 @@ class FinoNet(nn.Module):
             nn.Linear(cfg.vision_features + cfg.audio_features, hidden), nn.ReLU(inplace=True),
             _dropout(cfg.dropout), nn.Linear(hidden, cfg.num_classes),
         )
+        # Temperature scaling (monitor.calibrate): the logits are divided by it, which leaves their argmax
+        # alone and makes the softmax's confidence match held-out accuracy. 1 while training.
+        self.register_buffer("temperature", torch.ones(()))
 
     # -- public API ---------------------------------------------------------------------------------------------
     def forward(self, frames: Tensor | None, mfcc: Tensor | None) -> Tensor:
@@ -364,7 +367,7 @@ class FinoNet(nn.Module):
             features.append(self._vision(stem))
         if cfg.uses_audio:
             features.append(self._audio(mfcc))
-        return self.head(torch.cat(features, dim=1) if len(features) > 1 else features[0])
+        return self.head(torch.cat(features, dim=1) if len(features) > 1 else features[0]) / self.temperature
 
     def _vision(self, stem: Tensor) -> Tensor:
         # stem (B, T, f1, s1, s1) -> (B, vision_features)

@@ -69,6 +69,9 @@ class TrainConfig:
     """Share of training items that are a random first part of an execution, labelled with what had
     happened by then (`SequenceDataset`): 0 trains on whole executions as the paper; ~0.5 makes the
     streaming verdict mid-action mean "failed so far", what a recovery policy acts on."""
+    calibrate: bool = True
+    """When training ends, fit best.pt's temperature on the validation split (`monitor.calibrate`), so its
+    probabilities match its accuracy; the argmax, hence the F1, stays as it was."""
     split: Path | None = None
     """An existing split.json to use (e.g. a detection run's, for a cascade); default <out>/split.json,
     made on the first start."""
@@ -119,7 +122,8 @@ class TrainConfig:
 
 
 # What may change when a run is resumed; anything else would make a different run.
-_RESUMABLE = {"epochs", "patience", "min_epochs", "threads", "workers", "device", "progress", "cache", "use_cache", "data", "out"}
+_RESUMABLE = {"epochs", "patience", "min_epochs", "threads", "workers", "device", "progress", "cache", "use_cache", "data", "out",
+              "calibrate"}
 
 
 def seed_everything(seed: int) -> None:
@@ -166,13 +170,17 @@ def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | Non
 
 
 @torch.no_grad()
-def predict_proba(model: FinoNet, dataset: D.SequenceDataset, batch_size: int = 16) -> np.ndarray:
-    """(N, num_classes) class probabilities of every item, in eval mode (deterministic sampling)."""
+def predict_logits(model: FinoNet, dataset, batch_size: int = 16) -> torch.Tensor:
+    """(N, num_classes) logits of every item of `dataset` (a SequenceDataset or a list of its items), in eval mode."""
     model.eval()
     device = next(model.parameters()).device
-    out = [torch.softmax(model(*collate(items, model.config, device)[:2]), dim=1).cpu()
-           for items in batches(dataset, batch_size)]
-    return torch.cat(out).numpy() if out else np.zeros((0, model.config.num_classes), np.float32)
+    out = [model(*collate(items, model.config, device)[:2]).cpu() for items in batches(dataset, batch_size)]
+    return torch.cat(out) if out else torch.zeros((0, model.config.num_classes))
+
+
+def predict_proba(model: FinoNet, dataset, batch_size: int = 16) -> np.ndarray:
+    """(N, num_classes) class probabilities of every item, in eval mode (deterministic sampling)."""
+    return torch.softmax(predict_logits(model, dataset, batch_size), dim=1).numpy()
 
 
 def weighted_f1(y_true, y_pred, num_classes: int) -> float:
@@ -319,6 +327,12 @@ def train(cfg: TrainConfig) -> Path:
         if _stops(state, cfg):
             print(f"early stop: no better validation F1 for {cfg.patience} epochs")
             break
+    if cfg.calibrate:
+        from monitor.calibrate import calibrate, describe
+
+        fit = calibrate(out / "best.pt", cfg.data, batch_size=cfg.batch_size, use_cache=cfg.use_cache, device=cfg.device)
+        if cfg.progress:
+            print(f"calibrated best.pt: {describe(fit)}")
     return out
 
 
