@@ -8,7 +8,8 @@ ONNX export) uses it. Dividing the logits leaves their argmax, hence every F1, a
 
 A monitor trained with prefixes (`train --prefixes`) is asked mid-action in the loop, so it is calibrated
 on what it will see there: each validation recording whole and cut at `cuts` of the way from its first
-visible frame to its end, each cut labelled with what had happened by then.
+visible frame to its end, each cut labelled with what had happened by then (or, for a monitor trained to
+anticipate, within its horizon after).
 
     fino-twin calibrate --run RUN [--data DIR] [--cuts 0.25 0.5 0.75]
 """
@@ -99,12 +100,14 @@ def calibrate(run: Path, data: Path | None = None, *, cuts: tuple[float, ...] | 
     split_path = run_dir / "split.json"
     if not split_path.exists():
         raise FileNotFoundError(f"{run_dir} has no split.json: its validation split is unknown")
+    trained = read_train_config(run_dir) or {}
     if cuts is None:
-        cuts = PREFIX_CUTS if (read_train_config(run_dir) or {}).get("prefixes", 0.0) > 0 else ()
+        cuts = PREFIX_CUTS if trained.get("prefixes", 0.0) > 0 else ()
     data, recset, cache_root = run_data(run_dir, data, need_audio=ckpt.config.uses_audio, use_cache=use_cache)
     val = D.apply_split(recset, D.load_split(split_path), split_path)["val"]
-    dataset = D.SequenceDataset(val, ckpt.task, ckpt.config.modalities,
-                                D.FeatureCache(cache_root, FeatureConfig.from_dict(ckpt.features)))
+    dataset = D.SequenceDataset(val, ckpt.task, ckpt.config.modalities,  # cuts labelled as the run learned them
+                                D.FeatureCache(cache_root, FeatureConfig.from_dict(ckpt.features)),
+                                anticipation_s=trained.get("anticipation_s", 0.0))
     if len(dataset) == 0:
         raise ValueError(f"the validation split of {run_dir} on {data} has no recording for task {ckpt.task!r}")
     items = calibration_items(dataset, tuple(cuts))

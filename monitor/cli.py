@@ -49,6 +49,12 @@ def add_commands(subparsers) -> None:
                    help="share of training items cut to a random first part of the execution and labelled "
                         "with what had happened by the cut (0: whole executions, as the paper; 0.5 for a "
                         "streaming monitor in the recovery loop)")
+    p.add_argument("--anticipate", type=float, default=0.0, metavar="SECONDS",
+                   help="with --prefixes: label a cut item with a failure whose onset comes within this many "
+                        "seconds after the cut, so that the monitor warns before the failure happens")
+    p.add_argument("--init", type=Path, default=None, metavar="CKPT",
+                   help="start from this checkpoint's weights and feature parameters (same --config and "
+                        "--modalities; e.g. fine-tune the shipped monitor with --anticipate)")
     p.add_argument("--no-calibrate", action="store_true",
                    help="leave best.pt uncalibrated (by default its temperature is fitted on the validation split "
                         "when training ends; see `fino-twin calibrate`)")
@@ -131,7 +137,8 @@ def _train(args: argparse.Namespace) -> int:
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
         min_epochs=args.min_epochs, lr_patience=args.lr_patience, lr_decay=args.lr_decay,
-        class_weights=args.class_weights, prefixes=args.prefixes, calibrate=not args.no_calibrate, split=args.split,
+        class_weights=args.class_weights, prefixes=args.prefixes, anticipation_s=args.anticipate, init=args.init,
+        calibrate=not args.no_calibrate, split=args.split,
         cache=args.cache,
         use_cache=not args.no_cache,
         threads=args.threads, workers=args.workers, device=args.device, progress=not args.quiet,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import math
 import os
 import re
 import tempfile
@@ -427,10 +428,12 @@ def until_fraction(feat: EpisodeFeatures, fraction: float) -> float:
     return F.observed_until(feat.frame_t, fraction)
 
 
-def observed_label(label: str, onset_s: float | None, until: float) -> str:
+def observed_label(label: str, onset_s: float | None, until: float, horizon_s: float = 0.0) -> str:
     """The label of an execution seen up to sim time `until`: its outcome once the failure's evidence has
-    appeared (onset at or before `until`, or unknown), else success (nothing has gone wrong yet)."""
-    if label == "success" or onset_s is None or until >= onset_s:
+    appeared (onset at or before `until`, or unknown), else success (nothing has gone wrong yet). With a
+    `horizon_s`, a failure whose onset comes within that much after `until` counts already: the label of
+    a monitor that anticipates failures (stopping a filling pour before it overflows)."""
+    if label == "success" or onset_s is None or until + horizon_s >= onset_s:
         return label
     return "success"
 
@@ -448,12 +451,17 @@ class SequenceDataset:
     a failure whose onset lies after the cut is still a success. A streaming monitor asked mid-action then
     answers "nothing has failed yet" instead of guessing the end from the first frames. Recordings whose
     failure onset is unknown, and the cascade task (failures only), always use the whole execution.
+    `anticipation_s`: a cut labels a failure whose onset comes within this many seconds after it already
+    (`observed_label`'s horizon), so that the monitor learns to warn before the failure happens.
     """
 
     def __init__(self, records: list[Recording], task: str, modalities: str, cache: FeatureCache, *,
-                 train: bool = False, seed: int = 0, prefixes: float = 0.0):
+                 train: bool = False, seed: int = 0, prefixes: float = 0.0, anticipation_s: float = 0.0):
         if not 0.0 <= prefixes <= 1.0:
             raise ValueError(f"SequenceDataset prefixes must be a share in [0, 1], got {prefixes}")
+        if not 0.0 <= anticipation_s < math.inf:
+            raise ValueError(f"SequenceDataset anticipation_s must be finite and >= 0 s, got {anticipation_s}")
+        self.anticipation_s = anticipation_s
         self.records = [r for r in records if in_task(task, r.label)]
         self.targets = [task_target(task, r.label) for r in self.records]
         self.task, self.cache, self.cfg = task, cache, cache.cfg
@@ -488,12 +496,13 @@ class SequenceDataset:
 
     def prefix_item(self, i: int, until: float, rng: np.random.Generator | None = None,
                     feat: EpisodeFeatures | None = None) -> dict:
-        """Item `i` observed up to sim time `until`, labelled with what had happened by then (frames
+        """Item `i` observed up to sim time `until`, labelled with what had happened by then (or within
+        `anticipation_s` after; frames
         evenly spaced, no augmentation, unless `rng` is given). `cuttable` must hold for its recording;
         `feat`, its features when already read."""
         rec = self.records[i]
         feat = self.cache.features(rec) if feat is None else feat
-        target = task_target(self.task, observed_label(rec.label, rec.onset_s, until))
+        target = task_target(self.task, observed_label(rec.label, rec.onset_s, until, self.anticipation_s))
         return {**self.inputs(feat, rec, until=until, rng=rng), "target": target, "until": until}
 
     def inputs(self, feat: EpisodeFeatures, rec: Recording, *, until: float | None = None,

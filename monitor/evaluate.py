@@ -200,10 +200,15 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         for i, f in enumerate(FRACTIONS)
     ]
     if ckpt.task != "cascade":  # against what had happened by then: the verdict a recovery policy acts on
+        horizon = (read_train_config(run_dir) or {}).get("anticipation_s", 0.0)
+        targets = {"f1_so_far": 0.0, **({"f1_anticipated": horizon} if horizon > 0 else {})}
         for i, point in enumerate(metrics["fraction_curve"]):
-            so_far = [task_target(ckpt.task, D.observed_label(r.label, r.onset_s, until))
-                      for r, until in zip(records, rows["untils"][:, i])]
-            point["f1_so_far"] = summary(np.array(so_far), rows["fractions"][i].argmax(1), labels)["f1"]
+            for key, ahead in targets.items():  # f1_anticipated: against what happened by then + the run's horizon
+                expected = [task_target(ckpt.task, D.observed_label(r.label, r.onset_s, until, ahead))
+                            for r, until in zip(records, rows["untils"][:, i])]
+                point[key] = summary(np.array(expected), rows["fractions"][i].argmax(1), labels)["f1"]
+        if horizon > 0:
+            metrics["anticipation_s"] = horizon
     per_sampling = [summary(y_true, rows["samplings"][s][task_mask].argmax(1), labels) for s in range(samplings)]
     metrics["sampling"] = {"n": samplings, "seed": seed, **{
         k: {"mean": float(np.mean([m[k] for m in per_sampling])), "std": float(np.std([m[k] for m in per_sampling]))}
@@ -312,6 +317,9 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     if "f1_so_far" in curve[0]:
         ax.plot([100 * c["fraction"] for c in curve], [c["f1_so_far"] for c in curve], marker="s", alpha=0.8,
                 label="weighted F1 against what had happened by then")
+    if "f1_anticipated" in curve[0]:
+        ax.plot([100 * c["fraction"] for c in curve], [c["f1_anticipated"] for c in curve], marker="^", alpha=0.8,
+                label=f"... or would within {metrics['anticipation_s']:g} s (the run's horizon)")
     if "onset_fraction" in metrics:
         ax.axvline(100 * metrics["onset_fraction"]["median"], color="tab:red", alpha=0.5, label="median failure onset")
     ax.set(xlabel="execution observed (%)", ylabel="score", ylim=(0, 1.02), title=f"{title}: on-demand prediction")
@@ -373,6 +381,9 @@ def print_summary(metrics: dict) -> None:
     if "f1_so_far" in curve[0]:
         print("  ... against what had happened by then: "
               + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_so_far']:.3f}" for c in curve))
+    if "f1_anticipated" in curve[0]:
+        print(f"  ... or would within {metrics['anticipation_s']:g} s: "
+              + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_anticipated']:.3f}" for c in curve))
     if "cascade_pipeline" in metrics:
         print(f"  cascade (detector + type): weighted F1 {metrics['cascade_pipeline']['f1']:.4f}")
     for name, path in metrics["plots"].items():

@@ -15,6 +15,7 @@ epoch derives from (seed, epoch) alone, so a resumed run ends where an unbroken 
 from __future__ import annotations
 
 import json
+import math
 import random
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -69,6 +70,13 @@ class TrainConfig:
     """Share of training items that are a random first part of an execution, labelled with what had
     happened by then (`SequenceDataset`): 0 trains on whole executions as the paper; ~0.5 makes the
     streaming verdict mid-action mean "failed so far", what a recovery policy acts on."""
+    anticipation_s: float = 0.0
+    """With `prefixes`: a cut item is labelled with a failure whose onset comes within this many seconds
+    after the cut (`observed_label`'s horizon), so that the streaming verdict warns before the failure
+    happens (the paper's future work: a pour stopped before it overflows). 0: what had happened by then."""
+    init: Path | None = None
+    """Start from this checkpoint's weights and feature parameters instead of a fresh network (its model
+    config must be this run's): fine-tuning, e.g. with other labels. Ignored when the run resumes."""
     calibrate: bool = True
     """When training ends, fit best.pt's temperature on the validation split (`monitor.calibrate`), so its
     probabilities match its accuracy; the argmax, hence the F1, stays as it was."""
@@ -105,12 +113,17 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.class_weights must be 'none' or 'balanced', got {self.class_weights!r}")
         if not 0.0 <= self.prefixes <= 1.0:
             raise ValueError(f"TrainConfig.prefixes must be a share in [0, 1], got {self.prefixes}")
+        if not 0.0 <= self.anticipation_s < math.inf:
+            raise ValueError(f"TrainConfig.anticipation_s must be finite and >= 0 s, got {self.anticipation_s}")
+        if self.anticipation_s > 0 and self.prefixes == 0:
+            raise ValueError("TrainConfig.anticipation_s labels cut items: it needs prefixes > 0")
         if not 0 < self.lr_decay <= 1:
             raise ValueError(f"TrainConfig.lr_decay must be in (0, 1], got {self.lr_decay}")
         if self.out is None:
             self.out = Path("runs") / f"{self.task}-{self.modalities}-{self.config}-s{self.seed}"
         self.out = Path(self.out)
         self.split = None if self.split is None else Path(self.split)
+        self.init = None if self.init is None else Path(self.init)
         self.cache = None if self.cache is None else Path(self.cache)
 
     @property
@@ -253,16 +266,21 @@ def train(cfg: TrainConfig) -> Path:
         model, features = ckpt.model, FeatureConfig.from_dict(ckpt.features)
         state = torch.load(state_path, weights_only=True)
     else:
-        features = FeatureConfig.from_model(mcfg, **cfg.feature_overrides)
-        if mcfg.uses_audio:  # normalise MFCCs by the training set's statistics
-            mean, std = mfcc_statistics(run.parts["train"], feature_cache(cfg, features))
-            features = replace(features, mfcc_mean=mean, mfcc_std=std)
-        torch.manual_seed(cfg.seed)
-        model = FinoNet(mcfg).to(device)
+        if cfg.init is not None:  # its weights were trained with its feature parameters: keep both
+            init = load_checkpoint(cfg.init, map_location=device, expected=mcfg)
+            model, features = init.model, FeatureConfig.from_dict(init.features)
+            model.temperature.fill_(1.0)  # the loss wants raw logits; calibration comes at the end
+        else:
+            features = FeatureConfig.from_model(mcfg, **cfg.feature_overrides)
+            if mcfg.uses_audio:  # normalise MFCCs by the training set's statistics
+                mean, std = mfcc_statistics(run.parts["train"], feature_cache(cfg, features))
+                features = replace(features, mfcc_mean=mean, mfcc_std=std)
+            torch.manual_seed(cfg.seed)
+            model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}
     cache = feature_cache(cfg, features)
     train_set = D.SequenceDataset(run.parts["train"], cfg.task, cfg.modalities, cache, train=True, seed=cfg.seed,
-                                  prefixes=cfg.prefixes)
+                                  prefixes=cfg.prefixes, anticipation_s=cfg.anticipation_s)
     val_set = D.SequenceDataset(run.parts["val"], cfg.task, cfg.modalities, cache)
     for name, ds in (("training", train_set), ("validation", val_set)):
         if len(ds) == 0:

@@ -134,6 +134,28 @@ def test_observed_label_is_the_outcome_only_once_its_evidence_has_appeared():
     assert D.observed_label("collision", 0.8, 0.8) == "collision"
     assert D.observed_label("collision", None, 0.1) == "collision"  # onset unknown: the outcome, as the paper
     assert D.observed_label("success", None, 0.1) == "success"
+    # anticipation: a failure within the horizon after the cut counts already
+    assert D.observed_label("overflow", 0.8, 0.5, horizon_s=0.3) == "overflow"
+    assert D.observed_label("overflow", 0.8, 0.4, horizon_s=0.3) == "success"
+    assert D.observed_label("success", 0.8, 0.5, horizon_s=10.0) == "success"
+
+
+def test_anticipating_prefix_items_name_a_failure_before_its_onset(tmp_path, native_dir):
+    records = D.load_records(native_dir).records
+    cache = D.FeatureCache(tmp_path / "cache", CFG)
+    plain = D.SequenceDataset(records, "classify", "rgbda", cache, train=True, seed=1, prefixes=1.0)
+    ahead = D.SequenceDataset(records, "classify", "rgbda", cache, train=True, seed=1, prefixes=1.0,
+                              anticipation_s=0.5)
+    warned = 0
+    for i, rec in enumerate(ahead.records):
+        a, b = ahead[i], plain[i]
+        assert a["until"] == b["until"]  # the same cut; only the label looks ahead
+        np.testing.assert_array_equal(a["frames"], b["frames"])
+        assert a["target"] == task_target("classify", D.observed_label(rec.label, rec.onset_s, a["until"], 0.5))
+        warned += a["target"] != b["target"]  # cut within 0.5 s before the onset: the failure already
+    assert warned > 0
+    with pytest.raises(ValueError, match="anticipation_s"):
+        D.SequenceDataset(records, "classify", "rgbda", cache, anticipation_s=-1.0)
 
 
 def test_prefix_items_are_cut_and_labelled_with_what_had_happened(tmp_path, native_dir):

@@ -20,6 +20,7 @@ def test_evaluate_writes_metrics_and_plots(trained_run):
     assert m["fraction_curve"][-1]["f1"] == m["f1"]  # 100 % observed is the full execution
     assert m["fraction_curve"][0]["f1"] < m["f1"]  # the class patch appears only in the retreat
     assert m["fraction_curve"][-1]["f1_so_far"] == m["f1"]  # by the end every onset (0.8 s) has passed
+    assert "f1_anticipated" not in m["fraction_curve"][0] and "anticipation_s" not in m  # trained without a horizon
     assert m["sampling"]["n"] == 5 and 0 <= m["sampling"]["f1"]["std"] <= m["sampling"]["f1"]["mean"]
     assert m["onset_fraction"]["median"] == pytest.approx(0.8 / 1.95)  # manifest onset_s on the frames' clock
     assert 0.0 <= m["ece"] <= 1.0 and sum(b["count"] for b in m["calibration"]["bins"]) == 12
@@ -39,3 +40,12 @@ def test_cascade_is_evaluated_with_its_detector(native_dir, trained_run, tmp_pat
     assert (cascade / "cascade_confusion_matrix.png").exists()
     with pytest.raises(ValueError, match="not a detection run"):
         evaluate(cascade, detector=cascade, samplings=1)
+
+
+def test_an_anticipating_run_is_also_scored_against_its_horizon(native_dir, tmp_path):
+    run = train(tiny_train_config(native_dir, tmp_path / "ahead", epochs=1, prefixes=0.5, anticipation_s=0.5))
+    m = evaluate(run, samplings=1)
+    assert m["anticipation_s"] == 0.5
+    curve = m["fraction_curve"]
+    assert all(0.0 <= c["f1_anticipated"] <= 1.0 for c in curve)
+    assert curve[-1]["f1_anticipated"] == curve[-1]["f1_so_far"] == m["f1"]  # at the end every onset has passed

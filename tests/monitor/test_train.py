@@ -98,3 +98,21 @@ def test_prefix_training_teaches_the_verdict_so_far(small_dir, tmp_path):
     assert scores[1.0]["f1_so_far"] > scores[0.0]["f1_so_far"] + 0.2, scores
     with pytest.raises(ValueError, match="prefixes"):
         tiny_train_config(small_dir, tmp_path / "bad", prefixes=1.5)
+
+
+def test_init_starts_from_a_checkpoints_weights_and_features(small_dir, tmp_path):
+    base = train(tiny_train_config(small_dir, tmp_path / "base", epochs=2, task="detect", modalities="rgbd"))
+    start = load_checkpoint(base / "best.pt")
+    tuned = train(tiny_train_config(small_dir, tmp_path / "tuned", epochs=1, task="detect", modalities="rgbd",
+                                    init=base / "best.pt", lr=1e-12, calibrate=False))
+    after = load_checkpoint(tuned / "last.pt")
+    assert after.features == start.features
+    weights, ref = after.model.state_dict(), start.model.state_dict()
+    learned = [k for k in ref if "running" not in k and "num_batches" not in k and k != "temperature"]
+    assert all(torch.allclose(weights[k], ref[k], atol=1e-6) for k in learned)  # lr ~0: the init's weights
+    assert float(after.model.temperature) == 1.0  # trained on raw logits, whatever the init's temperature
+    with pytest.raises(ValueError, match="another config"):
+        train(tiny_train_config(small_dir, tmp_path / "wrong", epochs=1, task="detect", modalities="rgb",
+                                init=base / "best.pt"))
+    with pytest.raises(ValueError, match="prefixes"):
+        tiny_train_config(small_dir, tmp_path / "ahead", anticipation_s=1.0)
