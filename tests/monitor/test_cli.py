@@ -15,8 +15,10 @@ def parser() -> argparse.ArgumentParser:
 
 def test_help_names_every_flag(capsys):
     for command, flags in {
-        "train": ["--data", "--task", "--modalities", "--config", "--epochs", "--out", "--seed"],
+        "train": ["--data", "--task", "--modalities", "--config", "--epochs", "--out", "--seed", "--prefixes",
+                  "--anticipate", "--init", "--no-calibrate"],
         "evaluate": ["--run", "--data", "--json"],
+        "calibrate": ["--run", "--data", "--cuts", "--json"],
         "ablate": ["--data", "--out", "--epochs"],
         "export": ["--run", "--out"],
     }.items():
@@ -55,3 +57,17 @@ def test_evaluate_on_a_folder_of_another_kind(trained_run, failure_dir, capsys):
     metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert metrics["test_set"]["n"] == 6 and metrics["test_set"]["skipped_no_audio"] == 2
     assert "none of the run's split" in metrics["test_set"]["source"]
+
+
+def test_calibrate_json_prints_the_fit_last_and_writes_the_checkpoint(trained_run, tmp_path, capsys):
+    import shutil
+
+    from monitor.checkpoint import load_checkpoint
+
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    args = parser().parse_args(["calibrate", "--run", str(run), "--cuts", "0.5", "--json"])
+    assert args.func(args) == 0
+    fit = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert fit["cuts"] == [0.5] and fit["items"] > fit["recordings"]
+    assert float(load_checkpoint(run / "best.pt").model.temperature) == pytest.approx(fit["temperature"])
