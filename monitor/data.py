@@ -497,9 +497,8 @@ class SequenceDataset:
     def prefix_item(self, i: int, until: float, rng: np.random.Generator | None = None,
                     feat: EpisodeFeatures | None = None) -> dict:
         """Item `i` observed up to sim time `until`, labelled with what had happened by then (or within
-        `anticipation_s` after; frames
-        evenly spaced, no augmentation, unless `rng` is given). `cuttable` must hold for its recording;
-        `feat`, its features when already read."""
+        `anticipation_s` after); frames evenly spaced and not augmented unless `rng` is given. `cuttable`
+        must hold for its recording; `feat`: its features, when already read."""
         rec = self.records[i]
         feat = self.cache.features(rec) if feat is None else feat
         target = task_target(self.task, observed_label(rec.label, rec.onset_s, until, self.anticipation_s))

@@ -18,7 +18,7 @@ import json
 import math
 import random
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -382,6 +382,9 @@ def _check_resume(cfg: TrainConfig) -> None:
     if not previous.exists():
         return
     old, new = json.loads(previous.read_text()), json.loads(json.dumps(cfg.to_json()))  # tuples as JSON lists
+    # A field the run's file lacks was added later: the run had its default (what older code did).
+    defaults = {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
+    old = {**json.loads(json.dumps({k: v for k, v in defaults.items() if k in new})), **old}
     changed = [k for k in new if k not in _RESUMABLE and old.get(k) != new[k]]
     if changed:
         raise ValueError(f"{cfg.out} holds a run with other settings ({', '.join(f'{k}: {old.get(k)!r} -> {new[k]!r}' for k in changed)}); "

@@ -41,6 +41,10 @@ def test_resume_continues_from_the_last_epoch_and_ends_as_an_unbroken_run(small_
     unbroken = train(tiny_train_config(small_dir, tmp_path / "unbroken", epochs=3, task="detect", modalities="rgbd"))
     first = train(tiny_train_config(small_dir, tmp_path / "resumed", epochs=2, task="detect", modalities="rgbd"))
     assert [e["epoch"] for e in read_metrics(first)] == [1, 2]
+    saved = json.loads((first / "train_config.json").read_text())  # as a run of older code wrote it: no newer fields
+    for key in ("anticipation_s", "init", "calibrate"):
+        del saved[key]
+    (first / "train_config.json").write_text(json.dumps(saved))
     resumed = train(tiny_train_config(small_dir, tmp_path / "resumed", epochs=3, task="detect", modalities="rgbd"))
     log, ref = read_metrics(resumed), read_metrics(unbroken)
     assert [e["epoch"] for e in log] == [1, 2, 3]
