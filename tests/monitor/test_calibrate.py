@@ -55,20 +55,18 @@ def test_calibration_items_cut_each_recording_and_label_what_had_happened(native
     recset = D.load_records(native_dir)
     dataset = D.SequenceDataset(recset.records[:12], "classify", "rgbda", D.FeatureCache(None, FeatureConfig()))
     cuts = (0.25, 0.75)
-    expected = []  # (until, label): each recording whole, then its cuts
+    expected, early = [], 0  # (until, label): each recording whole, then its cuts
     for rec in dataset.records:
         expected.append((None, rec.label))
         if dataset.cuttable(rec):
             start, end = dataset.cut_range(dataset.cache.features(rec))
-            expected += [(until, D.observed_label(rec.label, rec.onset_s, until))
-                         for until in (start + c * (end - start) for c in cuts)]
+            for until in (start + c * (end - start) for c in cuts):
+                expected.append((until, D.observed_label(rec.label, rec.onset_s, until)))
+                early += rec.label != "success" and expected[-1][1] == "success"  # cut before its onset
     items = calibration_items(dataset, cuts)
-    assert len(items) > len(dataset)
+    assert len(items) > len(dataset) and early > 0
     assert [item["until"] for item in items] == [until for until, _ in expected]
     assert [item["target"] for item in items] == [task_target("classify", label) for _, label in expected]
-    assert any(label == "success" and rec_label != "success"  # a cut before the onset: nothing had failed yet
-               for (_, label), (_, rec_label) in zip(expected, [(None, r.label) for r in dataset.records
-                                                                for _ in range(1 + len(cuts) * dataset.cuttable(r))]))
     with pytest.raises(ValueError, match="cuts"):
         calibration_items(dataset, (1.0,))
 
