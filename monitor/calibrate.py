@@ -65,11 +65,15 @@ def fit_temperature(logits, targets) -> float:
     if not torch.isfinite(logits).all():
         raise ValueError("fit_temperature: the logits hold NaN or inf values")
 
-    def nll(log_t: float) -> float:
-        return float(torch.nn.functional.cross_entropy(logits / math.exp(log_t), targets))
-
     low, high = (math.log(t) for t in TEMPERATURE_RANGE)
-    return float(math.exp(minimize_scalar(nll, bounds=(low, high), method="bounded", options={"xatol": 1e-4}).x))
+    fit = minimize_scalar(lambda log_t: _nll(logits, targets, math.exp(log_t)), bounds=(low, high), method="bounded",
+                          options={"xatol": 1e-4})
+    return float(math.exp(fit.x))
+
+
+def _nll(logits: torch.Tensor, targets: torch.Tensor, temperature: float) -> float:
+    """Mean negative log-likelihood of softmax(logits / temperature)."""
+    return float(torch.nn.functional.cross_entropy(logits / temperature, targets))
 
 
 def calibration_items(dataset: D.SequenceDataset, cuts: tuple[float, ...]) -> list[dict]:
@@ -111,7 +115,7 @@ def calibrate(run: Path, data: Path | None = None, *, cuts: tuple[float, ...] | 
     if len(dataset) == 0:
         raise ValueError(f"the validation split of {run_dir} on {data} has no recording for task {ckpt.task!r}")
     items = calibration_items(dataset, tuple(cuts))
-    targets = np.array([item["target"] for item in items])
+    targets = torch.tensor([item["target"] for item in items], dtype=torch.long)
 
     model = ckpt.model
     model.temperature.fill_(1.0)
@@ -119,10 +123,8 @@ def calibrate(run: Path, data: Path | None = None, *, cuts: tuple[float, ...] | 
     temperature = fit_temperature(logits, targets)
 
     def scores(t: float) -> dict:
-        scaled = logits / t
-        probs = torch.softmax(scaled, dim=1).numpy()
-        return {"nll": float(torch.nn.functional.cross_entropy(scaled, torch.as_tensor(targets))),
-                "ece": calibration(probs, targets)["ece"]}
+        return {"nll": _nll(logits, targets, t),
+                "ece": calibration(torch.softmax(logits / t, dim=1).numpy(), targets.numpy())["ece"]}
 
     # At a bound the validation split is too small or too easy to say (every item right: the NLL falls as T -> 0).
     at_bound = not TEMPERATURE_RANGE[0] * 1.01 < temperature < TEMPERATURE_RANGE[1] / 1.01
