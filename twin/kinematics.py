@@ -264,11 +264,8 @@ class ArmKinematics:
             if clipped.tolist() != q_next.tolist():
                 # Joints pinned at a limit and pushed outwards drop out; the others re-solve without them.
                 blocked = ((q_next < lower) & (q <= lower)) | ((q_next > upper) & (q >= upper))
-                if blocked.any():
-                    jac = jac.copy()
-                    jac[:, blocked] = 0.0
-                    step = self._damped_step(jac, err, damping)
-                    step[blocked] = 0.0
+                if True in blocked.tolist():
+                    step = self._damped_step(jac * ~blocked, err, damping)  # zero columns: zero steps
                     clipped = np.minimum(np.maximum(q + step, lower), upper)
             q = clipped
         return q, (position_error, rotation_error)
@@ -276,7 +273,7 @@ class ArmKinematics:
     def _damped_step(self, jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
         """dq = step_size J^T (J J^T + damping I)^-1 err, capped at `max_step_rad` (LAPACK's Cholesky solve)."""
         gram = jac.dot(jac.T)
-        gram.flat[::len(gram) + 1] += damping
+        gram.ravel()[::len(gram) + 1] += damping  # a view: the diagonal, in place
         _, x, info = dposv(gram, err)
         if info:
             x = np.linalg.lstsq(gram, err, rcond=None)[0]
