@@ -61,7 +61,7 @@ CAUSES: dict[str, Cause] = {c.name: c for c in (
     Cause("pour_misaligned", "the pour pose is offset from the target so the stream lands on its rim and beside it",
           "spill", ("pour",), {"beyond_rim_m": (0.02, 0.05)}),
     Cause("contents_underestimated", "the source holds more content than the (narrow) target can take",
-          "overflow", ("pour",), {"fill_ratio": (2.5, 3.0), "target_radius_m": (0.026, 0.03)}),
+          "overflow", ("pour",), {"fill_ratio": (2.5, 3.0), "particles": (20.0, 25.0), "target_radius_m": (0.026, 0.03)}),
 )}
 
 
@@ -105,7 +105,7 @@ class FailureSpec:
         elif self.cause == "sweep_through_secondary":
             _block_the_path(spec, p["path_fraction"])
         elif self.cause == "contents_underestimated":
-            _overfill(spec, p["fill_ratio"], p["target_radius_m"])
+            _overfill(spec, p["fill_ratio"], p["target_radius_m"], p.get("particles", math.inf))
 
     def perturb(self, action: str, targets, params) -> None:
         """Perturb what the primitive is told (targets) and how it executes (params), in place."""
@@ -197,12 +197,15 @@ def _block_the_path(spec, fraction: float) -> None:
             spec.objects.remove(other)
 
 
-def _overfill(spec, ratio: float, radius: float) -> None:
-    """Fill the source to the brim and make the target a narrow cup holding about `1 / ratio` of it.
+def _overfill(spec, ratio: float, radius: float, most: float = math.inf) -> None:
+    """Fill the source with `most` particles (to the brim if it holds fewer) and make the target a narrow cup
+    holding about `1 / ratio` of them.
 
     The target is lowered first (to 16 mm at least) and then narrowed (to an inner radius of three
-    particle radii at least) until its packed capacity times `ratio` fits in the source: a small
-    source holds only a few dozen particles, and lowering alone stops short of the ratio.
+    particle radii at least) until its packed capacity times `ratio` fits in the content: a small
+    source holds only a few dozen particles, and lowering alone stops short of the ratio. `most`
+    bounds the content because piled particles dominate the physics: measured, a pour with ~48
+    costs twice the wall time of one with ~15.
     """
     from twin import shapes
 
@@ -210,6 +213,7 @@ def _overfill(spec, ratio: float, radius: float) -> None:
     source = spec.object(particles.container)
     target = spec.by_role("target")[0]
     holds = len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, particles.radius))
+    holds = min(holds, round(most)) if math.isfinite(most) else holds  # episodes made before `most` fill to the brim
     particles.count = holds
 
     def too_big(outer_radius: float, height: float) -> bool:

@@ -19,6 +19,17 @@ def test_underestimated_contents_leave_the_target_too_small(seed) -> None:
     holds = len(shapes.pack_spheres_in_cylinder(target.inner_radius, target.inner_depth, radius))
     # lowering alone stopped at 16 mm with the target still holding the whole (small) source
     assert holds * failure.parameters["fill_ratio"] <= spec.particles.count
+    source = spec.object(spec.particles.container)
+    brim = len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, radius))
+    assert spec.particles.count == min(brim, round(failure.parameters["particles"]))
+
+
+def test_underestimated_contents_drawn_before_the_particle_bound_fill_the_source_to_the_brim() -> None:
+    spec = sample_scene("pour", None, 0)
+    FailureSpec("contents_underestimated", "overflow", {"fill_ratio": 2.5, "target_radius_m": 0.03}).prepare_scene(spec)
+    source = spec.object(spec.particles.container)
+    assert spec.particles.count == len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth,
+                                                                      spec.particles.radius))
 
 
 @pytest.mark.parametrize("seed", range(6))
