@@ -4,7 +4,8 @@ Writes into the run folder:
 
     metrics.json               weighted precision/recall/F1, per-class report, confusion matrix, calibration,
                                F1 against the fraction of the execution observed, and the spread over
-                               random frame samplings (the paper's Table IV)
+                               random frame samplings (the paper's Table IV); a classifier is also
+                               scored as a detector (`as_detection`: failure when p(success) < 0.5)
     confusion_matrix.png       on the full executions, evenly spaced frames
     f1_vs_fraction.png         8 frames sampled from the first 10 %, 20 %, ... 100 % of each execution
     sampling.png               weighted F1 of each of `samplings` random frame samplings, mean +/- std
@@ -29,7 +30,7 @@ import torch
 from monitor import data as D
 from monitor.checkpoint import Checkpoint, load_checkpoint
 from monitor.features import FeatureConfig
-from monitor.labels import CLASSES, in_task, task_target
+from monitor.labels import CLASSES, DETECT, in_task, task_target
 from monitor.train import resolve_device
 
 FRACTIONS = tuple(round(0.1 * i, 1) for i in range(1, 11))
@@ -194,6 +195,8 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         "calibration": calibration(full, y_true), "temperature": float(ckpt.model.temperature),
     }
     metrics["ece"] = metrics["calibration"]["ece"]
+    if ckpt.task == "classify":  # the verdict as the recovery loop reads it: failure when p(success) < 0.5
+        metrics["as_detection"] = summary((y_true != 0).astype(int), (full[:, 0] < 0.5).astype(int), DETECT)
     metrics["fraction_curve"] = [
         {"fraction": f, **{k: v for k, v in summary(y_true, rows["fractions"][i][task_mask].argmax(1), labels).items()
                             if k in ("precision", "recall", "f1", "accuracy")}}
@@ -348,6 +351,9 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     ax.legend(loc="upper left")
     paths["reliability"] = _save(fig, run_dir / "reliability.png")
 
+    if "as_detection" in metrics:
+        d = metrics["as_detection"]
+        print(f"  read as detection (failure when p(success) < 0.5): weighted F1 {d['f1']:.4f}  accuracy {d['accuracy']:.4f}")
     if "cascade_pipeline" in metrics:
         fig, ax = plt.subplots(figsize=(6, 5.5))
         ConfusionMatrixDisplay(np.array(metrics["cascade_pipeline"]["confusion_matrix"]), display_labels=CLASSES).plot(

@@ -24,6 +24,9 @@ def test_evaluate_writes_metrics_and_plots(trained_run):
     assert m["sampling"]["n"] == 5 and 0 <= m["sampling"]["f1"]["std"] <= m["sampling"]["f1"]["mean"]
     assert m["onset_fraction"]["median"] == pytest.approx(0.8 / 1.95)  # manifest onset_s on the frames' clock
     assert 0.0 <= m["ece"] <= 1.0 and sum(b["count"] for b in m["calibration"]["bins"]) == 12
+    detection = m["as_detection"]  # the six-way verdict read as success / failure
+    assert detection["n"] == 12 and sum(detection["confusion_matrix"][0]) == m["report"]["success"]["support"]
+    assert detection["f1"] >= 0.75
     for name in PLOTS:
         path = trained_run / f"{name}.png"
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and m["plots"][name] == str(path)
