@@ -351,9 +351,6 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     ax.legend(loc="upper left")
     paths["reliability"] = _save(fig, run_dir / "reliability.png")
 
-    if "as_detection" in metrics:
-        d = metrics["as_detection"]
-        print(f"  read as detection (failure when p(success) < 0.5): weighted F1 {d['f1']:.4f}  accuracy {d['accuracy']:.4f}")
     if "cascade_pipeline" in metrics:
         fig, ax = plt.subplots(figsize=(6, 5.5))
         ConfusionMatrixDisplay(np.array(metrics["cascade_pipeline"]["confusion_matrix"]), display_labels=CLASSES).plot(
@@ -390,6 +387,9 @@ def print_summary(metrics: dict) -> None:
     if "f1_anticipated" in curve[0]:
         print(f"  ... or would within {metrics['anticipation_s']:g} s: "
               + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_anticipated']:.3f}" for c in curve))
+    if "as_detection" in metrics:
+        d = metrics["as_detection"]
+        print(f"  read as detection (failure when p(success) < 0.5): weighted F1 {d['f1']:.4f}  accuracy {d['accuracy']:.4f}")
     if "cascade_pipeline" in metrics:
         print(f"  cascade (detector + type): weighted F1 {metrics['cascade_pipeline']['f1']:.4f}")
     for name, path in metrics["plots"].items():

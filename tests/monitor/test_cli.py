@@ -45,9 +45,11 @@ def test_train_parses_into_a_train_config(monkeypatch):
 def test_evaluate_json_prints_the_metrics_last(trained_run, capsys):
     args = parser().parse_args(["evaluate", "--run", str(trained_run), "--json", "--samplings", "2"])
     assert args.func(args) == 0
-    last = capsys.readouterr().out.strip().splitlines()[-1]
-    metrics = json.loads(last)
+    lines = capsys.readouterr().out.strip().splitlines()
+    metrics = json.loads(lines[-1])
     assert metrics["task"] == "classify" and metrics == json.loads((trained_run / "metrics.json").read_text())
+    summary = lines.index(next(line for line in lines if line.startswith("classify / rgbda")))  # the summary comes first
+    assert any(line.startswith("  read as detection") for line in lines[summary:-1])
 
 
 def test_evaluate_on_a_folder_of_another_kind(trained_run, failure_dir, capsys):
