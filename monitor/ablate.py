@@ -87,7 +87,8 @@ def ablate(cfg: AblateConfig) -> dict:
                 progress=cfg.progress,
             )
             print(f"== {task} / {modalities} ==")
-            m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed, threads=cfg.threads, device=cfg.device)
+            m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed, threads=cfg.threads, device=cfg.device,
+                         progress=cfg.progress)
             results.setdefault(modalities, {})[task] = _scores(m) | {
                 "sampling_f1": m["sampling"]["f1"], "ece": m["ece"], "run": m["run"]}
         cache = D.FeatureCache(D.default_cache_root(cfg.data), _features(cfg))

@@ -83,6 +83,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random frame samplings")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object on the last line")
     p.set_defaults(func=_evaluate)
 
@@ -149,7 +150,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from monitor.evaluate import EvalConfig, evaluate, print_summary
 
     cfg = EvalConfig(run=args.run, data=args.data, detector=args.detector, samplings=args.samplings, seed=args.seed,
-                     threads=args.threads, device=args.device)
+                     threads=args.threads, device=args.device, progress=not args.quiet)
     metrics = evaluate(**asdict(cfg))
     print_summary(metrics)
     if args.json:

@@ -57,6 +57,8 @@ class EvalConfig:
     """torch CPU threads (None: torch's default; 1 is often faster on a busy machine)."""
     device: str = "auto"
     """torch device: "auto" (CUDA when available, else CPU), "cpu", "cuda", ..."""
+    progress: bool = True
+    """A progress bar over the test recordings."""
 
 
 def resolve_run(run: Path) -> tuple[Path, Path]:
@@ -153,9 +155,10 @@ def calibration(probs: np.ndarray, y_true: np.ndarray, bins: int = 10) -> dict:
 
 
 def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = None, samplings: int = 50,
-             seed: int = 0, use_cache: bool = True, threads: int | None = None, device: str = "auto") -> dict:
+             seed: int = 0, use_cache: bool = True, threads: int | None = None, device: str = "auto",
+             progress: bool = True) -> dict:
     """Evaluate a run on its test split (see the module docstring and EvalConfig); returns what
-    metrics.json holds."""
+    metrics.json holds. `progress`: a progress bar over the test recordings."""
     if threads:
         torch.set_num_threads(threads)
     if samplings < 1:
@@ -182,7 +185,7 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         raise ValueError(f"the test set of {run_dir} on {data} has no recording for task {ckpt.task!r}")
     cache = D.FeatureCache(cache_root, predictor.features)
 
-    rows = _predict_all(predictor, cache, records, samplings, seed)
+    rows = _predict_all(predictor, cache, records, samplings, seed, progress)
     task_mask = np.array([in_task(ckpt.task, r.label) for r in records])
     y_true = np.array([task_target(ckpt.task, r.label) for r in np.array(records, dtype=object)[task_mask]])
     labels = ckpt.labels
@@ -221,7 +224,7 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
     if onsets.size:  # where in the execution the failures' evidence appeared (native onset_s, FAILURE `start`)
         metrics["onset_fraction"] = {"median": float(np.median(onsets)), "n": int(onsets.size)}
     if gate is not None:
-        gate_rows = _predict_all(gate, D.FeatureCache(cache_root, gate.features), records, 0, seed)
+        gate_rows = _predict_all(gate, D.FeatureCache(cache_root, gate.features), records, 0, seed, progress)
         failed = gate_rows["full"].argmax(1) == 1
         predicted = np.where(failed, 1 + rows["full"].argmax(1), 0)  # CLASSES = ("success", *FAILURES)
         truth = np.array([task_target("classify", r.label) for r in records])
@@ -233,13 +236,13 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
 
 
 def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: list[D.Recording],
-                 samplings: int, seed: int) -> dict[str, np.ndarray]:
+                 samplings: int, seed: int, progress: bool = True) -> dict[str, np.ndarray]:
     """full (N, C); fractions (len(FRACTIONS), N, C); samplings (samplings, N, C); onset_fraction (N,) (NaN:
     unknown); untils (N, len(FRACTIONS)): the sim time each fraction was observed up to."""
     from tqdm import tqdm
 
     full, fractions, sampled, onsets, untils = [], [], [], [], []
-    for i, rec in enumerate(tqdm(records, desc="evaluating", unit="rec", leave=False)):
+    for i, rec in enumerate(tqdm(records, desc="evaluating", unit="rec", leave=False, disable=not progress)):
         feat = cache.features(rec)
         span = feat.frame_t[-1] - feat.frame_t[0]
         onsets.append(np.nan if rec.onset_s is None or span <= 0 else (rec.onset_s - feat.frame_t[0]) / span)

@@ -43,9 +43,11 @@ def test_train_parses_into_a_train_config(monkeypatch):
 
 
 def test_evaluate_json_prints_the_metrics_last(trained_run, capsys):
-    args = parser().parse_args(["evaluate", "--run", str(trained_run), "--json", "--samplings", "2"])
+    args = parser().parse_args(["evaluate", "--run", str(trained_run), "--json", "--samplings", "2", "--quiet"])
     assert args.func(args) == 0
-    lines = capsys.readouterr().out.strip().splitlines()
+    captured = capsys.readouterr()
+    assert "evaluating" not in captured.err  # --quiet: no progress bar
+    lines = captured.out.strip().splitlines()
     metrics = json.loads(lines[-1])
     assert metrics["task"] == "classify" and metrics == json.loads((trained_run / "metrics.json").read_text())
     summary = lines.index(next(line for line in lines if line.startswith("classify / rgbda")))  # the summary comes first
