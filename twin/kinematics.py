@@ -42,10 +42,12 @@ class IKConfig:
     """... and its orientation error at most this; otherwise `IKError`."""
     max_iterations: int = 100
     """Damped-least-squares iterations per start (warm start and each restart)."""
-    stall_iterations: int = 3
+    stall_iterations: int = 2
     """Every this many iterations a start's error is compared with the previous checkpoint ..."""
-    stall_ratio: float = 0.8
-    """... and the start is abandoned (for the next restart) unless the error shrank below this fraction."""
+    stall_ratio: float = 0.7
+    """... and the start is abandoned (for the next restart) unless the error shrank below this fraction.
+    Measured (1200 random reachable targets, 4 seeds): 2 / 0.7 takes 10% fewer iterations than 3 / 0.8,
+    on each seed, and changes no primitive's execution (5 actions x 4 seeds, identical to 0.1 ms)."""
     restarts: int = 40
     """Further starts tried after the warm start fails: first the `table_restarts` tabulated
     configurations whose gripper poses lie nearest the target, then random ones within the limits."""
@@ -334,8 +336,9 @@ def _score(err: tuple[float, float]) -> float:
 _MM_PER_DEG = 1e-3 / math.radians(1.0)
 
 
-_TABLE_ROTATION_WEIGHT = 0.1
-"""Metres per unit of chordal (rotation matrix) distance when restart seeds are looked up in the pose table."""
+_TABLE_ROTATION_WEIGHT = 0.25
+"""Metres per unit of chordal (rotation matrix) distance when restart seeds are looked up in the pose table
+(measured on the targets above: 0.25 needs 5% fewer iterations than 0.1 and 0.5, 10% fewer than 0.05)."""
 
 
 class _PoseTable:
