@@ -136,7 +136,7 @@ class ArmKinematics:
         mode = "pose" if use_orientation and not free_yaw else "z" if use_orientation else "position"
         rotation = local.rotation[:, 2] if mode == "z" else local.rotation.ravel() if mode == "pose" else ()
         _, nearest = self._table.trees[mode].query(np.r_[local.translation, _TABLE_ROTATION_WEIGHT * np.asarray(rotation)],
-                                                  k=count)
+                                                  k=count, eps=_TABLE_LOOKUP_EPS)
         return self._table.q[np.atleast_1d(nearest)]
 
     @staticmethod
@@ -339,6 +339,12 @@ _MM_PER_DEG = 1e-3 / math.radians(1.0)
 _TABLE_ROTATION_WEIGHT = 0.25
 """Metres per unit of chordal (rotation matrix) distance when restart seeds are looked up in the pose table
 (measured on the targets above: 0.25 needs 5% fewer iterations than 0.1 and 0.5, 10% fewer than 0.05)."""
+
+
+_TABLE_LOOKUP_EPS = 0.5
+"""Approximation of the nearest-pose lookup (cKDTree's eps: each seed returned lies within 1 + eps times its
+exact distance): measured, 0.5 makes the 12-D lookup ~3x cheaper (45 us instead of 145) and the restarts
+take as many iterations as with exact neighbours."""
 
 
 class _PoseTable:
