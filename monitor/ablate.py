@@ -90,7 +90,8 @@ def ablate(cfg: AblateConfig) -> dict:
             m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed, threads=cfg.threads, device=cfg.device,
                          progress=cfg.progress)
             results.setdefault(modalities, {})[task] = _scores(m) | {
-                "sampling_f1": m["sampling"]["f1"], "ece": m["ece"], "run": m["run"]}
+                "sampling_f1": m["sampling"]["f1"], "ece": m["ece"], "run": m["run"]} | (
+                {"as_detection_f1": m["as_detection"]["f1"]} if "as_detection" in m else {})
         cache = D.FeatureCache(D.default_cache_root(cfg.data), _features(cfg))
         for name, scores in run_baselines(parts, task, cache, cfg.seed).items():
             results.setdefault(name, {})[task] = _scores(scores)
@@ -129,8 +130,9 @@ def table3_markdown(table: dict) -> str:
         f"Table III on `{table['data']}` ({table['config']} model, seed {table['seed']}, "
         f"{table['test_recordings']} test recordings); paper: Inceoglu et al., extended FAILURE data set.",
         "",
-        "| Network | Det. Pr | Det. Re | Det. F1 | paper Det. F1 | Cls. Pr | Cls. Re | Cls. F1 | paper Cls. F1 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| Network | Det. Pr | Det. Re | Det. F1 | paper Det. F1 | Cls. Pr | Cls. Re | Cls. F1 | paper Cls. F1 "
+        "| Cls. read as Det. F1 |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in [*MODALITIES, "majority", "mfcc_svm", "change_trees"]:
         if row not in table["ours"]:
@@ -141,8 +143,11 @@ def table3_markdown(table: dict) -> str:
             cells += [f"{ours[k]:.4f}" for k in ("precision", "recall", "f1")] if ours else ["-"] * 3
             paper = table["paper"].get(row, {}).get(task)
             cells.append(f"{paper['f1']:.4f}" if paper else "-")
+        as_detection = table["ours"][row].get("classify", {}).get("as_detection_f1")
+        cells.append(f"{as_detection:.4f}" if as_detection is not None else "-")
         lines.append("| " + " | ".join(cells) + " |")
     fusion = table["fusion_beats_single_modalities"]
     if fusion:
         lines += ["", "RGB-D-A beats every single modality: " + ", ".join(f"{t} {'yes' if v else 'no'}" for t, v in fusion.items())]
+    lines += ["", "Cls. read as Det.: the classifier's verdict scored as detection (failure when p(success) < 0.5)."]
     return "\n".join(lines) + "\n"

@@ -46,6 +46,10 @@ def test_ablate_writes_table_iii_beside_the_paper(native_dir, tmp_path):
     on_disk = json.loads((tmp_path / "ablate" / "table3.json").read_text())
     assert on_disk["paper"]["audio"]["detect"]["f1"] == 0.6640
     assert set(on_disk["ours"]) == {"depth", "rgbda", "majority", "mfcc_svm", "change_trees"}
+    assert 0.0 <= table["ours"]["rgbda"]["classify"]["as_detection_f1"] <= 1.0
+    assert "as_detection_f1" not in table["ours"]["rgbda"]["detect"]  # a detector is scored as such already
+    row = next(line for line in md.splitlines() if line.startswith("| FINO-Net-RGB-D-A |"))
+    assert "| Cls. read as Det. F1 |" in md and row.endswith(f"| {table['ours']['rgbda']['classify']['as_detection_f1']:.4f} |")
     for task in ("detect", "classify"):
         assert 0.0 <= table["ours"]["rgbda"][task]["f1"] <= 1.0
         assert (tmp_path / "ablate" / f"{task}-depth" / "metrics.json").exists()
