@@ -338,7 +338,8 @@ _MM_PER_DEG = 1e-3 / math.radians(1.0)
 
 _TABLE_ROTATION_WEIGHT = 0.25
 """Metres per unit of chordal (rotation matrix) distance when restart seeds are looked up in the pose table
-(measured on the targets above: 0.25 needs 5% fewer iterations than 0.1 and 0.5, 10% fewer than 0.05)."""
+(measured on 1200 random reachable targets, 4 seeds: 0.25 needs 5% fewer iterations than 0.1 or 0.5, 10%
+fewer than 0.05)."""
 
 
 _TABLE_LOOKUP_EPS = 0.5
