@@ -542,9 +542,16 @@ def _bounding_boxes(visual) -> np.ndarray | None:
 
     A mesh gets up to `_MESH_CELLS`^3 boxes: its triangles are grouped by the cell of a grid over its
     bounding box that holds their centroid, and each group gets the box of its vertices, which hugs
-    long, curved or L-shaped links far better than one box does.
+    long, curved or L-shaped links far better than one box does. Read-only: the boxes of a shape are
+    computed once per process (every episode's camera asks for the same robot's; ~50 ms each time).
     """
-    geometry, dims, filename, pos, orn = visual[2], np.asarray(visual[3]), visual[4], visual[5], visual[6]
+    return _shape_boxes(visual[2], tuple(visual[3]), visual[4], tuple(visual[5]), tuple(visual[6]))
+
+
+@lru_cache(maxsize=None)
+def _shape_boxes(geometry: int, dims: tuple, filename: bytes, pos: tuple, orn: tuple) -> np.ndarray | None:
+    """`_bounding_boxes` of a visual shape given by its geometry, dimensions, mesh file and frame in the link."""
+    dims = np.asarray(dims)
     if geometry == pybullet.GEOM_MESH:
         vertices, faces = _obj_mesh(filename.decode())
         if len(faces) == 0:
@@ -570,7 +577,9 @@ def _bounding_boxes(visual) -> np.ndarray | None:
         margin = 1e-3 + 0.01 * np.linalg.norm(hi - lo)  # float slack at the region's border
         lo, hi = lo - margin, hi + margin
         boxes.append(np.asarray(pos) + rotation.apply(_box_corners(lo, hi)))
-    return np.array(boxes)
+    boxes = np.array(boxes)
+    boxes.flags.writeable = False  # shared by every camera of this process
+    return boxes
 
 
 @lru_cache(maxsize=None)
