@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -246,15 +247,23 @@ def power_law_sos(exponent: float, sample_rate: int, low_hz: float = 20.0, per_d
     return sps.zpk2sos(np.exp(-2 * np.pi * zeros_hz / sample_rate), np.exp(-2 * np.pi * poles_hz / sample_rate), 1.0)
 
 
+@lru_cache(maxsize=64)
+def _unit_rms_scale(sos_bytes: bytes, sections: int) -> float:
+    """1 / the RMS gain of a filter (second-order sections, as bytes): its impulse response's energy over 2^15
+    samples. Cached: each episode's microphone makes the same few filters, and each costs ~15 ms."""
+    impulse = np.zeros(1 << 15)
+    impulse[0] = 1.0
+    response = sps.sosfilt(np.frombuffer(sos_bytes).reshape(sections, 6).copy(), impulse)
+    return 1.0 / math.sqrt(float(np.sum(response ** 2)))
+
+
 class FilteredNoise:
     """Streaming Gaussian noise through a filter, scaled to unit RMS; successive draws join seamlessly."""
 
     def __init__(self, sos: np.ndarray, rng: np.random.Generator) -> None:
         self.sos = sos
         self.rng = rng
-        impulse = np.zeros(1 << 15)
-        impulse[0] = 1.0
-        self.scale = 1.0 / math.sqrt(float(np.sum(sps.sosfilt(sos, impulse) ** 2)))
+        self.scale = _unit_rms_scale(np.ascontiguousarray(sos, dtype=float).tobytes(), sos.shape[0])
         self.state = np.zeros((sos.shape[0], 2))
 
     def draw(self, n: int) -> np.ndarray:
