@@ -9,14 +9,16 @@ end, and one-step updates carry that reward back one decision per visit, so afte
 still preferred an immediate stop (whose small cost is learned at once) to continuing (measured here).
 
 State: (action, phase, failure-probability bin, the action's most likely failure type, can_retry), read from
-the observation alone (never from the oracle). Only actions tried at least `min_visits` times in a state
-compete for it (with per-step time costs an untried action's initial 0 would beat every tried one); where
-the table knows too little the policy follows its base: the `rule` policy (the default, so that learning
-improves on the rule where the returns say so) or continue (`base="none"`). Learned from scratch with a
-continue base, 160 episodes settled on stopping most actions in their approach (a stop's near-zero return
-beat the early, noisy returns of continuing: 25% task success against the rule's 62%, seed 2); around
-the rule, the same 160 episodes gave 57%. The file is JSON: the values, the visit counts, the
-discretisation, the base and how it was trained (written atomically)."""
+the observation alone (never from the oracle), and with a rule base the rule's proposal for the decision: the
+rule's patience makes its action depend on more than one observation, and a table that mixed the returns of
+its continues and its reactions in one state could neither copy it nor improve on it. Where the table knows
+too little the policy follows its base: the `rule` policy (the default, so that learning improves on the rule
+where the returns say so) or continue (`base="none"`). It overrules the base only with an action tried
+`min_visits` times whose mean return beats the base's by `confidence` standard errors (safe policy
+improvement): a plain greedy table, around the rule, took 160 episodes to 57% task success against the
+rule's 62% (seed 2), overruling it on a few lucky returns; learned from scratch with a continue base it
+settled on stopping most actions in their approach (25%). The file is JSON: the values, their spread, the visit
+counts, the discretisation, the base and how it was trained (written atomically)."""
 
 from __future__ import annotations
 
@@ -35,6 +37,8 @@ from policies.env import ACTION_NAMES, CONTINUE, PHASES
 from twin.labels import ACTIONS, LABELS, possible_labels
 
 FORMAT = "fino-twin/q-table"
+VERSION = 2
+"""Version 2: states carry the base's proposal, and each action its returns' spread (`m2`)."""
 P_FAIL_BINS = (0.2, 0.4, 0.6, 0.8)
 """Edges of the failure-probability (1 - p(success)) bins."""
 
@@ -54,28 +58,33 @@ def learned_with(table: "QPolicy", monitor: str | Path) -> bool | None:
     return record["sha256"] == monitor_record(monitor)["sha256"]
 
 
-def state_key(obs: dict) -> str:
-    """The discretised observation, as the table's key."""
+def state_key(obs: dict, proposal: int | None = None) -> str:
+    """The discretised observation, as the table's key; with the base policy's `proposal` for this decision
+    appended (a rule-based table: the rule's patience makes its action more than the observation says)."""
     probs = np.asarray(obs["probs"], dtype=float)
     action = ACTIONS[int(obs["action_id"])]
     kinds = [label for label in possible_labels(action) if label != "success"]
     kind = max(kinds, key=lambda label: probs[LABELS.index(label)])
     p_fail = int(np.searchsorted(P_FAIL_BINS, 1.0 - probs[0], side="right"))
-    return f"{action}|{PHASES[int(obs['phase'])]}|{p_fail}|{kind}|{int(obs['can_retry'])}"
+    key = f"{action}|{PHASES[int(obs['phase'])]}|{p_fail}|{kind}|{int(obs['can_retry'])}"
+    return key if proposal is None else f"{key}|{ACTION_NAMES[proposal]}"
 
 
 class QPolicy(Policy):
-    """Greedy on a Q-table over the tried actions (ties and unseen states: continue); `epsilon` > 0 explores
-    uniformly at random."""
+    """Greedy on a Q-table, overruling its base only where the table is sure (see `best`); `epsilon` > 0
+    explores uniformly at random."""
 
     name = "learned"
 
     def __init__(self, q: dict[str, list[float]] | None = None, n: dict[str, list[int]] | None = None,
-                 meta: dict | None = None, epsilon: float = 0.0, seed: int | None = None) -> None:
+                 meta: dict | None = None, epsilon: float = 0.0, seed: int | None = None,
+                 m2: dict[str, list[float]] | None = None) -> None:
         self.q = q if q is not None else {}
-        """State -> value of each action."""
+        """State -> mean return of each action."""
         self.n = n if n is not None else {}
         """State -> how often each action was tried there."""
+        self.m2 = m2 if m2 is not None else {}
+        """State -> sum of squared deviations of each action's returns from their mean (Welford)."""
         self.meta = meta or {}
         self.epsilon = epsilon
         self.rng = random.Random(seed)
@@ -86,6 +95,10 @@ class QPolicy(Policy):
         """The policy followed where the table knows too little (None: continue)."""
         self.min_visits = int(self.meta.get("min_visits", 1))
         """Tries of an action in a state before its value counts."""
+        self.confidence = float(self.meta.get("confidence", 0.0))
+        """Standard errors by which an action's mean return must beat the base's to overrule it."""
+        self.state: str | None = None
+        """The table's key of the last decision `act` made."""
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -95,37 +108,59 @@ class QPolicy(Policy):
             self.base.reset(seed)
 
     def act(self, obs: dict) -> int:
-        default = self.base.act(obs) if self.base is not None else CONTINUE  # every decision: the rule counts
+        if self.base is not None:  # every decision: the rule counts
+            default = self.base.act(obs)
+            self.state = state_key(obs, default)
+        else:
+            default, self.state = CONTINUE, state_key(obs)
         if self.epsilon and self.rng.random() < self.epsilon:
             return self.rng.randrange(len(ACTION_NAMES))
-        return self.best(state_key(obs), default)
+        return self.best(self.state, default)
 
     def best(self, state: str, default: int = CONTINUE) -> int:
-        """The action of highest value in `state` among those tried `min_visits` times (`default` first on a
-        tie); `default` where it was tried fewer times (the table does not know it well enough to beat it)."""
+        """The action of highest mean return in `state` among those tried `min_visits` times, if it beats
+        `default`'s by `confidence` standard errors of the difference; else `default` (also where `default`
+        itself was tried fewer times: the table does not know it well enough to beat it). Deviating from the
+        base only where the data say so is safe policy improvement (Laroche et al. 2019, SPIBB): with a
+        few noisy returns per state, plain greedy choice overrules a good base by chance."""
         q, n = self.q.get(state), self.n.get(state)
         if q is None or n[default] < self.min_visits:
             return default
         known = [a for a in range(len(ACTION_NAMES)) if n[a] >= self.min_visits]
-        return max(known, key=lambda a: (q[a], a == default))
+        challenger = max(known, key=lambda a: (q[a], a == default))
+        if challenger == default or q[challenger] - q[default] <= self.confidence * self._stderr(state, challenger, default):
+            return default
+        return challenger
+
+    def _stderr(self, state: str, a: int, b: int) -> float:
+        """Standard error of the difference of two actions' mean returns (0 with a single try of either)."""
+        n, m2 = self.n[state], self.m2.get(state)
+        if m2 is None or min(n[a], n[b]) < 2:
+            return 0.0
+        return float(np.sqrt(m2[a] / (n[a] - 1) / n[a] + m2[b] / (n[b] - 1) / n[b]))
 
     def update(self, episode: list[tuple[str, int, float]], gamma: float) -> None:
         """Every-visit Monte Carlo: each (state, action) of an episode's [(state, action, reward)] moves its value
-        to the running mean of the discounted returns that followed it."""
+        to the running mean of the discounted returns that followed it (and its running variance along)."""
         ret = 0.0
+        width = len(ACTION_NAMES)
         for state, action, reward in reversed(episode):
             ret = reward + gamma * ret
-            q = self.q.setdefault(state, [0.0] * len(ACTION_NAMES))
-            n = self.n.setdefault(state, [0] * len(ACTION_NAMES))
+            q = self.q.setdefault(state, [0.0] * width)
+            n = self.n.setdefault(state, [0] * width)
+            m2 = self.m2.setdefault(state, [0.0] * width)
             n[action] += 1
-            q[action] += (ret - q[action]) / n[action]
+            delta = ret - q[action]
+            q[action] += delta / n[action]
+            m2[action] += delta * (ret - q[action])
 
     def save(self, path: str | Path) -> None:
         from monitor.data import atomic_write_text
 
-        payload = {"format": FORMAT, "version": 1, "bins": list(P_FAIL_BINS), "actions": list(ACTION_NAMES),
+        payload = {"format": FORMAT, "version": VERSION, "bins": list(P_FAIL_BINS), "actions": list(ACTION_NAMES),
                    "meta": self.meta, "q": {k: [round(v, 6) for v in q] for k, q in sorted(self.q.items())},
-                   "n": dict(sorted(self.n.items()))}
+                   "n": dict(sorted(self.n.items())),
+                   "m2": {k: [round(v, 6) for v in self.m2.get(k, [0.0] * len(ACTION_NAMES))] for k in sorted(self.q)}}
         atomic_write_text(Path(path), json.dumps(payload, indent=1) + "\n")
 
     @classmethod
@@ -139,16 +174,19 @@ class QPolicy(Policy):
             raise ValueError(f"learned policy {path} is not JSON: {exc}") from None
         if not isinstance(payload, dict) or payload.get("format") != FORMAT:
             raise ValueError(f"{path} is not a learned recovery policy (no format tag {FORMAT!r})")
+        if payload.get("version") != VERSION:
+            raise ValueError(f"learned policy {path} has format version {payload.get('version')}, this fino-twin "
+                             f"reads version {VERSION} (its states carry the base's proposal); train it again")
         if list(payload.get("bins", [])) != list(P_FAIL_BINS) or list(payload.get("actions", [])) != list(ACTION_NAMES):
             raise ValueError(f"learned policy {path} was made with other bins or actions "
                              f"({payload.get('bins')}, {payload.get('actions')}); train it again")
-        q, n = payload.get("q"), payload.get("n")
+        q, n, m2 = payload.get("q"), payload.get("n"), payload.get("m2")
         width = len(ACTION_NAMES)
-        if not isinstance(q, dict) or not isinstance(n, dict) or q.keys() != n.keys() or any(
-                not isinstance(v, list) or len(v) != width for v in (*q.values(), *n.values())):
-            raise ValueError(f"learned policy {path}: 'q' and 'n' must map the same states to {width} numbers each")
+        if not all(isinstance(t, dict) and t.keys() == q.keys() for t in (q, n, m2)) or any(
+                not isinstance(v, list) or len(v) != width for v in (*q.values(), *n.values(), *m2.values())):
+            raise ValueError(f"learned policy {path}: 'q', 'n' and 'm2' must map the same states to {width} numbers each")
         return cls({k: [float(v) for v in vs] for k, vs in q.items()}, {k: [int(v) for v in vs] for k, vs in n.items()},
-                   payload.get("meta", {}))
+                   payload.get("meta", {}), m2={k: [float(v) for v in vs] for k, vs in m2.items()})
 
 
 @dataclass
@@ -179,6 +217,9 @@ class TrainPolicyConfig:
     policy with its default thresholds) or "none" (continue)."""
     min_visits: int = 3
     """Tries of an action in a state before its learned value may overrule the base."""
+    confidence: float = 1.0
+    """Standard errors by which an action's mean return must beat the base's action to overrule it (0: plain
+    greedy, which overrules a good base on a few lucky returns)."""
     env: dict = field(default_factory=dict)
     """EnvConfig fields to override."""
     progress: bool = True
@@ -190,16 +231,16 @@ def collect(job) -> dict:
 
     from monitor.train import seed_everything
 
-    q, n, meta, epsilon, seed, options, overrides = job
+    q, n, m2, meta, epsilon, seed, options, overrides = job
     seed_everything(seed)
     env = _env_for(overrides)
-    policy = QPolicy(q, n, meta, epsilon=epsilon, seed=seed)
+    policy = QPolicy(q, n, meta, epsilon=epsilon, seed=seed, m2=m2)
     policy.reset(seed)
     obs, info = env.reset(seed=seed, options=options or None)
     transitions = []
     while True:
         action = policy.act(obs)
-        key = state_key(obs)
+        key = policy.state
         obs, reward, terminated, truncated, info = env.step(action)
         transitions.append((key, action, reward))
         if terminated or truncated:
@@ -232,7 +273,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(episodes)))
     if cfg.min_visits < 1:
         raise ValueError(f"TrainPolicyConfig.min_visits must be >= 1, got {cfg.min_visits}")
-    learner = QPolicy(meta={"base": cfg.base, "min_visits": cfg.min_visits})  # an unknown base is named here
+    if cfg.confidence < 0:
+        raise ValueError(f"TrainPolicyConfig.confidence must be >= 0, got {cfg.confidence}")
+    learner = QPolicy(meta={"base": cfg.base, "min_visits": cfg.min_visits, "confidence": cfg.confidence})  # an unknown base is named here
     successes = []
     bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
     pool = None if workers == 1 else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
@@ -244,7 +287,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
                 fraction = i / max(1, len(episodes) - 1)
                 epsilon = cfg.epsilon_start + fraction * (cfg.epsilon_end - cfg.epsilon_start)
                 seed, options = episodes[i]
-                jobs.append((learner.q, learner.n, learner.meta, epsilon, seed, options, overrides))
+                jobs.append((learner.q, learner.n, learner.m2, learner.meta, epsilon, seed, options, overrides))
             results = list(pool.map(collect, jobs)) if pool else [collect(job) for job in jobs]
             for result in results:  # in episode order: the same table whatever the timing
                 learner.update(result["transitions"], cfg.gamma)

@@ -99,6 +99,9 @@ def add_commands(subparsers) -> None:
                         "policy's action, or continue")
     p.add_argument("--min-visits", type=int, default=3, metavar="N",
                    help="tries of an action in a state before its learned value may overrule the base")
+    p.add_argument("--confidence", type=float, default=1.0, metavar="Z",
+                   help="standard errors by which an action's mean return must beat the base's to overrule it "
+                        "(0: plain greedy)")
     p.add_argument("--json", action="store_true", help="end with the summary as one JSON line")
     p.set_defaults(func=_train_policy)
 
@@ -188,7 +191,8 @@ def _train_policy(args) -> int:
     monitor = _resolve_monitor(args, needed=True)
     cfg = TrainPolicyConfig(out=args.out, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
                             seed=args.seed, workers=args.workers, env=_env_overrides(args), base=args.base,
-                            min_visits=args.min_visits, progress=not args.no_progress)
+                            min_visits=args.min_visits, confidence=args.confidence,
+                            progress=not args.no_progress)
     try:
         summary = train_policy(cfg)
     except (ValueError, FileNotFoundError) as exc:

@@ -108,22 +108,45 @@ def test_monte_carlo_table_and_file(tmp_path):
 
 def test_a_rule_based_table_follows_the_rule_until_it_knows_better(tmp_path):
     obs = obs_with("push", miss=0.9)
-    key = state_key(obs)
     policy = QPolicy(meta={"base": "rule", "min_visits": 2})
     policy.reset(0)
     assert [policy.act(obs) for _ in range(2)] == [CONTINUE, RETRY]  # the rule's patience of 2, then its retry
+    key = state_key(obs, RETRY)  # the rule's proposal is part of the state
+    assert policy.state == key == "push|manipulate|4|miss|1|retry"
     policy.update([(key, RETRY, -0.5)] * 2 + [(key, STOP, 0.0)], gamma=1.0)
     policy.reset(0)
     assert [policy.act(obs) for _ in range(2)] == [CONTINUE, RETRY]  # one stop is not evidence enough
     policy.update([(key, STOP, 0.0)], gamma=1.0)
     policy.reset(0)
-    # the rule's retry is overruled; its continue (never tried in this state) is followed
+    # the rule's retry is overruled; its continue (a state never visited) is followed
     assert policy.best(key, RETRY) == STOP and [policy.act(obs) for _ in range(2)] == [CONTINUE, STOP]
     path = tmp_path / "q.json"
     policy.save(path)
     assert QPolicy.load(path).base is not None and QPolicy.load(path).min_visits == 2
     with pytest.raises(ValueError, match="base 'magic' unknown"):
         QPolicy(meta={"base": "magic"})
+
+
+def test_a_confident_table_overrules_its_base_only_on_consistent_returns(tmp_path):
+    key = state_key(obs_with("push", miss=0.9), RETRY)
+    policy = QPolicy(meta={"base": "rule", "min_visits": 2, "confidence": 1.0})
+    for action, ret in [(RETRY, -0.5), (RETRY, -0.5), (STOP, 1.0), (STOP, -1.0)]:  # one episode each
+        policy.update([(key, action, ret)], gamma=1.0)
+    assert policy.q[key][STOP] == pytest.approx(0.0) and policy.m2[key][STOP] == pytest.approx(2.0)
+    # stop's mean beats retry's by 0.5, but one standard error of the difference is 1.0: the rule stands
+    assert policy.best(key, RETRY) == RETRY and QPolicy(policy.q, policy.n, {"base": "rule"}).best(key, RETRY) == STOP
+    for _ in range(6):
+        policy.update([(key, STOP, 0.0)], gamma=1.0)  # the same mean, now with a standard error of 0.19
+    assert policy.best(key, RETRY) == STOP
+    path = tmp_path / "q.json"
+    policy.save(path)
+    loaded = QPolicy.load(path)
+    assert loaded.confidence == 1.0 and loaded.m2[key] == pytest.approx(policy.m2[key]) and loaded.best(key, RETRY) == STOP
+    old = json.loads(path.read_text())
+    old["version"] = 1
+    path.write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="version 1.*train it again"):
+        QPolicy.load(path)
 
 
 def test_confidence_intervals():
