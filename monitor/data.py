@@ -337,6 +337,13 @@ def read_episode(rec: Recording) -> Episode:
     return _read_native(rec) if rec.source == "native" else _read_failure(rec)
 
 
+def crop_side(rec: Recording, region: tuple) -> int:
+    """Width in pixels of the crop `region` in a recording's stored frames (decodes the recording)."""
+    ep = read_episode(rec)
+    x0, _, x1, _ = F.crop_box(region, ep.region, (ep.rgb.shape[2], ep.rgb.shape[1]))
+    return x1 - x0
+
+
 def episode_features(rec: Recording, cfg: F.FeatureConfig, episode: Episode | None = None) -> EpisodeFeatures:
     """Decode and preprocess one recording (no cache)."""
     ep = read_episode(rec) if episode is None else episode

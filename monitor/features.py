@@ -32,6 +32,12 @@ class FeatureConfig:
     """The FINO-Net crop [x0, y0, x1, y1] in the 640x480 head-camera image."""
     image_size: int = 224
     """Side of the square frames fed to the network, pixels."""
+    source_size: int | None = None
+    """Side, in pixels, of the crop in the frames the network was trained from (set by training: a native data
+    set's camera size, 224 in FAILURE frames), which preprocessing resized to `image_size` by area averaging. A
+    camera that feeds the network live (the recovery env) renders the crop at this size, so that its frames are
+    resized as in training: a crop rendered at `image_size` directly is point-sampled, not averaged. None: the
+    same as `image_size`."""
     depth_max_m: float = 3.0
     """Depth normalisation: metres / depth_max_m, clipped to [0, 1] (0 stays "no reading")."""
     occlusion_depth_m: float = 0.6
@@ -75,6 +81,8 @@ class FeatureConfig:
         for name in ("image_size", "sample_rate", "n_mfcc", "n_mels", "audio_windows"):
             if getattr(self, name) < 1:
                 raise ValueError(f"FeatureConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.source_size is not None and self.source_size < 1:
+            raise ValueError(f"FeatureConfig.source_size must be >= 1 or None, got {self.source_size}")
         if self.hop_length < 1 or self.n_fft < 1:
             raise ValueError(f"FeatureConfig window_s/hop_s are too short at {self.sample_rate} Hz")
 
@@ -95,6 +103,11 @@ class FeatureConfig:
             "image_size": model_config.image_size, "n_frames": model_config.n_frames,
             "n_mfcc": model_config.n_mfcc, "audio_windows": model_config.audio_windows, **overrides,
         })
+
+    @property
+    def camera_size(self) -> int:
+        """Side at which a live camera should render the crop (see `source_size`)."""
+        return self.source_size or self.image_size
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -275,6 +275,8 @@ def train(cfg: TrainConfig) -> Path:
             if mcfg.uses_audio:  # normalise MFCCs by the training set's statistics
                 mean, std = mfcc_statistics(run.parts["train"], feature_cache(cfg, features))
                 features = replace(features, mfcc_mean=mean, mfcc_std=std)
+            if mcfg.uses_vision:  # what a live camera must render for the frames to be resized as here
+                features = replace(features, source_size=D.crop_side(run.parts["train"][0], features.region))
             torch.manual_seed(cfg.seed)
             model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}

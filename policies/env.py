@@ -97,8 +97,10 @@ class EnvConfig:
     """What the robot senses: "rgbda" (head RGB-D camera and torso microphone) or "rgbd" (no microphone; a
     checkpoint that needs audio is refused)."""
     camera_size: int | None = None
-    """Side of the square head-camera frames (the FINO-Net crop), px; None: the monitor's input size (64 without
-    a monitor). A checkpoint trained on another size is refused."""
+    """Side of the square head-camera frames (the FINO-Net crop), px; None: the size the monitor's training frames
+    had (`FeatureConfig.camera_size`; its input size for a checkpoint that does not record it; 64 without a
+    monitor), which the monitor resizes to its input as in training. A checkpoint trained on another size is
+    refused."""
     camera_rate_hz: float = 10.0
     """Head-camera frame rate (the rate the monitor's training episodes were recorded at)."""
     detect_threshold: float = 0.5
@@ -227,7 +229,7 @@ def check_monitor(ckpt, path: Path, camera: CameraConfig, has_audio: bool, sampl
                          "rgbd only (EnvConfig.sensors); use sensors='rgbda' or a checkpoint without audio")
     features = FeatureConfig.from_dict(ckpt.features)
     if cfg.uses_vision:
-        size = (features.image_size, features.image_size)
+        size = (features.camera_size, features.camera_size)
         if tuple(camera.size) != size:
             raise ValueError(f"monitor {path} was trained on {size[0]}x{size[1]} frames, but the env's camera "
                              f"renders {camera.size[0]}x{camera.size[1]} (EnvConfig.camera_size)")
@@ -321,9 +323,12 @@ class BaxterRecoveryEnv(gym.Env):
         checkpoint = None
         if cfg.monitor is not None:
             from monitor.checkpoint import load_checkpoint
+            from monitor.features import FeatureConfig
 
             checkpoint = load_checkpoint(cfg.monitor)
-        size = cfg.camera_size or (checkpoint.config.image_size if checkpoint is not None else 64)
+            size = cfg.camera_size or FeatureConfig.from_dict(checkpoint.features).camera_size
+        else:
+            size = cfg.camera_size or 64
         self.camera_config = CameraConfig(size=(size, size), rate_hz=cfg.camera_rate_hz)
         self.monitor: MonitorLink | None = None
         if checkpoint is not None:  # checked against the sensors before any episode runs

@@ -29,6 +29,8 @@ def test_a_tiny_model_overfits_a_tiny_set(small_dir, tmp_path):
     assert log[-1]["train_loss"] < 0.5 * log[0]["train_loss"]
     ckpt = load_checkpoint(run / "last.pt")
     assert ckpt.labels == CLASSES and ckpt.task == "classify" and ckpt.features["mfcc_mean"] is not None
+    # the crop's side in the 24 px training frames, which a live camera must render for the same resize
+    assert ckpt.features["source_size"] == 24 and ckpt.features["image_size"] == TINY["image_size"] != 24
     split = D.load_split(run / "split.json")
     recset = D.load_records(small_dir)
     cache = D.FeatureCache(tmp_path / "cache", FeatureConfig.from_dict(ckpt.features))

@@ -18,7 +18,8 @@ def _one_thread():
     torch.set_num_threads(1)
 
 
-def save_tiny_checkpoint(path, modalities: str = "rgbda", task: str = "classify", image_size: int = 16):
+def save_tiny_checkpoint(path, modalities: str = "rgbda", task: str = "classify", image_size: int = 16,
+                         source_size: int | None = None):
     from monitor.checkpoint import save_checkpoint
     from monitor.features import FeatureConfig
     from monitor.labels import task_labels
@@ -28,7 +29,7 @@ def save_tiny_checkpoint(path, modalities: str = "rgbda", task: str = "classify"
     config = replace(preset("compact", modalities, len(labels)), **{**TINY, "image_size": image_size})
     torch.manual_seed(0)
     model = FinoNet(config)
-    save_checkpoint(path, model, task=task, labels=labels, features=FeatureConfig.from_model(config).to_dict(), seed=0)
+    save_checkpoint(path, model, task=task, labels=labels, features=FeatureConfig.from_model(config, source_size=source_size).to_dict(), seed=0)
     return path
 
 

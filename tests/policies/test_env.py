@@ -149,6 +149,19 @@ def test_vector_env_runs_in_subprocesses():
     envs.close()
 
 
+def test_the_camera_renders_the_frame_size_the_monitor_was_trained_from(make_checkpoint, tmp_path, fast):
+    # a 16 px network trained on 32 px frames: the env renders 32 px and the monitor resizes them, as in training
+    ckpt = make_checkpoint(tmp_path / "from32.pt", source_size=32)
+    env = BaxterRecoveryEnv(monitor=str(ckpt), **{**fast, "camera_size": None}, obs_mode="sensors")
+    assert env.camera_config.size == (32, 32)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(CONTINUE)
+    assert obs["rgb"].shape[:2] == (32, 32) and np.isclose(obs["probs"].sum(), 1.0, atol=1e-5)
+    env.close()
+    with pytest.raises(ValueError, match=r"from32\.pt was trained on 32x32 frames.*16x16"):
+        BaxterRecoveryEnv(monitor=str(ckpt), camera_size=16)
+
+
 def test_bad_input_is_named(tiny_monitor, make_checkpoint, tmp_path):
     with pytest.raises(ValueError, match="BaxterRecovery-v0"):
         make_env("fino_twin/Nope-v0")
