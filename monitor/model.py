@@ -159,11 +159,14 @@ class FinoNetConfig:
 def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     """The paper's configuration (GPU scale, ~100 GMAC per decision) or the compact CPU default.
 
-    compact: 64x64 crop, filters (16, 32, 32), padded convs, pooled features, audio filters 32 with kernel 16,
-    FC 128, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small),
+    compact: 32x32 crop, filters (32, 64, 64), padded convs, pooled features, audio filters 32 with kernel 16,
+    FC 256, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small),
     `frame_delta` (the change since the first frame as input of block 1's ConvLSTM), `input_norm` and
     `stem_shortcut` (trained alike on 992 twin episodes, with them: validation weighted F1 0.735, test
-    0.652; without: 0.659, 0.609). Chosen with
+    0.652; without: 0.659, 0.609). The crop is area-resized from the data's 64x64 frames: on 1989 twin episodes
+    (classification, 15 epochs, one split) a 32 px input learnt as well as 64 px (best validation weighted F1
+    0.790 against 0.771 for filters (16, 32, 32)) at a third of the time, which bought the wider filters
+    (0.821); flattening the last state instead of pooling it did not help (0.735 at 64 px). Chosen with
     benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
     CPU thread.
     """
@@ -172,8 +175,8 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
         return paper
     if name == "compact":
         return replace(
-            paper, image_size=64, filters=(16, 32, 32), padded=True, pooled=True,
-            audio_filters=32, audio_kernel=16, fc=128, block_dropout=0.1, spatial_dropout=True, frame_delta=True,
+            paper, image_size=32, filters=(32, 64, 64), padded=True, pooled=True,
+            audio_filters=32, audio_kernel=16, fc=256, block_dropout=0.1, spatial_dropout=True, frame_delta=True,
             input_norm=True, stem_shortcut=True,
         )
     raise ValueError(f"unknown FinoNet preset {name!r}; choose one of {PRESETS}")

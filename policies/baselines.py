@@ -75,16 +75,17 @@ class Oracle(Policy):
 class RuleConfig:
     """Thresholds of the rule policy on the monitor's probabilities.
 
-    Chosen for the shipped monitor, trained with prefixes (`fino-twin train --prefixes`): its verdict
-    mid-action is "what has failed so far", near 0 before a failure's onset and rising after it, so the
-    rule may react early. Chosen on 30 episodes of the paper mix (seed 3, not the evaluation's; open-loop
-    53%, oracle 80%) with the same network at its 30th epoch: failure 0.8 / patience 2 gave 77% task
-    success with one intervention in 14 nominal runs (a pour stopped full, still a success); failure 0.9
-    gave 63%, patience 3 73%, failure 0.75 73% with two interventions. The shipped checkpoint (epoch 34)
-    gives 73% there with the same one intervention. An earlier monitor, trained on whole executions only,
-    guessed the outcome from the first frames (p(failure) ~0.99 at 0.5 s): with it the rule had to wait
-    for 80% of the action and three confident decisions, and reached 52% against open-loop's 48% (seed 2,
-    40 episodes)."""
+    Chosen for the monitor shipped before the present one (the same training, a 64 px input), trained with
+    prefixes (`fino-twin train --prefixes`): its verdict mid-action is "what has failed so far", near 0 before a
+    failure's onset and rising after it, so the rule may react early. Chosen on 30 episodes of the paper mix
+    (seed 3, not the evaluation's; open-loop 53%, oracle 80%) with the same network at its 30th epoch: failure
+    0.8 / patience 2 gave 77% task success with one intervention in 14 nominal runs (a pour stopped full, still
+    a success); failure 0.9 gave 63%, patience 3 73%, failure 0.75 73% with two interventions. That checkpoint
+    (epoch 34) gave 73% there with the same one intervention. Kept for the present monitor (32 px input), with
+    which the rule reached 68% on the evaluation episodes (seed 2, 40 episodes; 62% with the one before) with no
+    false stop (11% before). An earlier monitor, trained on whole executions only, guessed the outcome from the
+    first frames (p(failure) ~0.99 at 0.5 s): with it the rule had to wait for 80% of the action and three
+    confident decisions, and reached 52% against open-loop's 48% (seed 2, 40 episodes)."""
 
     pour_stop: float = 0.9
     """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either)."""

@@ -25,8 +25,9 @@ from twin.oracle import Outcome
 @dataclass
 class SensorConfig:
     camera: CameraConfig = field(default_factory=lambda: CameraConfig(size=(64, 64)))
-    """Head camera; by default the FINO-Net crop rendered at 64x64 (the compact monitor's input, ~10x
-    cheaper than 224x224; ask for (224, 224) for the paper configuration)."""
+    """Head camera; by default the FINO-Net crop rendered at 64x64 (what the compact monitor is trained from; it
+    area-resizes the crop to its 32x32 input), ~10x cheaper than 224x224; ask for (224, 224) for the paper
+    configuration."""
     audio: AudioConfig = field(default_factory=AudioConfig)
     """Torso microphone."""
     joint_rate_hz: float = 50.0

@@ -9,7 +9,7 @@ from monitor.model import FinoNet, preset
 
 torch.set_num_threads(1)
 LABELS = ("success", "collision", "miss", "overflow", "spill", "overturn")
-FEATURES = {"region": (220, 160, 444, 384), "image_size": 64, "n_frames": 8, "hop_s": 0.032}
+FEATURES = {"region": (220, 160, 444, 384), "image_size": 32, "n_frames": 8, "hop_s": 0.032}
 
 
 def trained_like(modalities: str = "rgbda", num_classes: int = 6) -> FinoNet:
@@ -18,7 +18,7 @@ def trained_like(modalities: str = "rgbda", num_classes: int = 6) -> FinoNet:
     model = FinoNet(preset("compact", modalities, num_classes)).train()
     cfg = model.config
     with torch.no_grad():
-        frames = torch.rand(2, 8, cfg.vision_channels, 64, 64) if cfg.uses_vision else None
+        frames = torch.rand(2, 8, cfg.vision_channels, 32, 32) if cfg.uses_vision else None
         model(frames, torch.randn(2, 512, 20) * 3 + 1 if cfg.uses_audio else None)
     return model.eval()
 
@@ -40,7 +40,7 @@ def test_round_trip_is_exact(tmp_path):
     assert ckpt.features == FEATURES and isinstance(ckpt.features["region"], tuple)
     assert ckpt.extra == {"epoch": 3, "val_f1": 0.91, "confusion": [[1, 0], [0, 1]]}
     assert type(ckpt.extra["val_f1"]) is float
-    frames, mfcc = torch.rand(3, 8, 4, 64, 64), torch.randn(3, 512, 20)
+    frames, mfcc = torch.rand(3, 8, 4, 32, 32), torch.randn(3, 512, 20)
     with torch.no_grad():
         assert torch.equal(ckpt.model(frames, mfcc), model(frames, mfcc))
     for name, tensor in model.state_dict().items():
@@ -78,7 +78,7 @@ def test_weights_from_another_config_give_a_message(tmp_path):
     payload["config"]["filters"] = (8, 16, 16)
     torch.save(payload, path)
     with pytest.raises(ValueError, match=r"best.pt: its weights do not match its config .*another model configuration: "
-                                         r"blocks.0.convs.0.weight \(16, 8, 3, 3\) in the file vs \(8, 8, 3, 3\)"):
+                                         r"blocks.0.convs.0.weight \(32, 8, 3, 3\) in the file vs \(8, 8, 3, 3\)"):
         load_checkpoint(path)
     payload["config"]["width"] = 3
     torch.save(payload, path)
@@ -91,7 +91,7 @@ def test_expected_config_is_enforced(tmp_path):
     model = trained_like()
     save(path, model)
     assert load_checkpoint(path, expected=preset("compact", "rgbda", 6)).config == model.config
-    with pytest.raises(ValueError, match=r"trained with another config: image_size 64 \(file\) vs 224 \(expected\)"):
+    with pytest.raises(ValueError, match=r"trained with another config: image_size 32 \(file\) vs 224 \(expected\)"):
         load_checkpoint(path, expected=preset("paper", "rgbda", 6))
 
 

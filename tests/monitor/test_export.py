@@ -20,7 +20,7 @@ def test_onnx_matches_pytorch(tmp_path):
     torch.manual_seed(0)
     model = FinoNet(preset("compact", "rgbda", 2)).train()
     with torch.no_grad():  # move BatchNorm statistics off their initial values
-        model(torch.rand(4, 8, 4, 64, 64), torch.randn(4, 512, 20) * 3)
+        model(torch.rand(4, 8, 4, 32, 32), torch.randn(4, 512, 20) * 3)
     ckpt = tmp_path / "best.pt"
     save_checkpoint(ckpt, model.eval(), task="detect", labels=LABELS, features={}, seed=0)
 
@@ -31,12 +31,12 @@ def test_onnx_matches_pytorch(tmp_path):
 
     session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     (frames, mfcc) = session.get_inputs()
-    assert (frames.name, frames.shape[1:]) == ("frames", [8, 4, 64, 64])
+    assert (frames.name, frames.shape[1:]) == ("frames", [8, 4, 32, 32])
     assert (mfcc.name, mfcc.shape[1:]) == ("mfcc", [512, 20])
     assert isinstance(frames.shape[0], str)  # a symbolic (dynamic) batch axis
     meta = session.get_modelmeta().custom_metadata_map
     assert meta["fino_twin.task"] == "detect" and json.loads(meta["fino_twin.labels"]) == list(LABELS)
-    assert json.loads(meta["fino_twin.config"])["image_size"] == 64
+    assert json.loads(meta["fino_twin.config"])["image_size"] == 32
 
     # the same architecture with other weights must fail the parity check against this ONNX file
     other = load_checkpoint(ckpt).model

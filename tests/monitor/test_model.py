@@ -30,8 +30,8 @@ def test_paper_shape_arithmetic():
     assert cfg.audio_features == 64
     assert preset("paper", "audio", 2).vision_features == 0
     compact = preset("compact", "rgbd", 2)
-    assert compact.block_sizes == (32, 16, 8)
-    assert compact.vision_features == 32 + 2 * 16  # padded, pooled; the last stem's mean and max beside it
+    assert compact.block_sizes == (16, 8, 4)
+    assert compact.vision_features == 64 + 2 * 32  # padded, pooled; the last stem's mean and max beside it
 
 
 @pytest.mark.parametrize("task", TASK_CLASSES)
@@ -185,9 +185,9 @@ def test_bad_inputs_are_named():
     model = FinoNet(cfg).eval()
     frames, mfcc = inputs(cfg, 1)
     bad = [
-        ((torch.rand(1, 8, 4, 32, 32), mfcc), r"frames must be \(B, 8, 4, 64, 64\), got \(1, 8, 4, 32, 32\)"),
-        ((frames[:, :, :3], mfcc), r"frames must be \(B, 8, 4, 64, 64\), got \(1, 8, 3, 64, 64\)"),
-        ((frames[:, :5], mfcc), r"frames must be \(B, 8, 4, 64, 64\), got \(1, 5, 4, 64, 64\)"),
+        ((torch.rand(1, 8, 4, 64, 64), mfcc), r"frames must be \(B, 8, 4, 32, 32\), got \(1, 8, 4, 64, 64\)"),
+        ((frames[:, :, :3], mfcc), r"frames must be \(B, 8, 4, 32, 32\), got \(1, 8, 3, 32, 32\)"),
+        ((frames[:, :5], mfcc), r"frames must be \(B, 8, 4, 32, 32\), got \(1, 5, 4, 32, 32\)"),
         ((frames, mfcc[:, :100]), r"mfcc must be \(B, 512, 20\), got \(1, 100, 20\)"),
         ((frames.double(), mfcc), r"frames must be float32, got torch.float64"),
         ((None, mfcc), r"FinoNet-rgbda needs frames, got NoneType"),
@@ -203,13 +203,13 @@ def test_bad_inputs_are_named():
         model(nan_depth, mfcc)
     with pytest.raises(ValueError, match="mfcc contains NaN or inf"):
         model(frames, torch.full_like(mfcc, float("inf")))
-    with pytest.raises(ValueError, match=r"stem must be \(B, 8, 16, 32, 32\), got \(1, 8, 16, 31, 31\)"):
-        model.forward_from_stem(torch.zeros(1, 8, 16, 31, 31), mfcc)
-    with pytest.raises(ValueError, match=r"frames must be \(B, 4, 64, 64\), got \(1, 8, 4, 64, 64\)"):
+    with pytest.raises(ValueError, match=r"stem must be \(B, 8, 32, 16, 16\), got \(1, 8, 32, 15, 15\)"):
+        model.forward_from_stem(torch.zeros(1, 8, 32, 15, 15), mfcc)
+    with pytest.raises(ValueError, match=r"frames must be \(B, 4, 32, 32\), got \(1, 8, 4, 32, 32\)"):
         model.frame_stem(frames)
     with pytest.raises(ValueError, match="needs the sequence's first frame"):
         model.frame_stem(frames[:, 0])
-    with pytest.raises(ValueError, match=r"reference must be \(B, 4, 64, 64\)"):
+    with pytest.raises(ValueError, match=r"reference must be \(B, 4, 32, 32\)"):
         model.frame_stem(frames[:, 0], frames[:, 0, :3])
 
     audio = FinoNet(preset("compact", "audio", 2)).eval()
