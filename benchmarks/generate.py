@@ -1,12 +1,15 @@
 """Data-set generation throughput and where its time goes.
 
-    python benchmarks/generate.py [--episodes 20] [--workers 1 2] [--profile-episodes 10] [--seed 0]
+    python benchmarks/generate.py [--episodes 100] [--workers 2 1] [--profile-episodes 10] [--seed 0]
 
 Prints one JSON object:
 - `throughput`: per worker count, `fino-twin generate` of the paper mix with all sensors at their
   default settings (the whole run: pool start-up, recording, encoding, storing): wall seconds,
   episodes per minute and episodes per core-minute (per minute / workers), and the minutes that
-  1000 episodes would take at that rate.
+  1000 episodes would take at that rate. The default 100 episodes hold the paper mix's action shares
+  and make the pool's start-up and its last, lone episodes a small part of the run: measured on 2
+  cores, 20 episodes gave 1.9 s per episode and 100 gave 1.35 s, so a short run overstates the time
+  that 1000 take.
 - `split`: one process recording the first episodes of the same plan, with the wall time divided
   between physics (`World.step`, less the microphone's per-tick callback), rendering
   (`HeadCamera.capture`: render + sensor noise), audio (the microphone's per-tick callback and its
@@ -98,7 +101,7 @@ def split(episodes: int, seed: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes", type=int, default=20, help="episodes per throughput run (0: no throughput run)")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per throughput run (0: no throughput run)")
     parser.add_argument("--workers", type=int, nargs="+", default=[2, 1], help="worker counts to measure")
     parser.add_argument("--profile-episodes", type=int, default=10,
                         help="episodes of the single-process time split (0: no split)")
