@@ -7,9 +7,11 @@ Prints one JSON object:
   default settings (the whole run: pool start-up, recording, encoding, storing): wall seconds,
   episodes per minute and episodes per core-minute (per minute / workers), and the minutes that
   1000 episodes would take at that rate. The default 100 episodes hold the paper mix's action shares
-  and make the pool's start-up and its last, lone episodes a small part of the run: measured on 2
-  cores, 20 episodes gave 1.9 s per episode and 100 gave 1.35 s, so a short run overstates the time
-  that 1000 take.
+  and make the pool's start-up and its last, lone episodes a small part of the run. Read it with
+  care on a shared 2-core machine, whose speed drifts by a quarter over minutes: in one hour 20
+  episodes extrapolated to 31.4 min per 1000, 100 episodes to 22.5 min, and a real run of 1000
+  (`fino-twin generate --episodes 1000 --workers 2`) took 29.1 min, 1.3-2.0 s per episode from one
+  50-episode stretch to the next with the same mix. Compare figures from runs made back to back.
 - `split`: one process recording the first episodes of the same plan, with the wall time divided
   between physics (`World.step`, less the microphone's per-tick callback), rendering
   (`HeadCamera.capture`: render + sensor noise), audio (the microphone's per-tick callback and its
