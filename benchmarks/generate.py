@@ -7,12 +7,10 @@ Prints one JSON object:
   default settings (the whole run: pool start-up, recording, encoding, storing): wall seconds,
   episodes per minute and episodes per core-minute (per minute / workers), and the minutes that
   1000 episodes would take at that rate. The default 100 episodes hold the paper mix's action shares
-  and make the pool's start-up and its last, lone episodes a small part of the run. Read it with
-  care on a shared 2-core machine, whose speed drifts by a third over the hour: within 90 minutes
-  of one afternoon, 20 episodes extrapolated to 31.4 min per 1000, 100 episodes to 22.5 min and,
-  an hour later, to 32.7 min, and a real run of 1000 between them (`fino-twin generate --episodes
-  1000 --workers 2`) took 29.1 min, 1.46-2.0 s per episode from one 50-episode stretch to the next
-  with the same mix. Compare figures from runs made back to back.
+  and make the pool's start-up and its last, lone episodes a small part of the run (20 overstated the
+  time per episode by ~40%). This machine's speed drifts by up to a third within an hour (100 episodes
+  gave 22.5 and 32.7 min per 1000 an hour apart; a real 1000-episode run between them took 29.1 min),
+  so compare only figures from runs made back to back.
 - `split`: one process recording the first episodes of the same plan, with the wall time divided
   between physics (`World.step`, less the microphone's per-tick callback), rendering
   (`HeadCamera.capture`: render + sensor noise), audio (the microphone's per-tick callback and its
