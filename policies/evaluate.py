@@ -249,8 +249,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         for p, rs in by_policy.items():
             paired = [r for r in rs if "error" not in r and r["index"] in succeeded]
             summary[p]["false_stops_on_successes"] = wilson(sum(r["intervened"] for r in paired), len(paired))
-    return {"records": by_policy, "summary": summary, "seconds": round(time.perf_counter() - started, 2),
-            "config": _config_json(cfg)}
+    return {"records": by_policy, "summary": summary, "by_fault": by_fault(by_policy, overrides),
+            "seconds": round(time.perf_counter() - started, 2), "config": _config_json(cfg)}
 
 
 def _check_env_builds(overrides: dict) -> None:
@@ -335,6 +335,24 @@ def summarise(records: list[dict], env_overrides: dict, seed: int = 0) -> dict:
     }
 
 
+def by_fault(records: dict[str, list[dict]], env_overrides: dict) -> dict[str, dict[str, dict]]:
+    """Task (action:outcome asked for, `+` between the actions of a compound task) -> policy -> episodes, successes
+    and mean damage cost: which faults each policy turns into a success. Episodes with an error are left out."""
+    table: dict[str, dict[str, dict]] = {}
+    for policy, rows in records.items():
+        for r in rows:
+            if "error" in r:
+                continue
+            cell = table.setdefault(r["tasks"], {}).setdefault(policy, {"episodes": 0, "successes": 0, "damage": 0.0})
+            cell["episodes"] += 1
+            cell["successes"] += int(r["success"])
+            cell["damage"] += damage_cost(r["damage"], env_overrides)
+    for cells in table.values():
+        for cell in cells.values():
+            cell["damage"] = round(cell["damage"] / cell["episodes"], 4)
+    return dict(sorted(table.items()))
+
+
 def headline(result: dict) -> dict:
     """The one JSON object `recover --json` prints last: per policy the figures (value, low, high)."""
     def brief(stat: dict) -> dict:
@@ -343,7 +361,7 @@ def headline(result: dict) -> dict:
     keys = ("success", "damage", "time_to_detection_s", "detected", "false_stops", "retries", "reward")
     out = {p: {k: brief(s[k]) for k in keys} | {"episodes": s["episodes"], "errors": s["errors"]}
            for p, s in result["summary"].items()}
-    return {"policies": out, "seconds": result["seconds"], "config": result["config"]}
+    return {"policies": out, "by_fault": result["by_fault"], "seconds": result["seconds"], "config": result["config"]}
 
 
 def fmt(stat: dict, percent: bool = False, digits: int = 2) -> str:

@@ -67,8 +67,8 @@ def add_commands(subparsers) -> None:
                     "retry every decision interval) in parallel processes and report task success, damage, time "
                     "to detection, false stops on successful executions and retries, with 95% confidence "
                     "intervals. --compare runs several policies on the very same episodes. With --out, a report "
-                    "folder (summary.md, results.json, plots, episode GIFs). With --json the last line printed "
-                    "is one JSON object of the figures.")
+                    "folder (summary.md with a per-fault table, results.json, plots, episode GIFs). With --json "
+                    "the last line printed is one JSON object of the figures.")
     group = p.add_mutually_exclusive_group(required=True)
     group.add_argument("--policy", type=_policy, metavar="NAME", help=f"one of: {', '.join(POLICY_NAMES)}")
     group.add_argument("--compare", type=_policy_list, metavar="A,B,...",

@@ -1,4 +1,5 @@
-"""The report folder of a closed-loop evaluation: a Markdown summary, the figures as JSON, plots (success and
+"""The report folder of a closed-loop evaluation: a Markdown summary (with a per-fault table: which faults each
+policy recovers), the figures as JSON, plots (success and
 damage per policy with their 95% intervals, a time-to-detection histogram) and episode GIFs with the
 monitor's verdict drawn on the frames. Every file is written atomically (a temporary file, then a rename).
 """
@@ -35,6 +36,16 @@ def summary_table(result: dict) -> str:
     return "\n".join(rows)
 
 
+def fault_table(result: dict) -> str:
+    """The Markdown table of `result["by_fault"]`: per task, per policy `successes/episodes (damage)`."""
+    policies = list(result["summary"])
+    rows = ["| task | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
+    for task, cells in result["by_fault"].items():
+        rows.append(f"| {task} | " + " | ".join(
+            f"{c['successes']}/{c['episodes']} ({c['damage']:.2f})" if (c := cells.get(p)) else "-" for p in policies) + " |")
+    return "\n".join(rows)
+
+
 def write_report(out: Path, result: dict) -> Path:
     """Write the report folder of an `evaluate` result; returns its summary.md."""
     out = Path(out)
@@ -62,6 +73,9 @@ def write_report(out: Path, result: dict) -> Path:
         t = s["damage_terms"]
         lines.append(f"| {policy} | {fmt(t['spilled_fraction'], digits=3)} | {fmt(t['displaced'])} | {fmt(t['tipped'])} "
                      f"| {fmt(t['collisions'])} |")
+    lines += ["", "## By fault", "", "Episodes of each task (action: the outcome asked for) that each policy turned into a "
+              "task success, and its mean damage there: where reacting helps, and where even the oracle cannot.", "",
+              fault_table(result)]
     checks = goal_checks(result)
     if checks:
         lines += ["", "## Goals (issue 5)", "", "| goal | measured | met |", "|---|---|---|"]

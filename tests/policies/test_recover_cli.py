@@ -27,7 +27,13 @@ def test_train_then_recover_writes_the_report(tiny_monitor, tmp_path, capsys):
         assert f["success"]["value"] in (0.0, 1.0) and f["success"]["low"] <= f["success"]["value"] <= f["success"]["high"]
         assert set(f) >= {"damage", "time_to_detection_s", "false_stops", "retries", "reward"}
     assert any(line.startswith("| open_loop |") for line in lines)
+    (task, cells), = figures["by_fault"].items()  # one push episode per policy
+    assert task.startswith("push:") and set(cells) == {"open_loop", "rule", "learned"}
+    for name, cell in cells.items():
+        assert cell["episodes"] == 1 and cell["successes"] == figures["policies"][name]["success"]["value"]
+        assert cell["damage"] == pytest.approx(figures["policies"][name]["damage"]["value"], abs=1e-4)
     summary = (out / "summary.md").read_text()
+    assert f"| {task} | {cells['open_loop']['successes']}/1 (" in summary
     assert "| rule |" in summary and "success_damage.png" in summary
     for name in ("results.json", "episodes.jsonl", "success_damage.png"):
         assert (out / name).stat().st_size > 0
