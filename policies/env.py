@@ -142,6 +142,11 @@ class EnvConfig:
     retry_cost: float = 0.1
     """Per retry."""
 
+    def damage_cost(self, damage: dict) -> float:
+        """The reward's price of damage terms (`info["damage"]`: spilled fraction, displaced, tipped, collisions)."""
+        return (self.spill_cost * damage["spilled_fraction"] + self.displaced_cost * damage["displaced"]
+                + self.tipped_cost * damage["tipped"] + self.collision_cost * damage["collisions"])
+
     def check(self) -> None:
         for name, value, allowed in (("task", self.task, TASKS), ("mix", self.mix, MIXES),
                                      ("obs_mode", self.obs_mode, OBS_MODES), ("sensors", self.sensors, SENSORS)):
@@ -768,9 +773,7 @@ class BaxterRecoveryEnv(gym.Env):
         return {k: float(sum(t[k] for t in terms)) for k in ("spilled_fraction", "displaced", "tipped", "collisions")}
 
     def _total_damage_cost(self) -> float:
-        d, c = self._episode_damage(), self.config
-        return (c.spill_cost * d["spilled_fraction"] + c.displaced_cost * d["displaced"] + c.tipped_cost * d["tipped"]
-                + c.collision_cost * d["collisions"])
+        return self.config.damage_cost(self._episode_damage())
 
     def _third_person_view(self) -> np.ndarray:
         """(H, W, 3) uint8: the workspace seen from the front right, over the table."""

@@ -28,6 +28,7 @@ import os
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -212,13 +213,11 @@ def episode_record(job: Job, info: dict, total: float, decisions: list, truncate
     }
 
 
-def damage_cost(damage: dict, env_overrides: dict) -> float:
-    """One episode's damage as the env's reward weights count it."""
+def damage_cost(env_overrides: dict) -> Callable[[dict], float]:
+    """`cost(damage) -> float`: an episode's damage priced by the reward weights of the env these overrides make."""
     from policies.env import env_config
 
-    c = env_config(**{k: v for k, v in env_overrides.items() if k != "monitor"})
-    return (c.spill_cost * damage["spilled_fraction"] + c.displaced_cost * damage["displaced"]
-            + c.tipped_cost * damage["tipped"] + c.collision_cost * damage["collisions"])
+    return env_config(**{k: v for k, v in env_overrides.items() if k != "monitor"}).damage_cost
 
 
 # --- running -------------------------------------------------------------------------------------------------
@@ -318,7 +317,8 @@ def summarise(records: list[dict], env_overrides: dict, seed: int = 0) -> dict:
     ok = [r for r in records if "error" not in r]
     failures = [r for r in ok if r["failure_onset"]]
     nominal = [r for r in ok if r["nominal"]]
-    costs = [damage_cost(r["damage"], env_overrides) for r in ok]
+    cost = damage_cost(env_overrides)
+    costs = [cost(r["damage"]) for r in ok]
     terms = {k: bootstrap_mean([r["damage"][k] for r in ok], seed) for k in ("spilled_fraction", "displaced", "tipped",
                                                                               "collisions")}
     return {
@@ -338,6 +338,7 @@ def summarise(records: list[dict], env_overrides: dict, seed: int = 0) -> dict:
 def by_fault(records: dict[str, list[dict]], env_overrides: dict) -> dict[str, dict[str, dict]]:
     """Task (action:outcome asked for, `+` between the actions of a compound task) -> policy -> episodes, successes
     and mean damage cost: which faults each policy turns into a success. Episodes with an error are left out."""
+    cost = damage_cost(env_overrides)
     table: dict[str, dict[str, dict]] = {}
     for policy, rows in records.items():
         for r in rows:
@@ -346,7 +347,7 @@ def by_fault(records: dict[str, list[dict]], env_overrides: dict) -> dict[str, d
             cell = table.setdefault(r["tasks"], {}).setdefault(policy, {"episodes": 0, "successes": 0, "damage": 0.0})
             cell["episodes"] += 1
             cell["successes"] += int(r["success"])
-            cell["damage"] += damage_cost(r["damage"], env_overrides)
+            cell["damage"] += cost(r["damage"])
     for cells in table.values():
         for cell in cells.values():
             cell["damage"] = round(cell["damage"] / cell["episodes"], 4)
