@@ -127,7 +127,8 @@ class OutcomeOracle:
     Evidence, each with the first sim time it appeared:
     - collision: a secondary object ended displaced or tilted (onset: when it first started to move;
       only the robot and what it handles move in the scene, so whatever moved it was the action);
-    - miss: a grasped object never left the table (onset: the gripper rose above it without it), or a
+    - miss: a grasped object never left the table (onset: the gripper, closed after it was open while this
+      oracle watched, rose above it without it: a gripper still closed from an earlier attempt is no grasp), or a
       pushed object was never touched and did not move (onset: the pusher's closest pass);
     - overturn: a manipulated object tipped past `overturn_deg` while not held (onset: tilt passed
       `overturn_onset_deg`);
@@ -162,6 +163,8 @@ class OutcomeOracle:
             self.capacity = len(shapes.pack_spheres_in_cylinder(target.inner_radius, target.inner_depth, radius))
         self._ids = {name: world.body(name) for name in scene.body_names}
         self._held = False
+        self._gripper_opened = False
+        """The gripper has been open while this oracle watched (a later closing is a grasp of this execution)."""
 
     def observe(self) -> None:
         """Look at the simulation now (call every tick; it acts every `period_s`)."""
@@ -177,6 +180,8 @@ class OutcomeOracle:
                     self.first_touch[name] = t
         grip = self.robot.gripper_pose("right")[0]
         fingers = set(self.robot.finger_links("right"))
+        gripper_closed = self.robot.gripper_opening("right") < 0.5
+        self._gripper_opened |= not gripper_closed
         self._held = False
         for name in self.moved:
             pos, orn = world.pose(name)
@@ -199,8 +204,7 @@ class OutcomeOracle:
                 d = float(np.linalg.norm(grip[:2] - self.start[name][0][:2]))
                 if d < self.closest_pass[0]:
                     self.closest_pass = (d, t)
-            elif self.miss_onset is None and self.max_rise[name] < self.config.lifted_m:
-                gripper_closed = self.robot.gripper_opening("right") < 0.5
+            elif self.miss_onset is None and self.max_rise[name] < self.config.lifted_m and self._gripper_opened:
                 top = z0 + 0.5 * self.scene.spec.object(name).size[2]
                 if gripper_closed and grip[2] > top + 0.04:
                     self.miss_onset = t

@@ -114,6 +114,20 @@ def test_retry_executes_the_action_again(fast):
     env.close()
 
 
+def test_a_retried_missed_grasp_can_succeed():
+    """The retry starts with the gripper still closed on nothing: that is the old attempt's miss, not the new one's."""
+    env = BaxterRecoveryEnv(task="pick_place", sensors="rgbd", randomise_domain=False, camera_size=16,
+                            fault_persist_prob=0.0)
+    env.reset(seed=0, options={"intended": "miss"})
+    while not env.unwrapped.peek()["missed"]:
+        env.step(CONTINUE)
+    env.step(RETRY)
+    _, _, info = run_episode_from(env)
+    assert info["episode"][0]["label"] == "miss" and info["episode"][0]["retries"] == 1  # the first attempt's
+    assert info["success"]  # the second grasp lifted the object and placed it
+    env.close()
+
+
 def run_episode_from(env):
     while True:
         obs, reward, terminated, truncated, info = env.step(CONTINUE)

@@ -42,6 +42,23 @@ def test_untouched_scene_is_success_or_miss_never_a_collision(make) -> None:
     assert outcome.evidence["displaced_secondaries"] == {}
 
 
+def test_a_gripper_closed_before_the_oracle_watched_is_no_missed_grasp(make) -> None:
+    """A retry starts with the gripper still closed from the missed grasp: only a closing seen after the gripper
+    was open (this attempt's own grasp) counts as a miss."""
+    world, robot, scene, _ = make("pick_place")
+    robot.set_gripper("right", 0.0)
+    world.step(240)  # closed, high above the object (the ready pose)
+    oracle = OutcomeOracle("pick_place", world, scene, robot)
+    watch(world, oracle, 0.5)
+    assert oracle.miss_onset is None
+    robot.set_gripper("right", 1.0)
+    watch(world, oracle, 0.5)
+    robot.set_gripper("right", 0.0)
+    watch(world, oracle, 0.5)
+    assert oracle.miss_onset is not None  # closed again, above the object, without it: a miss
+    assert oracle.outcome(None).label == "miss"
+
+
 def test_a_tipped_box_is_overturn_with_its_onset(make) -> None:
     world, robot, scene, oracle = make("push", 3)
     watch(world, oracle, 0.2)
