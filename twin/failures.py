@@ -168,15 +168,22 @@ def _make_tall(spec, obj, scale: float, aspect: float = 0.0) -> None:
         spec.goal.z = round(spec.goal.z + 0.5 * (height - sz), 6)
 
 
+BLOCK_CLEARANCE_M = 0.005
+"""The secondary put on a carry path stands at least this far from every other object (never inside one)."""
+
+
 def _block_the_path(spec, fraction: float) -> None:
-    """Put the nearest secondary object on the primary's nominal path (or just past a push goal)."""
+    """Put the nearest secondary object on the primary's nominal path (or just past a push goal).
+
+    A carry path's secondary stands as near `fraction` of the way as it can without touching the primary,
+    the target or any other object; where the path is too short for it, a 3 cm block stands there instead
+    (beside the path, where the carried object still sweeps into it, if the path is too short for that too)
+    (measured before: two thirds of put-in-container scenes had the secondary inside the container at the
+    start, shoved out by the solver in the first tick: a "collision" before the robot moved)."""
     primary = spec.by_role("primary")[0]
     secondaries = spec.by_role("secondary")
     if not secondaries:  # the scene drew none: a block stands where the path will be
-        block = 0.03
-        secondaries = [dataclasses.replace(
-            primary, name="secondary_0_block", kind="block", role="secondary", size=(block, block, block),
-            wall=0.0, n_walls=0, z=round(spec.table.top_z + block / 2, 6), mass=0.08, color=(0.85, 0.55, 0.1, 1.0))]
+        secondaries = [_small_block(spec, primary)]
         spec.objects.append(secondaries[0])
     start = np.array((primary.x, primary.y))
     if spec.goal is not None:
@@ -187,14 +194,52 @@ def _block_the_path(spec, fraction: float) -> None:
     direction = (end - start) / max(np.linalg.norm(end - start), 1e-9)
     if spec.action == "push":  # overlapping the far edge of the goal: the pushed object runs into it
         point = end + direction * (primary.footprint_radius + 0.5 * min(secondaries[0].size[:2]) - 0.035)
+        chosen = min(secondaries, key=lambda o: np.hypot(o.x - point[0], o.y - point[1]))
     else:
-        point = start + fraction * (end - start)
-    chosen = min(secondaries, key=lambda o: np.hypot(o.x - point[0], o.y - point[1]))
+        wanted = start + fraction * (end - start)
+        chosen = min(secondaries, key=lambda o: np.hypot(o.x - wanted[0], o.y - wanted[1]))
+        fixed = [o for o in spec.objects if o.role != "secondary"]
+        point = _clear_point(start, end, fraction, chosen.footprint_radius, fixed)
+        if point is None:
+            block = _small_block(spec, primary, name=chosen.name)
+            # beside the path where it is too short: the carried object's footprint still sweeps into the block
+            point = _clear_point(start, end, fraction, block.footprint_radius, fixed,
+                                 reach=0.7 * (primary.footprint_radius + block.footprint_radius))
+            if point is not None:  # the small block stands in for the secondary, under the same name
+                spec.objects[spec.objects.index(chosen)] = chosen = block
+            else:  # not even a block fits between them: the secondary stays where the scene put it
+                point = np.array((chosen.x, chosen.y))
     chosen.x, chosen.y = round(float(point[0]), 6), round(float(point[1]), 6)
     for other in secondaries:  # the others step aside if the moved one now overlaps them
-        if other is not chosen and np.hypot(other.x - chosen.x, other.y - chosen.y) < \
+        if other is not chosen and other in spec.objects and np.hypot(other.x - chosen.x, other.y - chosen.y) < \
                 other.footprint_radius + chosen.footprint_radius + 0.01:
             spec.objects.remove(other)
+
+
+def _clear_point(start: np.ndarray, end: np.ndarray, fraction: float, radius: float, fixed: list,
+                 reach: float = 0.0):
+    """Where a footprint of `radius` stays `BLOCK_CLEARANCE_M` clear of every object of `fixed` and the segment
+    start-end still runs through it: on the segment nearest `fraction` of the way, else beside it by up to
+    `reach` (least first); None where there is no such point."""
+    along = np.linspace(0.0, 1.0, 201)
+    along = np.r_[fraction, along[np.argsort(np.abs(along - fraction), kind="stable")]]  # `fraction` itself first
+    length = max(float(np.linalg.norm(end - start)), 1e-9)
+    normal = np.array([start[1] - end[1], end[0] - start[0]]) / length
+    for offset in (0.0, *(sign * k * reach / 4 for k in range(1, 5) for sign in (1.0, -1.0))):
+        for f in along:
+            point = start + f * (end - start) + offset * normal
+            if all(np.hypot(o.x - point[0], o.y - point[1]) >= o.footprint_radius + radius + BLOCK_CLEARANCE_M
+                   for o in fixed):
+                return point
+    return None
+
+
+def _small_block(spec, primary, name: str = "secondary_0_block"):
+    """A 3 cm block on the table, the primary's material and friction (a stand-in blocking secondary)."""
+    block = 0.03
+    return dataclasses.replace(primary, name=name, kind="block", role="secondary", size=(block, block, block),
+                               wall=0.0, n_walls=0, z=round(spec.table.top_z + block / 2, 6), mass=0.08,
+                               color=(0.85, 0.55, 0.1, 1.0))
 
 
 def _overfill(spec, ratio: float, radius: float, most: float = math.inf) -> None:

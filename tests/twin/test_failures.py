@@ -48,3 +48,31 @@ def test_a_cause_without_aspect_keeps_scaling_the_height_only() -> None:
                 ).prepare_scene(spec)
     after = spec.by_role("primary")[-1].size
     assert after[:2] == before[:2] and after[2] == pytest.approx(2.0 * before[2], abs=1e-6)
+
+
+def _segment_distance(point, start, end) -> float:
+    d = end - start
+    f = np.clip((point - start) @ d / max(d @ d, 1e-12), 0.0, 1.0)
+    return float(np.linalg.norm(point - (start + f * d)))
+
+
+@pytest.mark.parametrize("action", ["pick_place", "put_in_container", "stack_tower"])
+def test_the_secondary_put_on_a_carry_path_stands_clear_of_every_object(action) -> None:
+    """Before, two thirds of put-in-container scenes had it inside the container: shoved out in the first tick."""
+    for seed in range(40):
+        spec = sample_scene(action, None, seed)
+        failure = sample_failure(action, "collision", np.random.default_rng(seed))
+        assert failure.cause == "sweep_through_secondary"
+        failure.prepare_scene(spec)
+        primary = spec.by_role("primary")[0]
+        start = np.array((primary.x, primary.y))
+        end_obj = spec.goal if spec.goal is not None else spec.by_role("target")[0]
+        end = np.array((end_obj.x, end_obj.y))
+        blockers = [o for o in spec.by_role("secondary")
+                    if _segment_distance(np.array((o.x, o.y)), start, end) < o.footprint_radius + primary.footprint_radius]
+        assert blockers, f"{action} seed {seed}: nothing stands on the carry path"
+        for o in spec.objects:
+            for b in blockers:
+                if o is not b:
+                    assert np.hypot(o.x - b.x, o.y - b.y) >= o.footprint_radius + b.footprint_radius, \
+                        f"{action} seed {seed}: {b.name} overlaps {o.name}"
