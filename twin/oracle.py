@@ -111,6 +111,9 @@ class OracleConfig:
     """The target counts as full when it holds at least this fraction of what it can hold."""
     period_s: float = 1.0 / 48.0
     """How often the oracle looks at the simulation (its onset times are this precise)."""
+    rest_speed_m_s: float = 0.01
+    """A secondary object whose points move faster than this when the oracle starts watching (set moving by an
+    earlier attempt of a retried action) is judged from where it comes to rest, not from where it was then."""
 
 
 @dataclass
@@ -126,7 +129,8 @@ class OutcomeOracle:
 
     Evidence, each with the first sim time it appeared:
     - collision: a secondary object ended displaced or tilted (onset: when it first started to move;
-      only the robot and what it handles move in the scene, so whatever moved it was the action);
+      only the robot and what it handles move in the scene, so whatever moved it was the action; one still
+      moving when the oracle starts, from an earlier attempt, counts from where it comes to rest);
     - miss: a grasped object never left the table (onset: the gripper, closed after it was open while this
       oracle watched, rose above it without it: a gripper still closed from an earlier attempt is no grasp), or a
       pushed object was never touched and did not move (onset: the pusher's closest pass);
@@ -165,6 +169,13 @@ class OutcomeOracle:
         self._held = False
         self._gripper_opened = False
         """The gripper has been open while this oracle watched (a later closing is a grasp of this execution)."""
+        self._settling = {name for name in scene.secondary if self._speed(name) > self.config.rest_speed_m_s}
+        """Secondaries still moving from an earlier attempt: their `start` is taken once they are at rest."""
+
+    def _speed(self, name: str) -> float:
+        """An upper bound on the speed of the body's points within 5 cm of its centre, m/s."""
+        linear, angular = self.world.client.getBaseVelocity(self._ids[name])
+        return float(np.linalg.norm(linear) + 0.05 * np.linalg.norm(angular))
 
     def observe(self) -> None:
         """Look at the simulation now (call every tick; it acts every `period_s`)."""
@@ -174,6 +185,11 @@ class OutcomeOracle:
         t = world.time_s
         robot_id, ids = self.robot.id, self._ids
         for name in self.scene.secondary:  # only the action moves things: a secondary that starts moving was hit
+            if name in self._settling:
+                if self._speed(name) <= self.config.rest_speed_m_s:
+                    self.start[name] = world.pose(name)
+                    self._settling.discard(name)
+                continue
             if name not in self.first_touch:
                 p0, _ = self.start[name]
                 if np.linalg.norm(world.pose(name)[0] - p0) > self.config.hit_m:

@@ -94,6 +94,28 @@ def test_a_displaced_neighbour_is_collision(make) -> None:
     assert hit_from < outcome.onset_s < hit_from + 0.3
 
 
+@pytest.mark.parametrize("moving_before", [True, False])
+def test_a_neighbour_still_sliding_from_an_earlier_attempt_is_judged_from_where_it_rests(make, moving_before) -> None:
+    """A retry's oracle starts while a neighbour the first attempt hit is still sliding: that is not the retry's
+    collision. The same slide starting after the oracle started is one."""
+    world, robot, scene, _ = make("push", 0)
+    neighbour = scene.secondary[0]
+    slide = lambda: world.client.resetBaseVelocity(world.body(neighbour), [0.4, 0.0, 0.0])  # noqa: E731
+    if moving_before:
+        slide()
+        world.step(2)
+    oracle = OutcomeOracle("push", world, scene, robot)
+    if not moving_before:
+        slide()
+    watch(world, oracle, 1.5)
+    outcome = oracle.outcome(None)
+    if moving_before:
+        assert outcome.label != "collision" and neighbour not in oracle.first_touch
+        assert np.linalg.norm(world.pose(neighbour)[0] - oracle.start[neighbour][0]) < 1e-3  # its rest pose
+    else:
+        assert outcome.label == "collision" and neighbour in outcome.evidence["displaced_secondaries"]
+
+
 def _place_particles(world, scene, points) -> None:
     for pid, point in zip(scene.particles, points):
         world.client.resetBasePositionAndOrientation(pid, point.tolist(), [0, 0, 0, 1])
