@@ -83,7 +83,8 @@ class RuleConfig:
     a success); failure 0.9 gave 63%, patience 3 73%, failure 0.75 73% with two interventions. That checkpoint
     (epoch 34) gave 73% there with the same one intervention. Kept for the present monitor (32 px input), with
     which the rule reached 68% on the evaluation episodes (seed 2, 40 episodes; 62% with the one before) with no
-    false stop (11% before). An earlier monitor, trained on whole executions only, guessed the outcome from the
+    false stop (11% before), and 72% once a retried miss could succeed and a collision scene no longer began
+    with its secondary inside the container (oracle 75%, open loop 48%). An earlier monitor, trained on whole executions only, guessed the outcome from the
     first frames (p(failure) ~0.99 at 0.5 s): with it the rule had to wait for 80% of the action and three
     confident decisions, and reached 52% against open-loop's 48% (seed 2, 40 episodes)."""
 
