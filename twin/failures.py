@@ -176,10 +176,10 @@ def _block_the_path(spec, fraction: float) -> None:
     """Put the nearest secondary object on the primary's nominal path (or just past a push goal).
 
     A carry path's secondary stands as near `fraction` of the way as it can without touching the primary,
-    the target or any other object; where the path is too short for it, a 3 cm block stands there instead
-    (beside the path, where the carried object still sweeps into it, if the path is too short for that too)
-    (measured before: two thirds of put-in-container scenes had the secondary inside the container at the
-    start, shoved out by the solver in the first tick: a "collision" before the robot moved)."""
+    the target or any other object. Where the path is too short for it, a 3 cm block stands in for it, beside
+    the path if need be, where the carried object still sweeps into it. (Placed at `fraction` regardless, the
+    secondary stood inside the container in two thirds of put-in-container scenes, and the solver shoved it
+    out in the first tick: a "collision" before the robot moved.)"""
     primary = spec.by_role("primary")[0]
     secondaries = spec.by_role("secondary")
     if not secondaries:  # the scene drew none: a block stands where the path will be
@@ -201,17 +201,18 @@ def _block_the_path(spec, fraction: float) -> None:
         fixed = [o for o in spec.objects if o.role != "secondary"]
         point = _clear_point(start, end, fraction, chosen.footprint_radius, fixed)
         if point is None:
-            block = _small_block(spec, primary, name=chosen.name)
+            block = _small_block(spec, primary, name=chosen.name.rsplit("_", 1)[0] + "_block")
             # beside the path where it is too short: the carried object's footprint still sweeps into the block
             point = _clear_point(start, end, fraction, block.footprint_radius, fixed,
                                  reach=0.7 * (primary.footprint_radius + block.footprint_radius))
-            if point is not None:  # the small block stands in for the secondary, under the same name
-                spec.objects[spec.objects.index(chosen)] = chosen = block
+            if point is not None:  # the small block stands in for the secondary
+                spec.objects[spec.objects.index(chosen)] = secondaries[secondaries.index(chosen)] = block
+                chosen = block
             else:  # not even a block fits between them: the secondary stays where the scene put it
                 point = np.array((chosen.x, chosen.y))
     chosen.x, chosen.y = round(float(point[0]), 6), round(float(point[1]), 6)
     for other in secondaries:  # the others step aside if the moved one now overlaps them
-        if other is not chosen and other in spec.objects and np.hypot(other.x - chosen.x, other.y - chosen.y) < \
+        if other is not chosen and np.hypot(other.x - chosen.x, other.y - chosen.y) < \
                 other.footprint_radius + chosen.footprint_radius + 0.01:
             spec.objects.remove(other)
 
