@@ -166,7 +166,6 @@ class OutcomeOracle:
             radius = scene.spec.particles.radius
             self.capacity = len(shapes.pack_spheres_in_cylinder(target.inner_radius, target.inner_depth, radius))
         self._ids = {name: world.body(name) for name in scene.body_names}
-        self._held = False
         self._gripper_opened = False
         """The gripper has been open while this oracle watched (a later closing is a grasp of this execution)."""
         self._settling = {name for name in scene.secondary if self._speed(name) > self.config.rest_speed_m_s}
@@ -198,16 +197,18 @@ class OutcomeOracle:
         fingers = set(self.robot.finger_links("right"))
         gripper_closed = self.robot.gripper_opening("right") < 0.5
         self._gripper_opened |= not gripper_closed
-        self._held = False
+        contacts = {name: c.getContactPoints(bodyA=robot_id, bodyB=ids[name]) for name in self.moved}
+        held_by = {name: len({p[3] for p in touching} & fingers) == 2 for name, touching in contacts.items()}
+        # Closed on nothing: a grasp that missed. (A small block held askew can read under half open: while
+        # one block of a stack is in the gripper, that is no miss of the next.)
+        closed_empty = gripper_closed and not any(held_by.values())
         for name in self.moved:
             pos, orn = world.pose(name)
             z0 = self.start[name][0][2]
             self.max_rise[name] = max(self.max_rise[name], pos[2] - z0)
-            touching = [p for p in c.getContactPoints(bodyA=robot_id, bodyB=ids[name])]
-            if touching and self.robot_touched_primary is None:
+            if contacts[name] and self.robot_touched_primary is None:
                 self.robot_touched_primary = t
-            held = len({p[3] for p in touching} & fingers) == 2
-            self._held |= held
+            held = held_by[name]
             tilt = tilt_deg(orn)
             if not held and self.action != "pour":
                 if tilt > self.config.overturn_onset_deg and name not in self.tilt_onset:
@@ -222,7 +223,7 @@ class OutcomeOracle:
                     self.closest_pass = (d, t)
             elif self.miss_onset is None and self.max_rise[name] < self.config.lifted_m and self._gripper_opened:
                 top = z0 + 0.5 * self.scene.spec.object(name).size[2]
-                if gripper_closed and grip[2] > top + 0.04:
+                if closed_empty and grip[2] > top + 0.04:
                     self.miss_onset = t
         if self.scene.particles and self.spill_onset is None:
             spilled = self._spilled()

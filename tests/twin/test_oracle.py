@@ -59,6 +59,40 @@ def test_a_gripper_closed_before_the_oracle_watched_is_no_missed_grasp(make) -> 
     assert oracle.outcome(None).label == "miss"
 
 
+def test_a_small_block_held_with_the_gripper_reading_closed_is_no_missed_grasp() -> None:
+    """A 1 cm block between the fingers reads 14% open: while it is held, the stack's other block is not
+    missed; once the gripper closes on nothing above it, it is."""
+    world = World()
+    try:
+        robot = Baxter(world)
+        spec = sample_scene("stack_tower", None, 0)
+        assert [o.name for o in spec.by_role("primary")] == ["block_1", "block_2"]
+        spec.object("block_1").size = (0.01, 0.01, 0.01)
+        scene = build_scene(world, spec)
+        oracle = OutcomeOracle("stack_tower", world, scene, robot)
+        watch(world, oracle, 0.1)  # the gripper is open at the start
+        block = world.body("block_1")
+        world.client.resetBasePositionAndOrientation(block, (robot.gripper_pose("right")[0] + [0, 0, 0.01]).tolist(),
+                                                     [0, 0, 0, 1])
+        robot.set_gripper("right", 0.16, teleport=True)  # the fingers at the block (a grasp closes at the object)
+        robot.set_gripper("right", 0.0)
+        for tick in range(240):  # held still until the fingers have it
+            if tick < 60:
+                world.client.resetBaseVelocity(block, [0, 0, 0], [0, 0, 0])
+            world.step()
+            oracle.observe()
+        assert robot.gripper_opening("right") < 0.5  # reads closed ...
+        assert {p[3] for p in world.client.getContactPoints(bodyA=robot.id, bodyB=block)} == set(robot.finger_links("right"))
+        assert oracle.miss_onset is None  # ... but holds block_1: block_2 is not missed
+        robot.set_gripper("right", 1.0)  # drop it, close on nothing
+        watch(world, oracle, 0.5)
+        robot.set_gripper("right", 0.0)
+        watch(world, oracle, 0.5)
+        assert oracle.miss_onset is not None
+    finally:
+        world.close()
+
+
 def test_a_tipped_box_is_overturn_with_its_onset(make) -> None:
     world, robot, scene, oracle = make("push", 3)
     watch(world, oracle, 0.2)
