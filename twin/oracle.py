@@ -131,8 +131,8 @@ class OutcomeOracle:
     - collision: a secondary object ended displaced or tilted (onset: when it first started to move;
       only the robot and what it handles move in the scene, so whatever moved it was the action; one still
       moving when the oracle starts, from an earlier attempt, counts from where it comes to rest);
-    - miss: a grasped object never left the table (onset: the gripper, closed after it was open while this
-      oracle watched, rose above it without it: a gripper still closed from an earlier attempt is no grasp), or a
+    - miss: a grasped object never left the table (onset: the gripper, closed on nothing after it was open
+      while this oracle watched, rose above it: a gripper still closed from an earlier attempt is no grasp), or a
       pushed object was never touched and did not move (onset: the pusher's closest pass);
     - overturn: a manipulated object tipped past `overturn_deg` while not held (onset: tilt passed
       `overturn_onset_deg`);
