@@ -28,7 +28,6 @@ import os
 import sys
 import time
 import traceback
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -179,7 +178,7 @@ def run_episode(job: Job) -> dict:
             total += reward
             if terminated or truncated:
                 break
-        record = episode_record(job, info, total, decisions, truncated)
+        record = episode_record(job, info, total, decisions, truncated, env.config.damage_cost(info["damage"]))
         if job.gif is not None:
             from policies.report import write_episode_gif
 
@@ -192,8 +191,9 @@ def run_episode(job: Job) -> dict:
     return record
 
 
-def episode_record(job: Job, info: dict, total: float, decisions: list, truncated: bool) -> dict:
-    """The figures of one finished episode, from the env's final info."""
+def episode_record(job: Job, info: dict, total: float, decisions: list, truncated: bool, damage_cost: float) -> dict:
+    """The figures of one finished episode, from the env's final info (`damage_cost`: its damage as the env's reward
+    prices it)."""
     actions = info["episode"]
     onsets = [a["onset_s"] for a in actions]
     alarms = [a["first_alarm_s"] for a in actions]
@@ -204,20 +204,14 @@ def episode_record(job: Job, info: dict, total: float, decisions: list, truncate
         "causes": [a["cause"] for a in actions], "labels": [a["label"] for a in actions],
         "nominal": all(a["cause"] == "none" for a in actions),
         "success": bool(info["success"]), "truncated": bool(truncated), "reward": round(total, 6),
-        "damage": info["damage"], "time_s": round(info["time_s"], 4), "retries": int(info["retries"]),
+        "damage": info["damage"], "damage_cost": damage_cost, "time_s": round(info["time_s"], 4),
+        "retries": int(info["retries"]),
         "intervened": bool(info["stopped"] or info["retries"]),
         "failure_onset": any(o is not None for o in onsets),
         "detected": any(o is not None and a is not None for o, a in zip(onsets, alarms)),
         "time_to_detection_s": float(np.mean(detection)) if detection else None,
         "decisions": decisions, "actions": actions,  # decisions: (episode time, action, monitor's p(failure))
     }
-
-
-def damage_cost(env_overrides: dict) -> Callable[[dict], float]:
-    """`cost(damage) -> float`: an episode's damage priced by the reward weights of the env these overrides make."""
-    from policies.env import env_config
-
-    return env_config(**{k: v for k, v in env_overrides.items() if k != "monitor"}).damage_cost
 
 
 # --- running -------------------------------------------------------------------------------------------------
@@ -242,13 +236,13 @@ def evaluate(cfg: EvalConfig) -> dict:
             for policy in cfg.policies for i, (seed, options) in enumerate(episode_options(cfg))]
     records = _run_jobs(jobs, cfg.workers or os.cpu_count() or 1, cfg.progress)
     by_policy = {p: sorted((r for r in records if r["policy"] == p), key=lambda r: r["index"]) for p in cfg.policies}
-    summary = {p: summarise(rs, overrides, seed=cfg.seed) for p, rs in by_policy.items()}
+    summary = {p: summarise(rs, seed=cfg.seed) for p, rs in by_policy.items()}
     if "open_loop" in by_policy:  # the exact count: executions the open loop got right that a policy interrupted
         succeeded = {r["index"] for r in by_policy["open_loop"] if r.get("success")}
         for p, rs in by_policy.items():
             paired = [r for r in rs if "error" not in r and r["index"] in succeeded]
             summary[p]["false_stops_on_successes"] = wilson(sum(r["intervened"] for r in paired), len(paired))
-    return {"records": by_policy, "summary": summary, "by_fault": by_fault(by_policy, overrides),
+    return {"records": by_policy, "summary": summary, "by_fault": by_fault(by_policy),
             "seconds": round(time.perf_counter() - started, 2), "config": _config_json(cfg)}
 
 
@@ -312,19 +306,17 @@ def bootstrap_mean(values, seed: int = 0, confidence: float = 0.95, resamples: i
     return {"value": mean, "low": float(ci.low), "high": float(ci.high), "n": int(x.size)}
 
 
-def summarise(records: list[dict], env_overrides: dict, seed: int = 0) -> dict:
+def summarise(records: list[dict], seed: int = 0) -> dict:
     """The figures of one policy's episodes (records with an error are counted, not used)."""
     ok = [r for r in records if "error" not in r]
     failures = [r for r in ok if r["failure_onset"]]
     nominal = [r for r in ok if r["nominal"]]
-    cost = damage_cost(env_overrides)
-    costs = [cost(r["damage"]) for r in ok]
     terms = {k: bootstrap_mean([r["damage"][k] for r in ok], seed) for k in ("spilled_fraction", "displaced", "tipped",
                                                                               "collisions")}
     return {
         "episodes": len(ok), "errors": len(records) - len(ok),
         "success": wilson(sum(r["success"] for r in ok), len(ok)),
-        "damage": bootstrap_mean(costs, seed), "damage_terms": terms,
+        "damage": bootstrap_mean([r["damage_cost"] for r in ok], seed), "damage_terms": terms,
         "time_to_detection_s": bootstrap_mean([r["time_to_detection_s"] for r in ok], seed),
         "detected": wilson(sum(r["detected"] for r in failures), len(failures)),
         "false_stops": wilson(sum(r["intervened"] for r in nominal), len(nominal)),
@@ -335,10 +327,9 @@ def summarise(records: list[dict], env_overrides: dict, seed: int = 0) -> dict:
     }
 
 
-def by_fault(records: dict[str, list[dict]], env_overrides: dict) -> dict[str, dict[str, dict]]:
+def by_fault(records: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
     """Task (action:outcome asked for, `+` between the actions of a compound task) -> policy -> episodes, successes
     and mean damage cost: which faults each policy turns into a success. Episodes with an error are left out."""
-    cost = damage_cost(env_overrides)
     table: dict[str, dict[str, dict]] = {}
     for policy, rows in records.items():
         for r in rows:
@@ -347,7 +338,7 @@ def by_fault(records: dict[str, list[dict]], env_overrides: dict) -> dict[str, d
             cell = table.setdefault(r["tasks"], {}).setdefault(policy, {"episodes": 0, "successes": 0, "damage": 0.0})
             cell["episodes"] += 1
             cell["successes"] += int(r["success"])
-            cell["damage"] += cost(r["damage"])
+            cell["damage"] += r["damage_cost"]
     for cells in table.values():
         for cell in cells.values():
             cell["damage"] = round(cell["damage"] / cell["episodes"], 4)

@@ -1,7 +1,7 @@
 """The report folder of a closed-loop evaluation: a Markdown summary (with a per-fault table: which faults each
-policy recovers), the figures as JSON, plots (success and
-damage per policy with their 95% intervals, a time-to-detection histogram) and episode GIFs with the
-monitor's verdict drawn on the frames. Every file is written atomically (a temporary file, then a rename).
+policy recovers), the figures as JSON, plots (success and damage per policy with their 95% intervals, a
+time-to-detection histogram) and episode GIFs with the monitor's verdict drawn on the frames. Every file is
+written atomically (a temporary file, then a rename).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import policies.env  # noqa: F401  (registers the ids)
-from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv, make_env
+from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv, EnvConfig, make_env
 
 
 def run_episode(env, actions, seed, options=None):
@@ -199,3 +199,10 @@ def test_bad_input_is_named(tiny_monitor, make_checkpoint, tmp_path):
     with pytest.raises(AssertionError, match="invalid"):
         env.step(3)
     env.close()
+
+
+def test_damage_is_priced_by_the_reward_weights():
+    """One price for the env's reward and the evaluation's figures (`EnvConfig.damage_cost`)."""
+    config = EnvConfig(spill_cost=2.0, displaced_cost=0.5, tipped_cost=0.3, collision_cost=0.25)
+    damage = {"spilled_fraction": 0.25, "displaced": 2.0, "tipped": 1.0, "collisions": 3.0}
+    assert config.damage_cost(damage) == pytest.approx(2.0 * 0.25 + 0.5 * 2 + 0.3 + 0.25 * 3)
