@@ -52,7 +52,7 @@ from twin.generate import MIXES, mix_weights
 from twin.kinematics import IKError
 from twin.labels import ACTIONS, LABELS, TABLE_II, check_action, possible_labels
 from twin.materials import MaterialMap
-from twin.oracle import OutcomeOracle, tilt_deg
+from twin.oracle import OutcomeOracle, judge_success, tilt_deg
 from twin.primitives import Primitive
 
 CONTINUE, STOP, RETRY = 0, 1, 2
@@ -752,10 +752,14 @@ class BaxterRecoveryEnv(gym.Env):
                    for name in execution.scene.primaries)
 
     def _missed(self, run: ActionRun) -> bool:
-        """The attempt has missed its object: a grasp rose without it, or a push stroke ended untouched."""
-        oracle = run.attempt_oracle
+        """The attempt has missed its object: a grasp rose without it, or a push stroke ended with its object
+        untouched or short of the goal (the oracle's fallback `miss`: a glancing contact)."""
+        oracle, execution = run.attempt_oracle, run.execution
         if run.action == "push":
-            return self._phase(run) in ("retreat", "idle") and oracle.robot_touched_primary is None
+            if self._phase(run) not in ("retreat", "idle"):
+                return False
+            reached, _ = judge_success(run.action, execution.world, execution.scene, execution.true_targets)
+            return oracle.robot_touched_primary is None or not reached
         return oracle.miss_onset is not None
 
     def _damage(self, run: ActionRun) -> dict:
