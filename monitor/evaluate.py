@@ -5,7 +5,8 @@ Writes into the run folder:
     metrics.json               weighted precision/recall/F1, per-class report, confusion matrix, calibration,
                                F1 against the fraction of the execution observed, and the spread over
                                random frame samplings (the paper's Table IV); a classifier is also
-                               scored as a detector (`as_detection`: failure when p(success) < 0.5)
+                               scored as a detector (`as_detection`: failure when p(success) < 0.5);
+                               `by_action`: each action's F1, accuracy and confusion matrix
     confusion_matrix.png       on the full executions, evenly spaced frames
     f1_vs_fraction.png         8 frames sampled from the first 10 %, 20 %, ... 100 % of each execution
     sampling.png               weighted F1 of each of `samplings` random frame samplings, mean +/- std
@@ -198,6 +199,12 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         "calibration": calibration(full, y_true), "temperature": float(ckpt.model.temperature),
     }
     metrics["ece"] = metrics["calibration"]["ece"]
+    actions = np.array([r.action for r in records])[task_mask]
+    metrics["by_action"] = {  # where the monitor errs: each action's own F1 and confusion over the same labels
+        action: {k: v for k, v in summary(y_true[actions == action], full[actions == action].argmax(1), labels).items()
+                 if k in ("f1", "accuracy", "n", "confusion_matrix")}
+        for action in sorted(set(actions))
+    }
     if ckpt.task == "classify":  # the verdict as the recovery loop reads it: failure when p(success) < 0.5
         metrics["as_detection"] = summary((y_true != 0).astype(int), (full[:, 0] < 0.5).astype(int), DETECT)
     metrics["fraction_curve"] = [
@@ -380,6 +387,7 @@ def print_summary(metrics: dict) -> None:
           f"({metrics['test_set']['source']})")
     print(f"  weighted precision {metrics['precision']:.4f}  recall {metrics['recall']:.4f}  F1 {metrics['f1']:.4f}  "
           f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f} (temperature {metrics['temperature']:.3g})")
+    print("  F1 by action: " + "  ".join(f"{a} {m['f1']:.3f} (n={m['n']})" for a, m in metrics["by_action"].items()))
     s = metrics["sampling"]
     print(f"  {s['n']} random samplings: F1 {s['f1']['mean']:.4f} +/- {s['f1']['std']:.4f}")
     curve = metrics["fraction_curve"]

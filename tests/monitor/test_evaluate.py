@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 from conftest import tiny_train_config
 
@@ -27,6 +28,9 @@ def test_evaluate_writes_metrics_and_plots(trained_run):
     detection = m["as_detection"]  # the six-way verdict read as success / failure
     assert detection["n"] == 12 and sum(detection["confusion_matrix"][0]) == m["report"]["success"]["support"]
     assert detection["f1"] >= 0.75
+    by_action = m["by_action"]  # the test set split by action: the counts and confusions add up to the whole
+    assert sum(a["n"] for a in by_action.values()) == 12 and len(by_action) > 1
+    assert (sum(np.array(a["confusion_matrix"]) for a in by_action.values()) == np.array(m["confusion_matrix"])).all()
     for name in PLOTS:
         path = trained_run / f"{name}.png"
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and m["plots"][name] == str(path)
