@@ -40,6 +40,10 @@ class FinoNetConfig:
     """Channels of the convs and the ConvLSTM in each of the 3 vision blocks."""
     padded: bool = False
     """Pad the 3x3 convs ("same"); the paper leaves them unpadded. ConvLSTMs are always padded."""
+    stem_stride: int = 1
+    """Stride of block 1's first conv (the paper's: 1). 2 reads a frame at twice the side for about the cost
+    of one at the side: a learnt filter keeps a one-pixel detail (a grain on the table) that resizing the
+    frame down would average away. Not in the paper."""
     pooled: bool = False
     """False: flatten the last ConvLSTM step (paper, 128x24x24); True: global average pool it."""
     n_frames: int = 8
@@ -88,7 +92,7 @@ class FinoNetConfig:
             raise ValueError(f"FinoNetConfig.num_classes must be >= 2, got {self.num_classes}")
         if len(self.filters) != 3 or min(self.filters) < 1:
             raise ValueError(f"FinoNetConfig.filters must be 3 positive ints, got {self.filters}")
-        for name in ("n_frames", "n_mfcc", "audio_filters", "audio_kernel", "fc", "audio_fc"):
+        for name in ("stem_stride", "n_frames", "n_mfcc", "audio_filters", "audio_kernel", "fc", "audio_fc"):
             if getattr(self, name) < 1:
                 raise ValueError(f"FinoNetConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("dropout", "block_dropout"):
@@ -130,11 +134,12 @@ class FinoNetConfig:
 
     @property
     def block_sizes(self) -> tuple[int, int, int]:
-        """Spatial side after each vision block (convs shrink by 2 when unpadded; pool halves, floored;
-        the ConvLSTM keeps the size). Paper: 224 -> 110 -> 53 -> 24."""
-        sizes, side = [], self.image_size
-        for _ in range(3):
-            side = (side - (0 if self.padded else 4)) // 2
+        """Spatial side after each vision block (convs shrink by 2 when unpadded, block 1's first by its stride;
+        pool halves, floored; the ConvLSTM keeps the size). Paper: 224 -> 110 -> 53 -> 24."""
+        sizes, side, pad = [], self.image_size, int(self.padded)
+        for block in range(3):
+            side = (side + 2 * pad - 3) // (self.stem_stride if block == 0 else 1) + 1  # first conv
+            side = (side + 2 * pad - 2) // 2  # second conv, pool
             sizes.append(side)
         return tuple(sizes)
 
@@ -193,9 +198,10 @@ def _channels_last(x: Tensor) -> Tensor:
     return x.contiguous(memory_format=torch.channels_last)
 
 
-def _conv_bn_relu(c_in: int, c_out: int, padded: bool) -> list[nn.Module]:
+def _conv_bn_relu(c_in: int, c_out: int, padded: bool, stride: int = 1) -> list[nn.Module]:
     # bias is redundant before BatchNorm
-    return [nn.Conv2d(c_in, c_out, 3, padding=int(padded), bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+    return [nn.Conv2d(c_in, c_out, 3, stride=stride, padding=int(padded), bias=False), nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True)]
 
 
 class ConvLSTM(nn.Module):
@@ -237,10 +243,11 @@ class VisionBlock(nn.Module):
 
     def __init__(
         self, c_in: int, c_out: int, *, padded: bool, first_drop: float, lstm_drop: float, drop: float, spatial: bool,
+        stride: int = 1,
     ):
         super().__init__()
         self.convs = nn.Sequential(  # (N, c_in, H, W) -> (N, c_out, H', W')
-            *_conv_bn_relu(c_in, c_out, padded), _dropout(first_drop, spatial),
+            *_conv_bn_relu(c_in, c_out, padded, stride), _dropout(first_drop, spatial),
             *_conv_bn_relu(c_out, c_out, padded), _dropout(drop, spatial),
             nn.MaxPool2d(2),
         )
@@ -282,7 +289,7 @@ class FinoNet(nn.Module):
             self.input_norm = nn.BatchNorm2d(cfg.stem_channels) if cfg.input_norm else nn.Identity()
             self.blocks = nn.ModuleList([
                 # the paper: no dropout after block 1's first conv, none after block 3's ConvLSTM
-                VisionBlock(cfg.stem_channels, f1, first_drop=0.0, lstm_drop=drop, **common),
+                VisionBlock(cfg.stem_channels, f1, first_drop=0.0, lstm_drop=drop, stride=cfg.stem_stride, **common),
                 VisionBlock(f1, f2, first_drop=drop, lstm_drop=drop, **common),
                 VisionBlock(f2, f3, first_drop=drop, lstm_drop=0.0, **common),
             ])

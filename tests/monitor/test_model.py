@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from monitor.model import MODALITIES, PRESETS, ConvLSTM, FinoNet, FinoNetConfig, preset
+from monitor.model import MODALITIES, PRESETS, ConvLSTM, FinoNet, FinoNetConfig, estimate_macs, preset
 
 torch.set_num_threads(1)
 TASK_CLASSES = {"detect": 2, "classify": 6, "cascade": 5}
@@ -154,6 +154,24 @@ def test_stem_shortcut_feeds_the_last_frames_pooled_stem_to_the_fusion():
     assert isinstance(FinoNet(plain).input_norm, nn.Identity)
 
 
+def test_a_strided_stem_reads_twice_the_side_at_the_same_cost():
+    base = preset("compact", "rgbda", 6)
+    strided = replace(base, image_size=2 * base.image_size, stem_stride=2)
+    assert strided.block_sizes == base.block_sizes and strided.stem_shape == base.stem_shape
+    assert estimate_macs(strided) == estimate_macs(base)
+    assert FinoNetConfig(modalities="rgbd", num_classes=2, image_size=224, stem_stride=2).block_sizes == (54, 25, 10)
+    model = FinoNet(strided).eval()
+    frames, mfcc = inputs(strided, 1)
+    detail = frames.clone()
+    detail[0, -1, 1, 33, 33] += 1.0  # one pixel of one frame: a grain on the table
+    with torch.no_grad():
+        assert model(frames, mfcc).shape == (1, 6)
+        moved = model.frame_stem(detail[:, -1], frames[:, 0]) - model.frame_stem(frames[:, -1], frames[:, 0])
+    rows, cols = torch.nonzero(moved.abs().sum(dim=1)[0], as_tuple=True)
+    assert len(rows) > 0  # seen, and only near it (the stem's receptive field: 3x3 cells around pixel 33 / 4)
+    assert rows.min() >= 7 and rows.max() <= 9 and cols.min() >= 7 and cols.max() <= 9
+
+
 def test_dropout_only_in_training():
     cfg = preset("compact", "rgbda", 6)
     torch.manual_seed(0)
@@ -233,4 +251,6 @@ def test_bad_configs_are_named():
         FinoNetConfig(modalities="audio", num_classes=2, audio_windows=40)
     with pytest.raises(ValueError, match="num_classes must be >= 2"):
         FinoNetConfig(modalities="audio", num_classes=1)
+    with pytest.raises(ValueError, match="stem_stride must be >= 1"):
+        FinoNetConfig(modalities="rgb", num_classes=2, stem_stride=0)
     assert FinoNetConfig(modalities="rgb", num_classes=2, filters=[8, 8, 8]).filters == (8, 8, 8)  # JSON lists
