@@ -43,7 +43,8 @@ class FinoNetConfig:
     stem_stride: int = 1
     """Stride of block 1's first conv (the paper's: 1). 2 reads a frame at twice the side for about the cost
     of one at the side: a learnt filter keeps a one-pixel detail (a grain on the table) that resizing the
-    frame down would average away. Not in the paper."""
+    frame down would average away. Not in the paper. On twin data it learnt worse than a 32 px input at stride 1
+    (test weighted F1 0.776 against 0.821, `policies/assets/README.md`): the compact preset keeps stride 1."""
     pooled: bool = False
     """False: flatten the last ConvLSTM step (paper, 128x24x24); True: global average pool it."""
     n_frames: int = 8
