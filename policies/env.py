@@ -52,7 +52,7 @@ from twin.generate import MIXES, mix_weights
 from twin.kinematics import IKError
 from twin.labels import ACTIONS, LABELS, TABLE_II, check_action, possible_labels
 from twin.materials import MaterialMap
-from twin.oracle import OutcomeOracle, judge_success, tilt_deg
+from twin.oracle import OutcomeOracle, tilt_deg
 from twin.primitives import Primitive
 
 CONTINUE, STOP, RETRY = 0, 1, 2
@@ -443,14 +443,15 @@ class BaxterRecoveryEnv(gym.Env):
         oracle, execution = run.attempt_oracle, run.execution
         world, scene = execution.world, execution.scene
         possible = set(possible_labels(run.action))
-        evidence = oracle.outcome(execution.true_targets, execution.primitive.phases).evidence
+        attempt = oracle.outcome(execution.true_targets, execution.primitive.phases)
+        evidence = attempt.evidence
         held = self._held_object(run)
         tilting = [name for name in scene.primaries
                    if name != held and tilt_deg(world.pose(name)[1]) > TILTING_DEG] if "overturn" in possible else []
         hit = sorted(set(run.touched) & set(oracle.first_touch)) if "collision" in possible else []
         return {
             "action": run.action, "phase": self._phase(run), "hit": hit, "tilting": tilting,
-            "tipped": sorted(oracle.tipped) if "overturn" in possible else [], "missed": self._missed(run),
+            "tipped": sorted(oracle.tipped) if "overturn" in possible else [], "missed": self._missed(run, attempt.label),
             "spilled": int(evidence.get("particles_spilled", 0)), "spilling": self._spilling(run),
             "in_target": int(evidence.get("particles_in_target", 0)), "particles": len(scene.particles),
             "target_full": bool(evidence.get("target_full", False)),
@@ -751,16 +752,12 @@ class BaxterRecoveryEnv(gym.Env):
         return all(name == held or tilt_deg(execution.world.pose(name)[1]) <= RETRY_TILT_DEG
                    for name in execution.scene.primaries)
 
-    def _missed(self, run: ActionRun) -> bool:
-        """The attempt has missed its object: a grasp rose without it, or a push stroke ended with its object
-        untouched or short of the goal (the oracle's fallback `miss`: a glancing contact)."""
-        oracle, execution = run.attempt_oracle, run.execution
+    def _missed(self, run: ActionRun, label: str) -> bool:
+        """The attempt has missed its object: a grasp rose without it, or a push stroke is over and the attempt
+        oracle labels it (`label`) a miss: its object untouched, or short of the goal after a glancing contact."""
         if run.action == "push":
-            if self._phase(run) not in ("retreat", "idle"):
-                return False
-            reached, _ = judge_success(run.action, execution.world, execution.scene, execution.true_targets)
-            return oracle.robot_touched_primary is None or not reached
-        return oracle.miss_onset is not None
+            return self._phase(run) in ("retreat", "idle") and label == "miss"
+        return run.attempt_oracle.miss_onset is not None
 
     def _damage(self, run: ActionRun) -> dict:
         evidence = run.execution.outcome().evidence

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +32,12 @@ def test_evaluate_writes_metrics_and_plots(trained_run):
     by_action = m["by_action"]  # the test set split by action: the counts and confusions add up to the whole
     assert sum(a["n"] for a in by_action.values()) == 12 and len(by_action) > 1
     assert (sum(np.array(a["confusion_matrix"]) for a in by_action.values()) == np.array(m["confusion_matrix"])).all()
+    manifest = {e["id"]: e for e in map(json.loads, (Path(m["data"]) / "manifest.jsonl").read_text().splitlines())}
+    test_ids = json.loads((trained_run / "split.json").read_text())["test"]
+    for action, part in by_action.items():  # each action's rows hold that action's test recordings, by true label
+        truth = [sum(manifest[i]["action"] == action and manifest[i]["label"] == label for i in test_ids)
+                 for label in m["labels"]]
+        assert np.array(part["confusion_matrix"]).sum(axis=1).tolist() == truth
     for name in PLOTS:
         path = trained_run / f"{name}.png"
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and m["plots"][name] == str(path)
