@@ -40,6 +40,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3 compact, 1e-5 paper)")
     p.add_argument("--patience", type=int, default=10, help="early-stopping patience, epochs")
     p.add_argument("--min-epochs", type=int, default=10, help="never stop early before this many epochs")
+    p.add_argument("--lr-schedule", choices=("plateau", "cosine"), default="plateau",
+                   help="plateau: cut the rate when validation F1 stalls (--lr-patience, --lr-decay); cosine: "
+                        "anneal it to 1/100 over --epochs")
     p.add_argument("--lr-patience", type=int, default=4,
                    help="epochs without a better validation F1 before the learning rate is cut")
     p.add_argument("--lr-decay", type=float, default=0.5, help="factor of each learning-rate cut (1: constant)")
@@ -137,7 +140,7 @@ def _train(args: argparse.Namespace) -> int:
     run = train(TrainConfig(
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
-        min_epochs=args.min_epochs, lr_patience=args.lr_patience, lr_decay=args.lr_decay,
+        min_epochs=args.min_epochs, lr_schedule=args.lr_schedule, lr_patience=args.lr_patience, lr_decay=args.lr_decay,
         class_weights=args.class_weights, prefixes=args.prefixes, anticipation_s=args.anticipate, init=args.init,
         calibrate=not args.no_calibrate, split=args.split, cache=args.cache, use_cache=not args.no_cache,
         threads=args.threads, workers=args.workers, device=args.device, progress=not args.quiet,

@@ -31,6 +31,8 @@ from monitor.features import FeatureConfig
 from monitor.labels import MODALITIES, TASKS, task_labels
 from monitor.model import FinoNet, FinoNetConfig, preset
 
+LR_SCHEDULES = ("plateau", "cosine")
+
 
 @dataclass
 class TrainConfig:
@@ -58,6 +60,11 @@ class TrainConfig:
     """Stop after this many epochs without a better validation weighted F1 ..."""
     min_epochs: int = 10
     """... but never before this many epochs (a small validation set can make epoch 1 look best)."""
+    lr_schedule: str = "plateau"
+    """"plateau": cut the rate by `lr_decay` when validation F1 stalls (ReduceLROnPlateau); "cosine": anneal it
+    from `lr` to `lr` / 100 over `epochs` (`cosine_factor`; a resumed run with more epochs keeps the curve it
+    began on and trains on at the floor), for runs whose validation F1 rises too steadily for a plateau to
+    ever cut the rate."""
     lr_patience: int = 4
     """Multiply the learning rate by `lr_decay` after this many epochs without a better validation F1
     (ReduceLROnPlateau): the later epochs then refine rather than wander."""
@@ -117,6 +124,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.anticipation_s must be finite and >= 0 s, got {self.anticipation_s}")
         if self.anticipation_s > 0 and self.prefixes == 0:
             raise ValueError("TrainConfig.anticipation_s labels cut items: it needs prefixes > 0")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"TrainConfig.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not 0 < self.lr_decay <= 1:
             raise ValueError(f"TrainConfig.lr_decay must be in (0, 1], got {self.lr_decay}")
         if self.out is None:
@@ -290,8 +299,12 @@ def train(cfg: TrainConfig) -> Path:
                              f"{len(run.recset.records)} recordings are not enough")
 
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
-    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, mode="max", factor=cfg.lr_decay,
-                                                           patience=cfg.lr_patience - 1)
+    if cfg.lr_schedule == "cosine":
+        horizon = state.setdefault("lr_horizon", cfg.epochs)  # a resumed run keeps the curve it began on
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda done: cosine_factor(done, horizon))
+    else:
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, mode="max", factor=cfg.lr_decay,
+                                                               patience=cfg.lr_patience - 1)
     if state["optimizer"] is not None:
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
@@ -330,7 +343,10 @@ def train(cfg: TrainConfig) -> Path:
             "val_f1": val_f1, "best_val_f1": state["best_f1"], "lr": optimizer.param_groups[0]["lr"],
             "seconds": time.perf_counter() - started,
         }
-        scheduler.step(val_f1)
+        if cfg.lr_schedule == "plateau":
+            scheduler.step(val_f1)
+        else:
+            scheduler.step()
         extra = {"epoch": epoch, "val_f1": val_f1, "train_config": cfg.to_json()}
         if improved:
             save_checkpoint(out / "best.pt", model, task=cfg.task, labels=labels, features=features.to_dict(),
@@ -354,6 +370,11 @@ def train(cfg: TrainConfig) -> Path:
         if cfg.progress:
             print(f"calibrated best.pt: {describe(fit)}")
     return out
+
+
+def cosine_factor(epochs_done: int, horizon: int) -> float:
+    """The cosine schedule's share of the initial rate after `epochs_done` epochs: 1 down to 1/100 at `horizon`."""
+    return 0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * min(epochs_done, horizon) / horizon))
 
 
 def class_weights(targets, num_classes: int, device: torch.device | str = "cpu") -> torch.Tensor:

@@ -86,6 +86,20 @@ def test_a_stalled_run_cuts_its_learning_rate_and_stops_only_after_min_epochs(sm
     assert all(b <= a for a, b in zip(rates, rates[1:]))
 
 
+def test_a_cosine_run_anneals_its_rate_over_its_epochs_and_resumes_on_the_same_curve(small_dir, tmp_path):
+    import math
+
+    settings = dict(lr=1e-3, lr_schedule="cosine", patience=10, min_epochs=1, task="detect", modalities="rgbd",
+                    calibrate=False)
+    train(tiny_train_config(small_dir, tmp_path / "cosine", epochs=2, **settings))
+    run = train(tiny_train_config(small_dir, tmp_path / "cosine", epochs=4, **settings))  # resumed, raised
+    rates = [e["lr"] for e in read_metrics(run)]
+    # the rate an epoch trained with: from 1e-3 down to 1e-5 over the 2 epochs the run began with, then 1e-5
+    assert rates == pytest.approx([1e-3, 1e-5 + (1e-3 - 1e-5) * (1 + math.cos(math.pi / 2)) / 2, 1e-5, 1e-5])
+    with pytest.raises(ValueError, match="lr_schedule"):
+        tiny_train_config(small_dir, tmp_path / "bad", lr_schedule="step")
+
+
 def test_balanced_class_weights_are_inverse_frequencies():
     from monitor.train import class_weights
 
