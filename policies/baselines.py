@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from policies import POLICIES
-from policies.env import ACTION_NAMES, CONTINUE, RETRY, STOP
+from policies.env import ACTION_NAMES, CONTINUE, PHASES, RETRY, STOP
 from twin.labels import ACTIONS, LABELS, possible_labels
 POUR_FAILURES = ("overflow", "spill")
 
@@ -60,6 +60,10 @@ class Oracle(Policy):
         evidence = self.peek()
         if evidence["phase"] == "idle":
             return CONTINUE
+        return no_stop_after_manipulation(self._choose(evidence), evidence["phase"])
+
+    @staticmethod
+    def _choose(evidence: dict) -> int:
         recover = RETRY if evidence["can_retry"] else STOP
         if evidence["action"] == "pour":
             full = evidence["target_full"] and evidence["in_target"] < evidence["particles"]
@@ -69,6 +73,12 @@ class Oracle(Policy):
         if evidence["hit"] or evidence["tilting"] or evidence["missed"]:
             return recover
         return CONTINUE
+
+
+def no_stop_after_manipulation(choice: int, phase: str) -> int:
+    """CONTINUE for a STOP once the arm retreats or is idle: the manipulation is over, so a stop aborts nothing
+    (the arm leaves as it would) and only flags the execution; a retry still makes sense there."""
+    return CONTINUE if choice == STOP and phase in ("retreat", "idle") else choice
 
 
 @dataclass
@@ -103,7 +113,8 @@ class RuleConfig:
 
 class Rule(Policy):
     """The monitor's verdict -> an action per failure type: stop a pour at the first sign of overflow or
-    spill; retry a miss; on a collision or an overturn retry when the scene still allows it, else stop."""
+    spill; retry a miss; on a collision or an overturn retry when the scene still allows it, else stop (never
+    a stop once the arm retreats: `no_stop_after_manipulation`)."""
 
     name = "rule"
 
@@ -129,8 +140,10 @@ class Rule(Policy):
         if self._over < cfg.patience:
             return CONTINUE
         if action == "pour":  # the cup is in the gripper: no retry, the pour ends here
-            return STOP
-        return RETRY if obs["can_retry"] else STOP  # a miss, a collision, an object starting to tip
+            choice = STOP
+        else:
+            choice = RETRY if obs["can_retry"] else STOP  # a miss, a collision, an object starting to tip
+        return no_stop_after_manipulation(choice, PHASES[int(obs["phase"])])
 
 
 def make_policy(name: str, env=None, *, rule: RuleConfig | None = None, learned_path=None) -> Policy:

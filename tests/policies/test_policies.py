@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from policies.baselines import Oracle, Rule, RuleConfig, make_policy
-from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv
+from policies.env import CONTINUE, PHASES, RETRY, STOP, BaxterRecoveryEnv
 from policies.evaluate import bootstrap_mean, wilson
 from policies.learned import QPolicy, learned_with, state_key
 from twin.labels import ACTIONS, LABELS
@@ -40,12 +40,13 @@ def test_oracle_beats_open_loop_on_faulty_pushes(fast):
     assert all(info["retries"] >= 1 for _, info in results["oracle"] if info["success"])
 
 
-def obs_with(action: str, can_retry: int = 1, progress: float = 0.5, **probs) -> dict:
+def obs_with(action: str, can_retry: int = 1, progress: float = 0.5, phase: str = "manipulate", **probs) -> dict:
     p = np.zeros(len(LABELS), np.float32)
     for label, value in probs.items():
         p[LABELS.index(label)] = value
     p[0] = 1.0 - p[1:].sum()
-    return {"probs": p, "action_id": ACTIONS.index(action), "phase": 1, "progress": np.array([progress], np.float32),
+    return {"probs": p, "action_id": ACTIONS.index(action), "phase": PHASES.index(phase),
+            "progress": np.array([progress], np.float32),
             "retries": 0, "can_retry": can_retry}
 
 
@@ -63,6 +64,23 @@ def test_rule_maps_each_failure_type_to_its_recovery():
     assert patient.act(obs_with("push", miss=0.9)) == RETRY
     patient.reset(0)
     assert patient.act(obs_with("push", miss=0.9)) == CONTINUE
+
+
+def test_no_policy_stops_an_arm_that_is_already_retreating():
+    # A stop aborts the manipulation into a retreat: once the arm retreats it changes nothing but the record (a
+    # nominal pour called spill at its end was one such "false stop"). A retry there still re-executes.
+    rule = Rule(RuleConfig(pour_stop=0.5, failure=0.5, patience=1, min_progress=0.0))
+    assert rule.act(obs_with("pour", spill=0.9, phase="retreat")) == CONTINUE
+    assert rule.act(obs_with("push", overturn=0.9, can_retry=0, phase="retreat")) == CONTINUE
+    assert rule.act(obs_with("push", miss=0.9, phase="retreat")) == RETRY
+    assert rule.act(obs_with("pour", spill=0.9, phase="manipulate")) == STOP
+    evidence = {"action": "pour", "phase": "retreat", "hit": [], "tilting": [], "tipped": [], "missed": False,
+                "spilled": 3, "spilling": 0, "in_target": 10, "particles": 13, "target_full": False, "holding": True,
+                "can_retry": False}
+    oracle = Oracle(lambda: evidence)
+    assert oracle.act({}) == CONTINUE
+    evidence["phase"] = "manipulate"
+    assert oracle.act({}) == STOP
 
 
 def test_oracle_reads_the_live_evidence():
