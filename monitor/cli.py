@@ -140,7 +140,8 @@ def _train(args: argparse.Namespace) -> int:
     run = train(TrainConfig(
         data=args.data, task=args.task, modalities=args.modalities, config=args.config, epochs=args.epochs,
         out=args.out, seed=args.seed, batch_size=args.batch_size, lr=args.lr, patience=args.patience,
-        min_epochs=args.min_epochs, lr_schedule=args.lr_schedule, lr_patience=args.lr_patience, lr_decay=args.lr_decay,
+        min_epochs=args.min_epochs, lr_schedule=args.lr_schedule, lr_patience=args.lr_patience,
+        lr_decay=args.lr_decay,
         class_weights=args.class_weights, prefixes=args.prefixes, anticipation_s=args.anticipate, init=args.init,
         calibrate=not args.no_calibrate, split=args.split, cache=args.cache, use_cache=not args.no_cache,
         threads=args.threads, workers=args.workers, device=args.device, progress=not args.quiet,

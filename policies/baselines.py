@@ -95,9 +95,9 @@ class RuleConfig:
     which the rule reached 68% on the evaluation episodes (seed 2, 40 episodes; 62% with the one before) with no
     false stop (11% before), and 72% once a retried miss could succeed and a collision scene no longer began
     with its secondary inside the container (oracle 75%, open loop 48%); 75% with the monitor trained again on
-    the fixed scenes, which stopped one nominal pour at its end (a success still: 1 false stop in 19), and with no
-false stop once no policy stops an arm that is already retreating (the same 75%, damage 0.29). An
-    earlier monitor, trained on whole executions only, guessed the outcome from the first frames (p(failure)
+    the fixed scenes, which stopped one nominal pour at its end (a success still: 1 false stop in 19), and with
+    no false stop once no policy stops an arm that is already retreating (the same 75%, damage 0.29). An earlier
+    monitor, trained on whole executions only, guessed the outcome from the first frames (p(failure)
     ~0.99 at 0.5 s): with it the rule had to wait for 80% of the action and three confident decisions, and
     reached 52% against open-loop's 48% (seed 2, 40 episodes)."""
 
