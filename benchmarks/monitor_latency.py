@@ -6,9 +6,10 @@ Measures (median over repeats, batch 1, eval mode, no grad):
   forward_ms         the same decision from raw frames (8 frame stems + the rest)
 each as median wall-clock ms and as median CPU ms of the compute thread (steadier on a shared machine), and
 the parameter count and MACs (torch FlopCounterMode). Goals (issue 4, compact): frame_stem <= 10 ms,
-decision <= 30 ms (judged on wall time). Prints one JSON object.
+decision <= 30 ms (judged on wall time). `--members N` times an ensemble of N networks (`FinoNetEnsemble`, as
+`fino-twin ensemble` makes; the shipped monitor is one). Prints one JSON object.
 
-    python benchmarks/monitor_latency.py [--presets compact paper] [--modalities rgbda] [--repeats 25] [--seed 0]
+    python benchmarks/monitor_latency.py [--presets compact paper] [--modalities rgbda] [--members 1] [--repeats 25]
 
 (from the repository root, with the project installed or PYTHONPATH=.)
 """
@@ -26,7 +27,7 @@ import time
 import numpy as np
 import torch
 
-from monitor.model import MODALITIES, PRESETS, FinoNet, count_parameters, estimate_macs, preset
+from monitor.model import MODALITIES, PRESETS, FinoNet, FinoNetEnsemble, count_parameters, estimate_macs, preset
 
 GOALS_MS = {"frame_stem_ms": 10.0, "decision_ms": 30.0}
 
@@ -45,19 +46,19 @@ def median_ms(fn, repeats: int, warmup: int) -> tuple[float, float]:
     return round(1000 * statistics.median(wall), 3), round(1000 * statistics.median(cpu), 3)
 
 
-def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: int) -> dict:
+def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: int, members: int = 1) -> dict:
     torch.manual_seed(seed)
     cfg = preset(name, modalities, num_classes)
-    model = FinoNet(cfg).eval()
+    model = (FinoNet(cfg) if members == 1 else FinoNetEnsemble(cfg, members)).eval()
     S, T = cfg.image_size, cfg.n_frames
     frames = torch.rand(1, T, cfg.vision_channels, S, S) if cfg.uses_vision else None
     mfcc = torch.randn(1, cfg.audio_windows, cfg.n_mfcc) if cfg.uses_audio else None
-    macs = estimate_macs(cfg)
+    macs = {key: members * n for key, n in estimate_macs(cfg).items()}  # one network's, times the members
     warmup = 2 if name == "compact" else 1
     result = {"config": {"image_size": S, "filters": list(cfg.filters), "padded": cfg.padded, "pooled": cfg.pooled,
                          "audio_filters": cfg.audio_filters, "audio_kernel": cfg.audio_kernel, "fc": cfg.fc,
                          "frame_delta": cfg.frame_delta},
-              "parameters": count_parameters(model), "repeats": repeats}
+              "members": members, "parameters": count_parameters(model), "repeats": repeats}
     with torch.no_grad():
         if cfg.uses_vision:
             reference = frames[0, :1].expand_as(frames[0]) if cfg.frame_delta else None  # the sequence's first frame
@@ -83,8 +84,11 @@ def main() -> None:
     parser.add_argument("--modalities", choices=MODALITIES, default="rgbda")
     parser.add_argument("--num-classes", type=int, default=6)
     parser.add_argument("--repeats", type=int, default=25, help="timed repeats for compact (paper: a fifth, >= 3)")
+    parser.add_argument("--members", type=int, default=1, help="networks in the timed model (>= 2: an ensemble)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
+    if args.members < 1:
+        parser.error(f"--members must be at least 1, got {args.members}")
 
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -97,7 +101,7 @@ def main() -> None:
     }
     for name in args.presets:
         repeats = args.repeats if name == "compact" else max(3, args.repeats // 5)
-        report[name] = measure(name, args.modalities, args.num_classes, repeats, args.seed)
+        report[name] = measure(name, args.modalities, args.num_classes, repeats, args.seed, args.members)
     report["loadavg_1min_after"] = round(os.getloadavg()[0], 2)  # > 1 on this 2-core box: wall times inflated
     if "compact" in report and "frame_stem_ms" in report["compact"]:
         report["compact_meets_goals"] = all(report["compact"][k] <= goal for k, goal in GOALS_MS.items())

@@ -3,6 +3,8 @@
 
 A checkpoint is a `torch.save`d dict read back with `weights_only=True`, so loading one never runs pickled code;
 that is why `features` and `extra` must hold plain Python values (numpy scalars and arrays are converted).
+A single network is written as format version 1; an ensemble (`FinoNetEnsemble`, made by `fino-twin ensemble`) as
+version 2, which adds its number of `members`, so that code which predates ensembles refuses it by its version.
 """
 
 from __future__ import annotations
@@ -16,18 +18,19 @@ import numpy as np
 import torch
 
 from monitor.data import write_atomic
-from monitor.model import FinoNet, FinoNetConfig
+from monitor.model import FinoNet, FinoNetConfig, FinoNetEnsemble
 
 FORMAT = "fino-twin/finonet-checkpoint"
 VERSION = 1
+ENSEMBLE_VERSION = 2
 TASKS = ("detect", "classify", "cascade")
 _KEYS = ("config", "state_dict", "task", "labels", "features", "seed", "extra")
 
 
 @dataclass
 class Checkpoint:
-    model: FinoNet
-    """The network with its trained weights, in eval mode."""
+    model: FinoNet | FinoNetEnsemble
+    """The network (or ensemble of networks) with its trained weights, in eval mode."""
     config: FinoNetConfig
     """The architecture it was built with."""
     task: str
@@ -43,15 +46,18 @@ class Checkpoint:
 
 
 def save_checkpoint(
-    path: str | os.PathLike, model: FinoNet, *, task: str, labels, features: dict, seed: int, extra: dict | None = None
+    path: str | os.PathLike, model: FinoNet | FinoNetEnsemble, *, task: str, labels, features: dict, seed: int,
+    extra: dict | None = None,
 ) -> None:
     """Write `model` and its metadata to `path` atomically (a crash never leaves a half-written checkpoint)."""
     path = Path(path)
     labels = tuple(labels)
     _check_task_labels(task, labels, model.config.num_classes, f"save_checkpoint({path})")
+    members = len(model.members) if isinstance(model, FinoNetEnsemble) else 0
     payload = {
         "format": FORMAT,
-        "version": VERSION,
+        "version": ENSEMBLE_VERSION if members else VERSION,
+        **({"members": members} if members else {}),
         "config": asdict(model.config),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "task": task,
@@ -80,8 +86,13 @@ def load_checkpoint(
         raise ValueError(f"{path} is not a FINO-Net checkpoint: torch.load failed ({type(e).__name__}: {e})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path} is not a FINO-Net checkpoint (no format tag {FORMAT!r}; a bare state_dict?)")
-    if payload.get("version") != VERSION:
-        raise ValueError(f"checkpoint {path} has format version {payload.get('version')}; this code reads {VERSION}")
+    if payload.get("version") not in (VERSION, ENSEMBLE_VERSION):
+        raise ValueError(f"checkpoint {path} has format version {payload.get('version')}; "
+                         f"this code reads {VERSION} and {ENSEMBLE_VERSION}")
+    members = payload.get("members", 0) if payload["version"] == ENSEMBLE_VERSION else 0
+    if payload["version"] == ENSEMBLE_VERSION and not (isinstance(members, int) and members >= 2):
+        raise ValueError(f"checkpoint {path} is an ensemble (version {ENSEMBLE_VERSION}) without a valid "
+                         f"number of members: {payload.get('members')!r}")
     missing = [k for k in _KEYS if k not in payload]
     if missing:
         raise ValueError(f"checkpoint {path} lacks the fields {missing}")
@@ -99,7 +110,7 @@ def load_checkpoint(
     # Checkpoints written before temperature scaling hold no temperature: theirs was 1.
     state = {"temperature": torch.ones(()), **payload["state_dict"]}
     with torch.device("meta"):  # no memory, no init: every tensor is replaced by the file's below
-        model = FinoNet(config)
+        model = FinoNetEnsemble(config, members) if members else FinoNet(config)
     _check_state_matches(model, state, config, path)
     model.load_state_dict(state, assign=True)
     return Checkpoint(
@@ -120,7 +131,7 @@ def _config_from_dict(d: Any, path: Path) -> FinoNetConfig:
         raise ValueError(f"checkpoint {path}: invalid config ({e})") from None
 
 
-def _check_state_matches(model: FinoNet, state: dict, config: FinoNetConfig, path: Path) -> None:
+def _check_state_matches(model: FinoNet | FinoNetEnsemble, state: dict, config: FinoNetConfig, path: Path) -> None:
     """Name the mismatch between the file's weights and its config, instead of load_state_dict's shape dump."""
     want = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     have = {k: tuple(v.shape) for k, v in state.items()}

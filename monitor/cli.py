@@ -1,4 +1,4 @@
-"""`fino-twin train | evaluate | calibrate | ablate | export`: the monitor's subcommands.
+"""`fino-twin train | evaluate | calibrate | ensemble | ablate | export`: the monitor's subcommands.
 
 `add_commands(subparsers)` registers them on the top-level parser's subparsers; each sets `func`, which
 the entry point calls as `args.func(args)` (returns the exit status). Each handler parses its arguments
@@ -21,7 +21,7 @@ _DATA_HELP = ("data folder: a fino-twin native data set (dataset.json + manifest
 
 
 def add_commands(subparsers) -> None:
-    """Register train, evaluate, calibrate, ablate and export on an argparse subparsers object."""
+    """Register train, evaluate, calibrate, ensemble, ablate and export on an argparse subparsers object."""
     p = subparsers.add_parser(
         "train", formatter_class=_FORMATTER, help="train a FINO-Net failure monitor",
         description="Train FINO-Net (Adam, the learning rate cut when validation weighted F1 stalls, early "
@@ -110,6 +110,20 @@ def add_commands(subparsers) -> None:
     p.set_defaults(func=_calibrate)
 
     p = subparsers.add_parser(
+        "ensemble", formatter_class=_FORMATTER, help="combine trained runs into one monitor that averages them",
+        description="Write a run folder whose checkpoint holds the networks of several runs of one config, task "
+                    "and split (e.g. other --seed or --lr-schedule) and predicts the mean of their probabilities. "
+                    "evaluate, calibrate, export and `recover --monitor` take it like any run.")
+    p.add_argument("--runs", type=Path, nargs="+", required=True,
+                   help="two or more run folders (or checkpoint files in them) trained on the same split")
+    p.add_argument("--out", type=Path, required=True, help="the ensemble's run folder")
+    p.add_argument("--no-calibrate", action="store_true",
+                   help="leave the ensemble's own temperature at 1 (each member keeps its own)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="auto", help="torch device for the calibration: auto, cpu, cuda, ...")
+    p.set_defaults(func=_ensemble)
+
+    p = subparsers.add_parser(
         "ablate", formatter_class=_FORMATTER, help="the paper's Table III: five modality variants x two tasks",
         description="Train and evaluate FINO-Net-RGB, -D, -RGB-D, -A and -RGB-D-A for detection and "
                     "classification on one shared split, add the majority-class and MFCC-statistics SVM "
@@ -171,6 +185,22 @@ def _calibrate(args: argparse.Namespace) -> int:
     print(describe(fit))
     if args.json:
         print(json.dumps(fit))
+    return 0
+
+
+def _ensemble(args: argparse.Namespace) -> int:
+    from monitor.ensemble import EnsembleConfig, build_ensemble
+
+    cfg = EnsembleConfig(runs=tuple(args.runs), out=args.out, calibrate=not args.no_calibrate, threads=args.threads,
+                         device=args.device)
+    from monitor.calibrate import describe
+    from monitor.checkpoint import load_checkpoint
+
+    out = build_ensemble(**asdict(cfg))
+    ckpt = load_checkpoint(out / "best.pt")
+    print(f"ensemble of {len(ckpt.model.members)} networks: {out / 'best.pt'}")
+    if "calibration" in ckpt.extra:
+        print(f"calibrated: {describe(ckpt.extra['calibration'])}")
     return 0
 
 

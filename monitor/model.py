@@ -11,10 +11,12 @@ Late fusion: concatenate, FC, ReLU, dropout, FC to the classes.
 
 `frame_stem` is the part of the vision branch that has no time dependence (block 1's convs and pool),
 so an online monitor computes it once per arriving frame and later runs `forward_from_stem` on cached stems.
+`FinoNetEnsemble` averages the probabilities of several FinoNets behind the same interface.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import torch
@@ -397,6 +399,42 @@ class FinoNet(nn.Module):
         return self.audio(mfcc.transpose(1, 2)).amax(dim=2)
 
 
+class FinoNetEnsemble(nn.Module):
+    """Several FinoNets of one config as one network (a deep ensemble, Lakshminarayanan et al., NeurIPS 2017):
+    the mean of the members' probabilities, returned as its log, divided by the ensemble's own `temperature`,
+    so that softmax(output) is that mean while the temperature is 1. Each member keeps its own temperature.
+
+    The interface is FinoNet's (`forward`, `frame_stem`, `forward_from_stem`, `config`), so every consumer of
+    a checkpoint (evaluation, calibration, the streaming monitor, ONNX export) takes either. Its stem is the
+    members' stems stacked on the channel axis: (N, members * C, H, W).
+    """
+
+    def __init__(self, config: FinoNetConfig, members: int):
+        super().__init__()
+        if members < 2:
+            raise ValueError(f"an ensemble needs at least 2 members, got {members}")
+        self.config = config
+        self.members = nn.ModuleList(FinoNet(config) for _ in range(members))
+        self.register_buffer("temperature", torch.ones(()))
+
+    def forward(self, frames: Tensor | None, mfcc: Tensor | None) -> Tensor:
+        """As FinoNet.forward: -> (B, num_classes), log of the members' mean probabilities / temperature."""
+        return self._mean([member(frames, mfcc) for member in self.members])
+
+    def frame_stem(self, x: Tensor, reference: Tensor | None = None) -> Tensor:
+        """As FinoNet.frame_stem, every member's: -> (N, members * C, H, W)."""
+        return torch.cat([member.frame_stem(x, reference) for member in self.members], dim=1)
+
+    def forward_from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
+        """stem (B, T, members * C, H, W) from `frame_stem` (None without vision), mfcc -> as `forward`."""
+        stems = stem.chunk(len(self.members), dim=2) if stem is not None else [None] * len(self.members)
+        return self._mean([member.forward_from_stem(s, mfcc) for member, s in zip(self.members, stems)])
+
+    def _mean(self, logits: list[Tensor]) -> Tensor:
+        log_probs = torch.stack([torch.log_softmax(z, dim=1) for z in logits])  # (members, B, classes)
+        return (torch.logsumexp(log_probs, dim=0) - math.log(len(logits))) / self.temperature
+
+
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
@@ -423,5 +461,6 @@ def estimate_macs(config: FinoNetConfig) -> dict[str, int]:
 
 
 __all__ = [
-    "MODALITIES", "PRESETS", "ConvLSTM", "FinoNet", "FinoNetConfig", "count_parameters", "estimate_macs", "preset",
+    "MODALITIES", "PRESETS", "ConvLSTM", "FinoNet", "FinoNetConfig", "FinoNetEnsemble", "count_parameters",
+    "estimate_macs", "preset",
 ]

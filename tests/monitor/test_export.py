@@ -10,7 +10,7 @@ ort = pytest.importorskip("onnxruntime", reason="onnxruntime is not installed: n
 
 from monitor.checkpoint import load_checkpoint, save_checkpoint  # noqa: E402
 from monitor.export import CHECK_BATCH, EXPORT_BATCH, check_onnx, export_onnx  # noqa: E402
-from monitor.model import FinoNet, preset  # noqa: E402
+from monitor.model import FinoNet, FinoNetEnsemble, preset  # noqa: E402
 
 torch.set_num_threads(1)
 LABELS = ("success", "failure")
@@ -53,3 +53,14 @@ def test_onnx_matches_pytorch(tmp_path):
                     features={}, seed=0)
     with pytest.raises(ValueError, match="model.onnx does not fit checkpoint .*audio.pt"):
         check_onnx(audio_ckpt, out)
+
+
+def test_an_ensemble_exports_as_one_graph_of_its_mean(tmp_path):
+    torch.manual_seed(0)
+    ensemble = FinoNetEnsemble(preset("compact", "rgbda", 2), 2).train()
+    with torch.no_grad():
+        ensemble(torch.rand(4, 8, 4, 32, 32), torch.randn(4, 512, 20) * 3)
+    ensemble.eval().temperature.fill_(1.3)
+    ckpt = tmp_path / "ensemble.pt"
+    save_checkpoint(ckpt, ensemble, task="detect", labels=LABELS, features={}, seed=0)
+    assert check_onnx(ckpt, export_onnx(ckpt)) < 1e-4

@@ -7,6 +7,7 @@ from conftest import CLASSES, PHASES, SR, synth_episode
 
 from monitor import features as F
 from monitor.checkpoint import load_checkpoint
+from monitor.ensemble import combine
 from monitor.model import FinoNet
 from monitor.streaming import StreamingMonitor
 
@@ -24,13 +25,17 @@ def batch_predict(ckpt, ep, upto: int, phases) -> np.ndarray:
         return torch.softmax(ckpt.model(x, m), dim=1)[0].numpy()
 
 
-@pytest.mark.parametrize("phases, frame_delta", [(PHASES, True), (None, True), (PHASES, False)])
-def test_streaming_predictions_equal_the_batch_model(trained_run, phases, frame_delta):
+@pytest.mark.parametrize("phases, frame_delta, ensemble",
+                         [(PHASES, True, False), (None, True, False), (PHASES, False, False), (PHASES, True, True)])
+def test_streaming_predictions_equal_the_batch_model(trained_run, phases, frame_delta, ensemble):
     ckpt = load_checkpoint(trained_run / "best.pt")
     if not frame_delta:  # the paper's way: a frame's stem is its own (random weights: equality needs no training)
         torch.manual_seed(0)
         ckpt.config = dataclasses.replace(ckpt.config, frame_delta=False)
         ckpt.model = FinoNet(ckpt.config).eval()
+    if ensemble:  # the trained network and a random one: their stems travel stacked, their probabilities averaged
+        torch.manual_seed(0)
+        ckpt.model = combine([ckpt, dataclasses.replace(ckpt, model=FinoNet(ckpt.config).eval())], ["a", "b"])
     ep = synth_episode("spill", np.random.default_rng(5))
     monitor = StreamingMonitor(ckpt)
     monitor.reset(phases=phases)
