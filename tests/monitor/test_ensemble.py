@@ -12,7 +12,7 @@ from conftest import TINY, tiny_train_config
 
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.cli import add_commands
-from monitor.ensemble import build_ensemble
+from monitor.ensemble import build_ensemble, combine
 from monitor.evaluate import evaluate
 from monitor.model import FinoNet, FinoNetEnsemble, preset
 
@@ -129,3 +129,19 @@ def test_the_ensemble_command_refuses_runs_that_do_not_belong_together(trained_r
     with pytest.raises(ValueError, match="other-split and .* were trained on different splits"):
         build_ensemble([trained_run, other], tmp_path / "e")
     assert not (tmp_path / "e").exists()  # nothing written
+
+    other = tmp_path / "other-settings"
+    shutil.copytree(second_run, other)
+    settings = json.loads((other / "train_config.json").read_text())
+    (other / "train_config.json").write_text(json.dumps({**settings, "prefixes": 0.5}))
+    with pytest.raises(ValueError, match=r"other-settings and .* were trained with different prefixes \(0.5 vs 0.0\)"):
+        build_ensemble([trained_run, other], tmp_path / "e")
+
+
+def test_members_of_another_architecture_or_label_set_are_named(trained_run):
+    ckpt = load_checkpoint(trained_run / "best.pt")
+    wider = dataclasses.replace(ckpt.config, fc=ckpt.config.fc * 2)
+    with pytest.raises(ValueError, match="b.pt and a.pt differ in their config"):
+        combine([ckpt, dataclasses.replace(ckpt, config=wider, model=FinoNet(wider))], ["a.pt", "b.pt"])
+    with pytest.raises(ValueError, match="b.pt and a.pt differ in their labels"):
+        combine([ckpt, dataclasses.replace(ckpt, labels=ckpt.labels[::-1])], ["a.pt", "b.pt"])
