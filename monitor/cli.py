@@ -189,13 +189,12 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _ensemble(args: argparse.Namespace) -> int:
+    from monitor.calibrate import describe
+    from monitor.checkpoint import load_checkpoint
     from monitor.ensemble import EnsembleConfig, build_ensemble
 
     cfg = EnsembleConfig(runs=tuple(args.runs), out=args.out, calibrate=not args.no_calibrate, threads=args.threads,
                          device=args.device)
-    from monitor.calibrate import describe
-    from monitor.checkpoint import load_checkpoint
-
     out = build_ensemble(**asdict(cfg))
     ckpt = load_checkpoint(out / "best.pt")
     print(f"ensemble of {len(ckpt.model.members)} networks: {out / 'best.pt'}")

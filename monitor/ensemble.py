@@ -70,7 +70,7 @@ def build_ensemble(runs: Sequence[Path], out: Path, *, calibrate: bool = True, t
     resolved = [resolve_run(run) for run in runs]
     for run_dir, _ in resolved:
         if run_dir.resolve() == out.resolve():
-            raise ValueError(f"--out {out} is the folder of the member {run_dir}: choose another folder")
+            raise ValueError(f"the ensemble's folder {out} is the folder of the member {run_dir}: choose another")
     names = [str(path) for _, path in resolved]
     splits, configs = [], []
     for run_dir, _ in resolved:
