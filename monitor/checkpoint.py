@@ -89,8 +89,9 @@ def load_checkpoint(
     if payload.get("version") not in (VERSION, ENSEMBLE_VERSION):
         raise ValueError(f"checkpoint {path} has format version {payload.get('version')}; "
                          f"this code reads {VERSION} and {ENSEMBLE_VERSION}")
-    members = payload.get("members", 0) if payload["version"] == ENSEMBLE_VERSION else 0
-    if payload["version"] == ENSEMBLE_VERSION and not (isinstance(members, int) and members >= 2):
+    ensemble = payload["version"] == ENSEMBLE_VERSION
+    members = payload.get("members") if ensemble else 0
+    if ensemble and not (isinstance(members, int) and members >= 2):
         raise ValueError(f"checkpoint {path} is an ensemble (version {ENSEMBLE_VERSION}) without a valid "
                          f"number of members: {payload.get('members')!r}")
     missing = [k for k in _KEYS if k not in payload]
