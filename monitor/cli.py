@@ -1,4 +1,4 @@
-"""`fino-twin train | evaluate | calibrate | ensemble | ablate | export`: the monitor's subcommands.
+"""`fino-twin train | evaluate | calibrate | split | ensemble | ablate | export`: the monitor's subcommands.
 
 `add_commands(subparsers)` registers them on the top-level parser's subparsers; each sets `func`, which
 the entry point calls as `args.func(args)` (returns the exit status). Each handler parses its arguments
@@ -21,7 +21,7 @@ _DATA_HELP = ("data folder: a fino-twin native data set (dataset.json + manifest
 
 
 def add_commands(subparsers) -> None:
-    """Register train, evaluate, calibrate, ensemble, ablate and export on an argparse subparsers object."""
+    """Register train, evaluate, calibrate, split, ensemble, ablate and export on an argparse subparsers object."""
     p = subparsers.add_parser(
         "train", formatter_class=_FORMATTER, help="train a FINO-Net failure monitor",
         description="Train FINO-Net (Adam, the learning rate cut when validation weighted F1 stalls, early "
@@ -110,6 +110,21 @@ def add_commands(subparsers) -> None:
     p.set_defaults(func=_calibrate)
 
     p = subparsers.add_parser(
+        "split", formatter_class=_FORMATTER, help="write a train/val/test split file for train --split",
+        description="Deal the recordings of a data folder 70/10/20 into train/validation/test, stratified by "
+                    "action and label, and write the split file that `train --split` takes. With --extend, "
+                    "every recording of that split stays in its part and only the recordings it does not "
+                    "name are dealt (e.g. after `generate` has grown the data set): a model trained on the "
+                    "old split has seen none of the new test part.")
+    p.add_argument("--data", type=Path, required=True, help=_DATA_HELP)
+    p.add_argument("--out", type=Path, required=True, help="split file to write (must not exist)")
+    p.add_argument("--extend", type=Path, default=None, metavar="SPLIT",
+                   help="a split file (e.g. a run's split.json) to keep and extend with the new recordings")
+    p.add_argument("--seed", type=int, default=0, help="seed of the shuffle within each (action, label) stratum")
+    p.add_argument("--json", action="store_true", help="print the recordings per part as one JSON object")
+    p.set_defaults(func=_split)
+
+    p = subparsers.add_parser(
         "ensemble", formatter_class=_FORMATTER, help="combine trained runs into one monitor that averages them",
         description="Write a run folder whose checkpoint holds the networks of several runs of one config, task "
                     "and split (e.g. other --seed or --lr-schedule) and predicts the mean of their probabilities. "
@@ -185,6 +200,21 @@ def _calibrate(args: argparse.Namespace) -> int:
     print(describe(fit))
     if args.json:
         print(json.dumps(fit))
+    return 0
+
+
+def _split(args: argparse.Namespace) -> int:
+    from monitor.data import load_split, write_split
+
+    split = write_split(args.data, args.out, seed=args.seed, extend=args.extend)
+    counts: dict = {name: len(ids) for name, ids in split.items()}
+    if args.extend is not None:
+        old = load_split(args.extend)
+        counts["added"] = {name: len(ids) - len(old[name]) for name, ids in split.items()}
+    print(f"{args.out}: " + ", ".join(f"{name} {counts[name]}" + (f" (+{counts['added'][name]})" if args.extend else "")
+                                      for name in split))
+    if args.json:
+        print(json.dumps(counts))
     return 0
 
 

@@ -551,8 +551,34 @@ def make_split(records: list[Recording], seed: int) -> dict[str, list[str]]:
     return split
 
 
-def save_split(path: Path, split: dict[str, list[str]], *, seed: int, data: Path) -> None:
-    atomic_write_text(path, json.dumps({"seed": seed, "fractions": SPLIT_FRACTIONS, "data": str(data), **split}, indent=1))
+def extend_split(split: dict[str, list[str]], records: list[Recording], seed: int) -> dict[str, list[str]]:
+    """`split` with the recordings it does not name dealt 70/10/20 by `make_split`'s rule (seed over them
+    alone). Every named recording stays in its part, so a model trained on `split` has seen none of the
+    extended test part, and the test set of `split` is still inside it (e.g. after the data set has grown)."""
+    named = {i for name in SPLITS for i in split[name]}
+    new = make_split([r for r in records if r.id not in named], seed)
+    return {name: list(split[name]) + new[name] for name in SPLITS}
+
+
+def save_split(path: Path, split: dict[str, list[str]], *, seed: int, data: Path, **extra) -> None:
+    """Write a split file: its seed, fractions and data folder, `extra` fields, then the three id lists."""
+    atomic_write_text(path, json.dumps({"seed": seed, "fractions": SPLIT_FRACTIONS, "data": str(data), **extra,
+                                        **split}, indent=1))
+
+
+def write_split(data: Path, out: Path, *, seed: int = 0, extend: Path | None = None) -> dict[str, list[str]]:
+    """Split the recordings of `data` 70/10/20 into the split file `out` (which must not exist yet), or, with
+    `extend`, keep that split's parts and deal the recordings it does not name (`extend_split`)."""
+    if out.exists():
+        raise ValueError(f"{out} exists; a run may be using it as its split: choose another path")
+    recset = load_records(data)
+    if extend is None:
+        split, extra = make_split(recset.records, seed), {}
+    else:
+        apply_split(recset, load_split(extend), extend)  # every id it names must be in the data
+        split, extra = extend_split(load_split(extend), recset.records, seed), {"extends": str(extend)}
+    save_split(out, split, seed=seed, data=data, **extra)
+    return split
 
 
 def load_split(path: Path) -> dict[str, list[str]]:

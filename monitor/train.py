@@ -246,7 +246,12 @@ def prepare_data(cfg: TrainConfig) -> RunData:
     else:
         split = D.make_split(recset.records, cfg.seed)
         D.save_split(own, split, seed=cfg.seed, data=cfg.data)
-    return RunData(recset, D.apply_split(recset, split, cfg.split or own))
+    parts = D.apply_split(recset, split, cfg.split or own)
+    unused = len(recset.records) - sum(map(len, parts.values()))
+    if unused:  # e.g. the data set grew after the split was made
+        print(f"{unused} recording(s) of {cfg.data} are in no part of {cfg.split or own} and are not used "
+              f"(`fino-twin split --extend` deals them into it)")
+    return RunData(recset, parts)
 
 
 def feature_cache(cfg: TrainConfig, features: FeatureConfig) -> D.FeatureCache:

@@ -19,6 +19,7 @@ def test_help_names_every_flag(capsys):
                   "--anticipate", "--init", "--no-calibrate"],
         "evaluate": ["--run", "--data", "--json"],
         "calibrate": ["--run", "--data", "--cuts", "--json"],
+        "split": ["--data", "--out", "--extend", "--seed", "--json"],
         "ensemble": ["--runs", "--out", "--no-calibrate"],
         "ablate": ["--data", "--out", "--epochs"],
         "export": ["--run", "--out"],

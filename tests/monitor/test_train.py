@@ -72,6 +72,17 @@ def test_training_needs_data_that_holds_the_task(tmp_path):
         train(tiny_train_config(root, tmp_path / "run", epochs=1))
 
 
+def test_recordings_outside_a_given_split_are_reported_and_left_out(small_dir, tmp_path, capsys):
+    from monitor.train import prepare_data
+
+    records = D.load_records(small_dir).records
+    split_path = tmp_path / "part.json"
+    D.save_split(split_path, D.make_split(records[:20], seed=0), seed=0, data=small_dir)
+    run = prepare_data(tiny_train_config(small_dir, tmp_path / "run", split=split_path))
+    assert sum(map(len, run.parts.values())) == 20
+    assert f"4 recording(s) of {small_dir} are in no part of {split_path}" in capsys.readouterr().out
+
+
 def test_a_stalled_run_cuts_its_learning_rate_and_stops_only_after_min_epochs(small_dir, tmp_path):
     # A learning rate this small changes no prediction: validation F1 never improves after epoch 1 (in the
     # model without the input BatchNorm and the stem shortcut, through which the batch statistics, still
