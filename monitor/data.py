@@ -575,8 +575,9 @@ def write_split(data: Path, out: Path, *, seed: int = 0, extend: Path | None = N
     if extend is None:
         split, extra = make_split(recset.records, seed), {}
     else:
-        apply_split(recset, load_split(extend), extend)  # every id it names must be in the data
-        split, extra = extend_split(load_split(extend), recset.records, seed), {"extends": str(extend)}
+        old = load_split(extend)
+        apply_split(recset, old, extend)  # every id it names must be in the data
+        split, extra = extend_split(old, recset.records, seed), {"extends": str(extend)}
     save_split(out, split, seed=seed, data=data, **extra)
     return split
 
