@@ -204,14 +204,13 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _split(args: argparse.Namespace) -> int:
-    from monitor.data import load_split, write_split
+    from monitor.data import write_split
 
-    split = write_split(args.data, args.out, seed=args.seed, extend=args.extend)
+    split, dealt = write_split(args.data, args.out, seed=args.seed, extend=args.extend)
     counts: dict = {name: len(ids) for name, ids in split.items()}
     if args.extend is not None:
-        old = load_split(args.extend)
-        counts["added"] = {name: len(ids) - len(old[name]) for name, ids in split.items()}
-    print(f"{args.out}: " + ", ".join(f"{name} {counts[name]}" + (f" (+{counts['added'][name]})" if args.extend else "")
+        counts["added"] = {name: len(ids) for name, ids in dealt.items()}
+    print(f"{args.out}: " + ", ".join(f"{name} {counts[name]}" + (f" (+{len(dealt[name])})" if args.extend else "")
                                       for name in split))
     if args.json:
         print(json.dumps(counts))

@@ -566,20 +566,21 @@ def save_split(path: Path, split: dict[str, list[str]], *, seed: int, data: Path
                                         **split}, indent=1))
 
 
-def write_split(data: Path, out: Path, *, seed: int = 0, extend: Path | None = None) -> dict[str, list[str]]:
+def write_split(data: Path, out: Path, *, seed: int = 0, extend: Path | None = None
+                ) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
     """Split the recordings of `data` 70/10/20 into the split file `out` (which must not exist yet), or, with
-    `extend`, keep that split's parts and deal the recordings it does not name (`extend_split`)."""
+    `extend`, keep that split's parts and deal the recordings it does not name (`extend_split`). Returns the
+    split written and the recordings this call dealt into each part (all of them without `extend`)."""
     if out.exists():
         raise ValueError(f"{out} exists; a run may be using it as its split: choose another path")
     recset = load_records(data)
-    if extend is None:
-        split, extra = make_split(recset.records, seed), {}
-    else:
-        old = load_split(extend)
+    old, extra = {name: [] for name in SPLITS}, {}
+    if extend is not None:
+        old, extra = load_split(extend), {"extends": str(extend)}
         apply_split(recset, old, extend)  # every id it names must be in the data
-        split, extra = extend_split(old, recset.records, seed), {"extends": str(extend)}
+    split = extend_split(old, recset.records, seed)
     save_split(out, split, seed=seed, data=data, **extra)
-    return split
+    return split, {name: split[name][len(old[name]):] for name in SPLITS}
 
 
 def load_split(path: Path) -> dict[str, list[str]]:
