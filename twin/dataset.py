@@ -4,7 +4,9 @@ a `manifest.jsonl` line per finished episode, and `dataset.json` with the genera
 Writes are crash-safe: an episode file is written under a temporary name in its final folder,
 fsynced and renamed into place, and only then is its manifest line appended (flushed and fsynced),
 so every manifest line names a whole file and an interrupted run leaves at most a stray temporary
-file (removed the next time the folder is opened for writing). Reading validates every array
+file (removed the next time the folder is opened for writing). Files are replaced by a rename, and the
+manifest, the one file that grows in place, is copied first when it is hard-linked: so extending a copy
+made with hard links (`cp -al`, a data set of GBs copied in a moment) leaves the original as it was. Reading validates every array
 against the format and the file against the sha256 its manifest line records; what fails is a
 `DatasetError` naming the file and the problem, and `Dataset.drop_damaged` takes such lines out
 of the manifest so that a resumed run makes those episodes again.
@@ -326,6 +328,8 @@ class Dataset:
 
     def _append_line(self, line: str) -> None:
         """Append one line; on failure the manifest is cut back to what it was (no half line stays)."""
+        if self.manifest_path.stat().st_nlink > 1:  # shared with a copy of the folder (`cp -al`): make it ours
+            atomic_write(self.manifest_path, self.manifest_path.read_bytes())
         with open(self.manifest_path, "ab") as fh:
             size = fh.tell()
             try:

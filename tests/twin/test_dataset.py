@@ -181,6 +181,20 @@ def test_an_episode_is_stored_once(tmp_path):
     assert len((tmp_path / "manifest.jsonl").read_text().splitlines()) == 1
 
 
+def test_a_copy_made_with_hard_links_is_extended_alone(tmp_path):
+    """`cp -al` copies a data set of GBs in a moment; extending the copy must leave the original as it was."""
+    original, copy = tmp_path / "a", tmp_path / "b"
+    write_episode(original, fake_episode(seed=1))
+    copy.mkdir()
+    for name in ("dataset.json", "manifest.jsonl"):
+        os.link(original / name, copy / name)
+    (copy / "episodes").mkdir()
+    os.link(original / "episodes" / "push-success-000001.npz", copy / "episodes" / "push-success-000001.npz")
+    write_episode(copy, fake_episode(seed=2))
+    assert Dataset(copy).finished_ids() == {"push-success-000001", "push-success-000002"}
+    assert Dataset(original).finished_ids() == {"push-success-000001"}
+
+
 def test_one_writer_at_a_time(tmp_path):
     data = Dataset(tmp_path, create=True)
     with data.lock():
