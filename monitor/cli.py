@@ -80,6 +80,12 @@ def add_commands(subparsers) -> None:
     p.add_argument("--data", type=Path, default=None,
                    help=_DATA_HELP + "; default the run's training data; a folder holding none of the run's split "
                                      "is evaluated whole")
+    p.add_argument("--split", type=Path, default=None,
+                   help="evaluate this split file's test part instead of the run's (e.g. another run's split.json, "
+                        "to compare monitors on the same recordings); refused when the run's split.json puts any "
+                        "of them in its training or validation part")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for metrics.json and the plots (default: the run folder)")
     p.add_argument("--detector", type=Path, default=None,
                    help="for a cascade run: the detection run that gates it; also reports the whole cascade")
     p.add_argument("--samplings", type=int, default=50, help="random frame samplings per test recording")
@@ -182,8 +188,9 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from monitor.evaluate import EvalConfig, evaluate, print_summary
 
-    cfg = EvalConfig(run=args.run, data=args.data, detector=args.detector, samplings=args.samplings, seed=args.seed,
-                     threads=args.threads, device=args.device, progress=not args.quiet)
+    cfg = EvalConfig(run=args.run, data=args.data, split=args.split, out=args.out, detector=args.detector,
+                     samplings=args.samplings, seed=args.seed, threads=args.threads, device=args.device,
+                     progress=not args.quiet)
     metrics = evaluate(**asdict(cfg))
     print_summary(metrics)
     if args.json:

@@ -1,6 +1,6 @@
 """Evaluating a trained run on its test split, the paper's way and then some.
 
-Writes into the run folder:
+Writes into the run folder (or `out`):
 
     metrics.json               weighted precision/recall/F1, per-class report, confusion matrix, calibration,
                                F1 against the fraction of the execution observed, and the spread over
@@ -11,6 +11,9 @@ Writes into the run folder:
     f1_vs_fraction.png         8 frames sampled from the first 10 %, 20 %, ... 100 % of each execution
     sampling.png               weighted F1 of each of `samplings` random frame samplings, mean +/- std
     reliability.png            reliability diagram with the expected calibration error
+
+Another split file's test part may be evaluated instead (`split`: several monitors on the very same
+recordings); one that the run trained or validated on is refused, as far as its own split.json tells.
 
 A cascade run (failure type given failure) evaluated with a detection run (`detector`) also reports the
 cascade as a whole: the detector decides success/failure, the cascade model names the failure.
@@ -46,6 +49,11 @@ class EvalConfig:
     data: Path | None = None
     """Data folder; default the run's training data. A folder that holds none of the run's test split
     (another data set) is evaluated whole."""
+    split: Path | None = None
+    """A split file whose test part is evaluated instead of the run's split.json (e.g. to compare monitors on
+    the same recordings); refused when the run's split.json puts any of them in its training or validation."""
+    out: Path | None = None
+    """Folder for metrics.json and the plots; default the run folder."""
     detector: Path | None = None
     """For a cascade run: the detection run whose verdict gates it (same split)."""
     samplings: int = 50
@@ -155,9 +163,9 @@ def calibration(probs: np.ndarray, y_true: np.ndarray, bins: int = 10) -> dict:
     return {"ece": float(ece), "bins": table}
 
 
-def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = None, samplings: int = 50,
-             seed: int = 0, use_cache: bool = True, threads: int | None = None, device: str = "auto",
-             progress: bool = True) -> dict:
+def evaluate(run: Path, data: Path | None = None, *, split: Path | None = None, out: Path | None = None,
+             detector: Path | None = None, samplings: int = 50, seed: int = 0, use_cache: bool = True,
+             threads: int | None = None, device: str = "auto", progress: bool = True) -> dict:
     """Evaluate a run on its test split (see the module docstring and EvalConfig); returns what
     metrics.json holds. `progress`: a progress bar over the test recordings."""
     if threads:
@@ -176,11 +184,12 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         gate = SequencePredictor(load_checkpoint(gate_path, map_location=device))
         if gate.ckpt.task != "detect":
             raise ValueError(f"detector {gate_path} is a {gate.ckpt.task!r} run, not a detection run")
-        _same_test_split(run_dir, gate_dir)
+        if split is None:
+            _same_test_split(run_dir, gate_dir)
 
     need_audio = predictor.mcfg.uses_audio or (gate is not None and gate.mcfg.uses_audio)
     data, recset, cache_root = run_data(run_dir, data, need_audio=need_audio, use_cache=use_cache)
-    test, test_source = _test_records(run_dir, recset)
+    test, test_source = _test_records(run_dir, recset, split, also_unseen_by=None if gate is None else gate_dir)
     records = [r for r in test if gate is not None or in_task(ckpt.task, r.label)]
     if not records:
         raise ValueError(f"the test set of {run_dir} on {data} has no recording for task {ckpt.task!r}")
@@ -237,8 +246,9 @@ def evaluate(run: Path, data: Path | None = None, *, detector: Path | None = Non
         truth = np.array([task_target("classify", r.label) for r in records])
         metrics["cascade_pipeline"] = {"detector": str(gate_dir), **summary(truth, predicted, CLASSES)}
 
-    metrics["plots"] = _plots(run_dir, metrics, per_sampling)
-    D.atomic_write_text(run_dir / "metrics.json", json.dumps(metrics, indent=1))
+    out_dir = run_dir if out is None else Path(out)
+    metrics["plots"] = _plots(out_dir, metrics, per_sampling)
+    D.atomic_write_text(out_dir / "metrics.json", json.dumps(metrics, indent=1))
     return metrics
 
 
@@ -264,8 +274,17 @@ def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: l
             "onset_fraction": np.array(onsets, np.float64), "untils": np.array(untils, np.float64)}
 
 
-def _test_records(run_dir: Path, recset: D.RecordSet) -> tuple[list[D.Recording], str]:
-    """The run's test split in this data folder; the whole folder if it holds none of it (another data set)."""
+def _test_records(run_dir: Path, recset: D.RecordSet, split_path: Path | None = None,
+                  also_unseen_by: Path | None = None) -> tuple[list[D.Recording], str]:
+    """The run's test split in this data folder; the whole folder if it holds none of it (another data set).
+    With `split_path`, that file's test part, which neither the run nor `also_unseen_by` (a gating
+    detector's run) may have trained or validated on."""
+    if split_path is not None:
+        split = D.load_split(split_path)
+        runs = filter(None, (run_dir, also_unseen_by))
+        unchecked = [str(d) for d in runs if not _refuse_seen(d, split["test"], split_path)]
+        note = f" (not checked against the training of {', '.join(unchecked)}: no split.json)" if unchecked else ""
+        return D.apply_split(recset, split, split_path)["test"], f"test split of {split_path}{note}"
     split_path = run_dir / "split.json"
     if not split_path.exists():
         return recset.records, f"all of {recset.root} (the run has no split.json)"
@@ -274,6 +293,20 @@ def _test_records(run_dir: Path, recset: D.RecordSet) -> tuple[list[D.Recording]
     if not any(i in known for i in split["test"]):
         return recset.records, f"all of {recset.root} (none of the run's split is in it)"
     return D.apply_split(recset, split, split_path)["test"], f"test split of {split_path}"
+
+
+def _refuse_seen(run_dir: Path, test_ids: list[str], split_path: Path) -> bool:
+    """Refuse test recordings that the run trained or validated on; False when its split is unknown (e.g. a
+    checkpoint copied out of its run folder)."""
+    own = run_dir / "split.json"
+    if not own.exists():
+        return False
+    seen = {i for part in ("train", "val") for i in D.load_split(own)[part]}
+    leaked = [i for i in test_ids if i in seen]
+    if leaked:
+        raise ValueError(f"{len(leaked)} of the test recordings of {split_path} are in the training or validation "
+                         f"part of {own}, e.g. {leaked[:3]}: the score would flatter {run_dir}")
+    return True
 
 
 def _same_test_split(run_dir: Path, gate_dir: Path) -> None:
@@ -306,7 +339,7 @@ def run_data(run_dir: Path, data: Path | None, *, need_audio: bool, use_cache: b
 
 # -- plots ------------------------------------------------------------------------------------------------------
 
-def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, str]:
+def _plots(out_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -320,7 +353,7 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     ConfusionMatrixDisplay(np.array(metrics["confusion_matrix"]), display_labels=metrics["labels"]).plot(
         ax=ax, colorbar=False, xticks_rotation=45)
     ax.set_title(f"{title}: weighted F1 {metrics['f1']:.3f}")
-    paths["confusion_matrix"] = _save(fig, run_dir / "confusion_matrix.png")
+    paths["confusion_matrix"] = _save(fig, out_dir / "confusion_matrix.png")
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     curve = metrics["fraction_curve"]
@@ -338,7 +371,7 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     ax.set(xlabel="execution observed (%)", ylabel="score", ylim=(0, 1.02), title=f"{title}: on-demand prediction")
     ax.legend(loc="lower right")
     ax.grid(alpha=0.3)
-    paths["f1_vs_fraction"] = _save(fig, run_dir / "f1_vs_fraction.png")
+    paths["f1_vs_fraction"] = _save(fig, out_dir / "f1_vs_fraction.png")
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     f1s = [m["f1"] for m in per_sampling]
@@ -348,7 +381,7 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     ax.axvspan(mean - std, mean + std, color="k", alpha=0.15, label=f"+/- std {std:.3f}")
     ax.set(xlabel="weighted F1", ylabel="samplings", title=f"{title}: {len(f1s)} random frame samplings")
     ax.legend()
-    paths["sampling"] = _save(fig, run_dir / "sampling.png")
+    paths["sampling"] = _save(fig, out_dir / "sampling.png")
 
     fig, ax = plt.subplots(figsize=(5, 5))
     bins = metrics["calibration"]["bins"]
@@ -359,14 +392,14 @@ def _plots(run_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     ax.set(xlabel="top-class probability", ylabel="accuracy", xlim=(0, 1), ylim=(0, 1),
            title=f"{title}: ECE {metrics['ece']:.3f}")
     ax.legend(loc="upper left")
-    paths["reliability"] = _save(fig, run_dir / "reliability.png")
+    paths["reliability"] = _save(fig, out_dir / "reliability.png")
 
     if "cascade_pipeline" in metrics:
         fig, ax = plt.subplots(figsize=(6, 5.5))
         ConfusionMatrixDisplay(np.array(metrics["cascade_pipeline"]["confusion_matrix"]), display_labels=CLASSES).plot(
             ax=ax, colorbar=False, xticks_rotation=45)
         ax.set_title(f"cascade (detector + failure type): F1 {metrics['cascade_pipeline']['f1']:.3f}")
-        paths["cascade_confusion_matrix"] = _save(fig, run_dir / "cascade_confusion_matrix.png")
+        paths["cascade_confusion_matrix"] = _save(fig, out_dir / "cascade_confusion_matrix.png")
     return paths
 
 

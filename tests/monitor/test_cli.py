@@ -17,7 +17,7 @@ def test_help_names_every_flag(capsys):
     for command, flags in {
         "train": ["--data", "--task", "--modalities", "--config", "--epochs", "--out", "--seed", "--prefixes",
                   "--anticipate", "--init", "--no-calibrate"],
-        "evaluate": ["--run", "--data", "--json"],
+        "evaluate": ["--run", "--data", "--split", "--out", "--json"],
         "calibrate": ["--run", "--data", "--cuts", "--json"],
         "split": ["--data", "--out", "--extend", "--seed", "--json"],
         "ensemble": ["--runs", "--out", "--no-calibrate"],

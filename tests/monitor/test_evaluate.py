@@ -63,3 +63,32 @@ def test_an_anticipating_run_is_also_scored_against_its_horizon(native_dir, tmp_
     curve = m["fraction_curve"]
     assert all(0.0 <= c["f1_anticipated"] <= 1.0 for c in curve)
     assert curve[-1]["f1_anticipated"] == curve[-1]["f1_so_far"] == m["f1"]  # at the end every onset has passed
+
+
+def test_another_split_is_evaluated_into_another_folder(trained_run, tmp_path):
+    """Monitors are compared on the very same test recordings: `split` names them, `out` keeps the run's own
+    metrics as they were; a split whose test part the run trained or validated on is refused."""
+    own = json.loads((trained_run / "split.json").read_text())
+    subset = {"train": own["train"], "val": own["val"], "test": own["test"][:5]}
+    (tmp_path / "subset.json").write_text(json.dumps(subset))
+    before = {p.name: p.stat().st_mtime_ns for p in trained_run.iterdir()}
+    m = evaluate(trained_run, split=tmp_path / "subset.json", out=tmp_path / "eval", samplings=1)
+    assert m["test_set"]["n"] == 5 and m["test_set"]["source"] == f"test split of {tmp_path / 'subset.json'}"
+    assert json.loads((tmp_path / "eval" / "metrics.json").read_text())["test_set"]["n"] == 5
+    assert all((tmp_path / "eval" / f"{name}.png").exists() for name in PLOTS)
+    assert {p.name: p.stat().st_mtime_ns for p in trained_run.iterdir()} == before
+    leaky = {"train": [], "val": [], "test": own["test"][:3] + own["train"][:2]}
+    (tmp_path / "leaky.json").write_text(json.dumps(leaky))
+    with pytest.raises(ValueError, match=r"2 of the test recordings of .*leaky.json are in the training or validation"):
+        evaluate(trained_run, split=tmp_path / "leaky.json", out=tmp_path / "eval2", samplings=1)
+    assert not (tmp_path / "eval2").exists()
+
+
+def test_a_checkpoint_without_its_split_is_evaluated_on_a_split_with_a_caveat(trained_run, tmp_path):
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "best.pt").write_bytes((trained_run / "best.pt").read_bytes())
+    m = evaluate(alone / "best.pt", data=json.loads((trained_run / "train_config.json").read_text())["data"],
+                 split=trained_run / "split.json", out=tmp_path / "eval", samplings=1)
+    assert m["test_set"]["n"] == 12 and "not checked against the training of" in m["test_set"]["source"]
+    assert not (alone / "metrics.json").exists()
