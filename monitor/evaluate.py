@@ -264,7 +264,8 @@ def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: l
         span = feat.frame_t[-1] - feat.frame_t[0]
         onsets.append(np.nan if rec.onset_s is None or span <= 0 else (rec.onset_s - feat.frame_t[0]) / span)
         untils.append([D.until_fraction(feat, f) for f in FRACTIONS])
-        requests = [(None, None)] + [(until, None) for until in untils[-1]]
+        # 100% is the whole recording: its sound goes on past the last frame, where `until` would cut it
+        requests = [(None, None)] + [(None if f == 1.0 else until, None) for f, until in zip(FRACTIONS, untils[-1])]
         requests += [(None, np.random.default_rng([seed, s, i])) for s in range(samplings)]
         probs = predictor.predict(feat, requests, name=rec.id)
         full.append(probs[0])

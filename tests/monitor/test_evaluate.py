@@ -92,3 +92,20 @@ def test_a_checkpoint_without_its_split_is_evaluated_on_a_split_with_a_caveat(tr
                  split=trained_run / "split.json", out=tmp_path / "eval", samplings=1)
     assert m["test_set"]["n"] == 12 and "not checked against the training of" in m["test_set"]["source"]
     assert not (alone / "metrics.json").exists()
+
+
+def test_all_of_the_execution_observed_is_the_whole_recording(trained_run, tmp_path, monkeypatch):
+    """The sound goes on past the last frame: the curve's 100% point hears it, as the headline F1 does."""
+    from monitor.evaluate import SequencePredictor
+
+    asked, predict = [], SequencePredictor.predict
+
+    def spy(self, feat, requests, name):
+        asked.append((feat, requests))
+        return predict(self, feat, requests, name=name)
+
+    monkeypatch.setattr(SequencePredictor, "predict", spy)
+    m = evaluate(trained_run, out=tmp_path, samplings=1)
+    feat, requests = asked[0]
+    assert requests[len(FRACTIONS)] == (None, None) and requests[len(FRACTIONS) - 1][0] < feat.frame_t[-1]
+    assert m["fraction_curve"][-1]["f1"] == m["f1"]
