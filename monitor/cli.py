@@ -217,7 +217,7 @@ def _split(args: argparse.Namespace) -> int:
     counts: dict = {name: len(ids) for name, ids in split.items()}
     if args.extend is not None:
         counts["added"] = {name: len(ids) for name, ids in dealt.items()}
-    print(f"{args.out}: " + ", ".join(f"{name} {counts[name]}" + (f" (+{len(dealt[name])})" if args.extend else "")
+    print(f"{args.out}: " + ", ".join(f"{name} {counts[name]}" + (f" (+{counts['added'][name]})" if args.extend else "")
                                       for name in split))
     if args.json:
         print(json.dumps(counts))

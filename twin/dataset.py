@@ -6,10 +6,10 @@ fsynced and renamed into place, and only then is its manifest line appended (flu
 so every manifest line names a whole file and an interrupted run leaves at most a stray temporary
 file (removed the next time the folder is opened for writing). Files are replaced by a rename, and the
 manifest, the one file that grows in place, is copied first when it is hard-linked: so extending a copy
-made with hard links (`cp -al`, a data set of GBs copied in a moment) leaves the original as it was. Reading validates every array
-against the format and the file against the sha256 its manifest line records; what fails is a
-`DatasetError` naming the file and the problem, and `Dataset.drop_damaged` takes such lines out
-of the manifest so that a resumed run makes those episodes again.
+made with hard links (`cp -al`, a data set of GBs copied in a moment) leaves the original as it was.
+Reading validates every array against the format and the file against the sha256 its manifest line
+records; what fails is a `DatasetError` naming the file and the problem, and `Dataset.drop_damaged`
+takes such lines out of the manifest so that a resumed run makes those episodes again.
 
 Besides the fields the format lists, `meta` carries `meta["episode"]`: the Episode's own
 scalars (id, label, onset and duration on the execution clock...), so that a file read on its
