@@ -112,16 +112,16 @@ def _resolve_monitor(args, needed: bool) -> Path | None:
 
     if args.monitor is None:
         if not DEFAULT_MONITOR.is_file():
-            raise SystemExit(f"error: the shipped monitor {DEFAULT_MONITOR} is missing; pass --monitor CKPT "
+            raise FileNotFoundError(f"the shipped monitor {DEFAULT_MONITOR} is missing; pass --monitor CKPT "
                              "(or --monitor none for open_loop and oracle without a monitor)")
         return DEFAULT_MONITOR
     if args.monitor.lower() == "none":
         if needed:
-            raise SystemExit("error: the rule and learned policies act on the monitor's verdict; give --monitor CKPT")
+            raise ValueError("the rule and learned policies act on the monitor's verdict; give --monitor CKPT")
         return None
     monitor = Path(args.monitor)
     if not monitor.is_file():
-        raise SystemExit(f"error: monitor checkpoint {monitor} does not exist")
+        raise FileNotFoundError(f"monitor checkpoint {monitor} does not exist")
     return monitor
 
 
@@ -136,11 +136,11 @@ def _rule_fields(pairs: list[str]) -> dict:
     for pair in pairs:
         name, _, value = pair.partition("=")
         if name not in known or not value:
-            raise SystemExit(f"error: --rule {pair!r}: expected FIELD=VALUE with FIELD one of {', '.join(known)}")
+            raise ValueError(f"--rule {pair!r}: expected FIELD=VALUE with FIELD one of {', '.join(known)}")
         try:
             out[name] = int(value) if known[name] in (int, "int") else float(value)
         except ValueError:
-            raise SystemExit(f"error: --rule {pair!r}: {value!r} is not a number") from None
+            raise ValueError(f"--rule {pair!r}: {value!r} is not a number") from None
     return out
 
 
@@ -165,16 +165,13 @@ def _recover(args) -> int:
         from policies.env import DEFAULT_LEARNED
 
         if not DEFAULT_LEARNED.is_file():
-            raise SystemExit(f"error: the shipped learned policy {DEFAULT_LEARNED} is missing; pass --learned FILE")
+            raise FileNotFoundError(f"the shipped learned policy {DEFAULT_LEARNED} is missing; pass --learned FILE")
         learned = DEFAULT_LEARNED
     cfg = EvalConfig(policies=policies, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
                      seed=args.seed, workers=args.workers, env_id=args.env, env=_env_overrides(args),
                      learned=learned, rule=_rule_fields(args.rule), gifs=args.gifs if args.out is not None else 0, out=args.out,
                      progress=not args.no_progress)
-    try:
-        result = evaluate(cfg)
-    except (ValueError, FileNotFoundError) as exc:
-        raise SystemExit(f"error: {exc}") from None
+    result = evaluate(cfg)
     from policies.report import summary_table, write_report
 
     print(summary_table(result))
@@ -193,10 +190,7 @@ def _train_policy(args) -> int:
                             seed=args.seed, workers=args.workers, env=_env_overrides(args), base=args.base,
                             min_visits=args.min_visits, confidence=args.confidence,
                             progress=not args.no_progress)
-    try:
-        summary = train_policy(cfg)
-    except (ValueError, FileNotFoundError) as exc:
-        raise SystemExit(f"error: {exc}") from None
+    summary = train_policy(cfg)
     print(f"wrote {summary['out']}: {summary['states']} states from {args.episodes} episodes in {summary['seconds']} s")
     if args.json:
         print(json.dumps(summary))

@@ -104,23 +104,13 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
     export.set_defaults(func=_export_failure)
 
 
-def _data_errors():
-    from twin.dataset import DatasetError
-
-    return DatasetError, ValueError, RuntimeError
-
-
 def _generate(args: argparse.Namespace) -> int:
     from twin.generate import GenerateConfig, generate
 
     cfg = GenerateConfig(out=args.out, episodes=args.episodes, mix=args.mix, actions=tuple(args.actions),
                          seed=args.seed, workers=args.workers, backend=args.backend, format=args.format,
                          domain=args.domain, camera_size=args.camera_size, progress=not args.no_progress)
-    try:
-        summary = generate(cfg)
-    except _data_errors() as error:
-        print(f"fino-twin generate: {error}", file=sys.stderr)
-        return 2
+    summary = generate(cfg)
     print(json.dumps(summary) if args.json else format_summary(summary))
     return 130 if summary["interrupted"] else 0
 
@@ -146,12 +136,8 @@ def format_summary(summary: dict) -> str:
 def _show(args: argparse.Namespace) -> int:
     from twin.show import load_episode, show
 
-    try:
-        episode = load_episode(args.episode, args.id)
-        written = show(episode, args.out or Path(f"{episode.id}.png"), gif=args.gif, mp4=args.mp4, frames=args.frames)
-    except _data_errors() as error:
-        print(f"fino-twin show: {error}", file=sys.stderr)
-        return 2
+    episode = load_episode(args.episode, args.id)
+    written = show(episode, args.out or Path(f"{episode.id}.png"), gif=args.gif, mp4=args.mp4, frames=args.frames)
     print(" ".join(written.values()))
     return 0
 
@@ -159,11 +145,7 @@ def _show(args: argparse.Namespace) -> int:
 def _export_failure(args: argparse.Namespace) -> int:
     from twin.export import export_failure
 
-    try:
-        result = export_failure(args.data, args.out)
-    except _data_errors() as error:
-        print(f"fino-twin export-failure: {error}", file=sys.stderr)
-        return 2
+    result = export_failure(args.data, args.out)
     print(json.dumps(result))
     return 0
 

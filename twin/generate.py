@@ -190,7 +190,7 @@ class RayBackend:
         try:
             import ray
         except ImportError:
-            raise RuntimeError("--backend ray needs Ray: pip install 'fino-twin[ray]' (or pip install ray)") from None
+            raise ValueError("--backend ray needs Ray: pip install 'fino-twin[ray]' (or pip install ray)") from None
         self.ray = ray
         self.started = not ray.is_initialized()
         if self.started:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -55,15 +56,32 @@ def test_recover_refuses_bad_input(tiny_monitor, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["recover", "--policy", "rule", "--env", "fino_twin/Nope-v0"])
     assert "fino_twin/BaxterRecovery-v0" in capsys.readouterr().err
-    with pytest.raises(SystemExit, match=r"tiny\.pt is FinoNet-rgbda, which needs audio"):  # before any episode
-        main(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--sensors", "rgbd", "--out",
-              str(tmp_path / "never")])
+    def refused(argv: list[str], message: str) -> None:  # one line naming the fault, exit status 2
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("fino-twin recover: ") and re.search(message, err) and "Traceback" not in err
+
+    refused(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--sensors", "rgbd", "--out",
+             str(tmp_path / "never")], r"tiny\.pt is FinoNet-rgbda, which needs audio")  # before any episode
     assert not (tmp_path / "never").exists()
-    with pytest.raises(SystemExit, match="missing.pt does not exist"):
-        main(["recover", "--policy", "rule", "--monitor", str(tmp_path / "missing.pt")])
-    with pytest.raises(SystemExit, match="act on the monitor"):
-        main(["recover", "--policy", "rule", "--monitor", "none"])
-    with pytest.raises(SystemExit, match="FIELD one of pour_stop, failure, patience, min_progress"):
-        main(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "threshold=0.7"])
-    with pytest.raises(SystemExit, match="learned policy .*missing.json does not exist"):
-        main(["recover", "--policy", "learned", "--monitor", str(tiny_monitor), "--learned", str(tmp_path / "missing.json")])
+    refused(["recover", "--policy", "rule", "--monitor", str(tmp_path / "missing.pt")], "missing.pt does not exist")
+    refused(["recover", "--policy", "rule", "--monitor", "none"], "act on the monitor")
+    refused(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "threshold=0.7"],
+            "FIELD one of pour_stop, failure, patience, min_progress")
+    refused(["recover", "--policy", "learned", "--monitor", str(tiny_monitor), "--learned", str(tmp_path / "missing.json")],
+            "learned policy .*missing.json does not exist")
+
+
+def test_every_command_names_bad_input_in_one_line(tmp_path, capsys, monkeypatch):
+    for argv, message in (
+        (["train", "--data", str(tmp_path / "nowhere"), "--task", "classify", "--modalities", "rgbda"],
+         "data folder .*nowhere does not exist"),
+        (["evaluate", "--run", str(tmp_path / "norun")], "norun is neither a checkpoint nor a run folder"),
+        (["export-failure", "--data", str(tmp_path), "--out", str(tmp_path / "x")], "is not a fino-twin data set"),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"fino-twin {argv[0]}: ") and re.search(message, err) and "Traceback" not in err
+    monkeypatch.setenv("FINO_TWIN_TRACEBACK", "1")  # the traceback, for whoever debugs it
+    with pytest.raises(FileNotFoundError, match="norun"):
+        main(["evaluate", "--run", str(tmp_path / "norun")])
