@@ -10,6 +10,7 @@ version 2, which adds its number of `members`, so that code which predates ensem
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -83,7 +84,9 @@ def load_checkpoint(
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many kinds (zip, pickle, unpickler) for a file that is not a checkpoint
-        raise ValueError(f"{path} is not a FINO-Net checkpoint: torch.load failed ({type(e).__name__}: {e})") from None
+        # torch's first sentence, without its C++ source location: what follows is advice for trusted files
+        reason = re.sub(r"^\[enforce fail at [^\]]*\]\s*\.?\s*", "", str(e).strip()).split("\n")[0].split(". ")[0]
+        raise ValueError(f"{path} is not a FINO-Net checkpoint: torch.load failed ({type(e).__name__}: {reason})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path} is not a FINO-Net checkpoint (no format tag {FORMAT!r}; a bare state_dict?)")
     if payload.get("version") not in (VERSION, ENSEMBLE_VERSION):

@@ -116,6 +116,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.modalities must be one of {MODALITIES}, got {self.modalities!r}")
         if self.epochs < 1 or self.batch_size < 1 or self.patience < 1 or self.lr_patience < 1:
             raise ValueError("TrainConfig.epochs, batch_size, patience and lr_patience must be >= 1")
+        if self.seed < 0:
+            raise ValueError(f"TrainConfig.seed must be >= 0, got {self.seed}")
         if self.class_weights not in ("none", "balanced"):
             raise ValueError(f"TrainConfig.class_weights must be 'none' or 'balanced', got {self.class_weights!r}")
         if not 0.0 <= self.prefixes <= 1.0:

@@ -93,6 +93,8 @@ class Execution:
         and parameters the primitive gets; the oracle then judges what really happened."""
         self.action = check_action(action)
         self.seed = int(seed)
+        if self.seed < 0:  # numpy's seeding would refuse it without naming it
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         self.config = config or ExecutionConfig()
         self.failure = failure or FailureSpec()
         cfg = self.config

@@ -62,8 +62,9 @@ def test_missing_and_foreign_files_are_named(tmp_path):
         load_checkpoint(tmp_path / "nope.pt")
     text = tmp_path / "notes.pt"
     text.write_text("not a checkpoint")
-    with pytest.raises(ValueError, match="notes.pt is not a FINO-Net checkpoint: torch.load failed"):
+    with pytest.raises(ValueError, match="notes.pt is not a FINO-Net checkpoint: torch.load failed") as refused:
         load_checkpoint(text)
+    assert "\n" not in str(refused.value) and "weights_only" not in str(refused.value)  # one line, not torch's advice
     bare = tmp_path / "bare.pt"
     torch.save(trained_like().state_dict(), bare)
     with pytest.raises(ValueError, match="bare.pt is not a FINO-Net checkpoint"):

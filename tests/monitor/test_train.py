@@ -109,6 +109,8 @@ def test_a_cosine_run_anneals_its_rate_over_its_epochs_and_resumes_on_the_same_c
     assert rates == pytest.approx([1e-3, 1e-5 + (1e-3 - 1e-5) * (1 + math.cos(math.pi / 2)) / 2, 1e-5, 1e-5])
     with pytest.raises(ValueError, match="lr_schedule"):
         tiny_train_config(small_dir, tmp_path / "bad", lr_schedule="step")
+    with pytest.raises(ValueError, match="TrainConfig.seed must be >= 0, got -1"):  # numpy would not name it
+        tiny_train_config(small_dir, tmp_path / "bad", seed=-1)
 
 
 def test_balanced_class_weights_are_inverse_frequencies():

@@ -98,6 +98,8 @@ def test_unknown_action_lists_the_valid_ones(capsys) -> None:
     with pytest.raises(SystemExit):
         cli_main(["act", "--action", "juggle"])
     assert "valid actions: push, pick_place, pour, put_in_container, stack_tower" in capsys.readouterr().err
+    assert cli_main(["act", "--action", "push", "--seed", "-1"]) == 2
+    assert "fino-twin act: seed must be >= 0, got -1" in capsys.readouterr().err
 
 
 def test_act_json_prints_one_object(capsys) -> None:
