@@ -111,6 +111,13 @@ class RuleConfig:
     """No reaction before this fraction of the action has run (a guard for monitors whose verdict on the
     first frames is a guess: ~0.8 for one trained on whole executions only)."""
 
+    def __post_init__(self) -> None:
+        for name in ("pour_stop", "failure", "min_progress"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"RuleConfig.{name} is a probability or a fraction in [0, 1], got {getattr(self, name)}")
+        if self.patience < 1:
+            raise ValueError(f"RuleConfig.patience must be >= 1, got {self.patience}")
+
 
 class Rule(Policy):
     """The monitor's verdict -> an action per failure type: stop a pour at the first sign of overflow or

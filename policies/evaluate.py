@@ -87,6 +87,9 @@ class EvalConfig:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.workers is not None and self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
+        from policies.baselines import RuleConfig
+
+        RuleConfig(**self.rule)  # its thresholds checked before any episode runs, not in every worker
         if "learned" in self.policies and self.learned is None:
             raise ValueError("policy 'learned' needs its file (--learned FILE, written by fino-twin train-policy)")
         if "learned" in self.policies:

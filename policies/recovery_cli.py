@@ -37,7 +37,7 @@ def _env_id(value: str) -> str:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--monitor", default=None, metavar="CKPT",
-                   help="FINO-Net checkpoint in the loop (default: the shipped policies/assets/monitor.pt; "
+                   help="FINO-Net checkpoint in the loop, or a run folder (its best.pt) (default: the shipped policies/assets/monitor.pt; "
                         "'none': no monitor, for open_loop and oracle only)")
     p.add_argument("--episodes", type=int, default=20, help="episodes (per policy)")
     p.add_argument("--mix", choices=("paper", "balanced"), default="paper", help="the generator's mix of faults")
@@ -119,10 +119,14 @@ def _resolve_monitor(args, needed: bool) -> Path | None:
         if needed:
             raise ValueError("the rule and learned policies act on the monitor's verdict; give --monitor CKPT")
         return None
-    monitor = Path(args.monitor)
-    if not monitor.is_file():
-        raise FileNotFoundError(f"monitor checkpoint {monitor} does not exist")
-    return monitor
+    path = Path(args.monitor)
+    if path.is_dir():  # a run folder, as train and ensemble write it: its best.pt, else last.pt
+        from monitor.evaluate import resolve_run
+
+        return resolve_run(path)[1]
+    if not path.is_file():
+        raise FileNotFoundError(f"monitor checkpoint {path} does not exist")
+    return path
 
 
 def _rule_fields(pairs: list[str]) -> dict:

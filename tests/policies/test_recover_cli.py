@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 
 import pytest
 
@@ -68,6 +69,13 @@ def test_recover_refuses_bad_input(tiny_monitor, tmp_path, capsys):
     refused(["recover", "--policy", "rule", "--monitor", "none"], "act on the monitor")
     refused(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "threshold=0.7"],
             "FIELD one of pour_stop, failure, patience, min_progress")
+    refused(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "failure=2"],
+            r"RuleConfig.failure is a probability or a fraction in \[0, 1\], got 2.0")
+    run = tmp_path / "run"  # a run folder stands for its best.pt
+    run.mkdir()
+    shutil.copy(tiny_monitor, run / "best.pt")
+    refused(["recover", "--policy", "rule", "--monitor", str(run), "--sensors", "rgbd"],
+            r"run/best\.pt is FinoNet-rgbda, which needs audio")
     refused(["recover", "--policy", "learned", "--monitor", str(tiny_monitor), "--learned", str(tmp_path / "missing.json")],
             "learned policy .*missing.json does not exist")
 
