@@ -37,8 +37,8 @@ def _env_id(value: str) -> str:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--monitor", default=None, metavar="CKPT",
-                   help="FINO-Net checkpoint in the loop, or a run folder (its best.pt) (default: the shipped policies/assets/monitor.pt; "
-                        "'none': no monitor, for open_loop and oracle only)")
+                   help="FINO-Net checkpoint in the loop, or a run folder (its best.pt) (default: the shipped "
+                        "policies/assets/monitor.pt; 'none': no monitor, for open_loop and oracle only)")
     p.add_argument("--episodes", type=int, default=20, help="episodes (per policy)")
     p.add_argument("--mix", choices=("paper", "balanced"), default="paper", help="the generator's mix of faults")
     p.add_argument("--task", choices=TASKS, default="mix",
@@ -113,7 +113,7 @@ def _resolve_monitor(args, needed: bool) -> Path | None:
     if args.monitor is None:
         if not DEFAULT_MONITOR.is_file():
             raise FileNotFoundError(f"the shipped monitor {DEFAULT_MONITOR} is missing; pass --monitor CKPT "
-                             "(or --monitor none for open_loop and oracle without a monitor)")
+                                    "(or --monitor none for open_loop and oracle without a monitor)")
         return DEFAULT_MONITOR
     if args.monitor.lower() == "none":
         if needed:
