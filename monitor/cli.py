@@ -258,10 +258,3 @@ def _export(args: argparse.Namespace) -> int:
     print(f"exported {ckpt} -> {out}; max |onnxruntime - torch| = {diff:.2e}")
     return 0
 
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry for the monitor commands (the project's `fino-twin` includes them too)."""
-    parser = argparse.ArgumentParser(prog="fino-twin", description="FINO-Net failure monitor")
-    add_commands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
