@@ -76,9 +76,12 @@ def load_checkpoint(
     """Read a checkpoint written by `save_checkpoint`; the model comes back in eval mode on `map_location`.
 
     With `expected`, a checkpoint trained with another config is refused with the differing fields named.
-    Every problem raises an error that names the file: FileNotFoundError if it is missing, ValueError otherwise.
+    Every problem raises an error that names the file: FileNotFoundError if it is missing, IsADirectoryError
+    for a folder, ValueError otherwise.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"checkpoint {path} is a folder: give its checkpoint file (a run folder's is best.pt)")
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
     try:

@@ -60,6 +60,8 @@ def test_overwrite_replaces_the_old_checkpoint(tmp_path):
 def test_missing_and_foreign_files_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="checkpoint .*nope.pt does not exist"):
         load_checkpoint(tmp_path / "nope.pt")
+    with pytest.raises(IsADirectoryError, match="is a folder: give its checkpoint file"):
+        load_checkpoint(tmp_path)
     text = tmp_path / "notes.pt"
     text.write_text("not a checkpoint")
     with pytest.raises(ValueError, match="notes.pt is not a FINO-Net checkpoint: torch.load failed") as refused:
