@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
 from monitor import data as D
@@ -50,14 +50,25 @@ def combine(checkpoints: Sequence[Checkpoint], names: Sequence[str]) -> FinoNetE
     for ckpt, name in zip(checkpoints[1:], names[1:]):
         for field in ("config", "task", "labels", "features"):
             if getattr(ckpt, field) != getattr(first, field):
-                raise ValueError(f"{name} and {names[0]} differ in their {field} ({getattr(ckpt, field)!r} vs "
-                                 f"{getattr(first, field)!r}): an ensemble's members must share it")
+                hint = " (a run fine-tuned with --init keeps its init's feature parameters)" if field == "features" else ""
+                raise ValueError(f"{name} and {names[0]} differ in their {field} "
+                                 f"({_differences(getattr(ckpt, field), getattr(first, field))}): an ensemble's "
+                                 f"members must share it{hint}")
     networks = [net for ckpt in checkpoints
                 for net in (ckpt.model.members if isinstance(ckpt.model, FinoNetEnsemble) else [ckpt.model])]
     ensemble = FinoNetEnsemble(first.config, len(networks))
     for member, network in zip(ensemble.members, networks):
         member.load_state_dict(network.state_dict())
     return ensemble.eval()
+
+
+def _differences(a, b) -> str:
+    """What differs between two values: the names of the differing fields of two records, else both values."""
+    if is_dataclass(a) and is_dataclass(b):
+        a, b = asdict(a), asdict(b)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return ", ".join(k for k in dict.fromkeys([*a, *b]) if a.get(k) != b.get(k))
+    return f"{a!r} vs {b!r}"
 
 
 def build_ensemble(runs: Sequence[Path], out: Path, *, calibrate: bool = True, threads: int | None = None,

@@ -141,7 +141,10 @@ def test_the_ensemble_command_refuses_runs_that_do_not_belong_together(trained_r
 def test_members_of_another_architecture_or_label_set_are_named(trained_run):
     ckpt = load_checkpoint(trained_run / "best.pt")
     wider = dataclasses.replace(ckpt.config, fc=ckpt.config.fc * 2)
-    with pytest.raises(ValueError, match="b.pt and a.pt differ in their config"):
+    with pytest.raises(ValueError, match=r"b.pt and a.pt differ in their config \(fc\)"):
         combine([ckpt, dataclasses.replace(ckpt, config=wider, model=FinoNet(wider))], ["a.pt", "b.pt"])
     with pytest.raises(ValueError, match="b.pt and a.pt differ in their labels"):
         combine([ckpt, dataclasses.replace(ckpt, labels=ckpt.labels[::-1])], ["a.pt", "b.pt"])
+    restandardised = {**ckpt.features, "mfcc_mean": tuple(m + 1.0 for m in ckpt.features["mfcc_mean"])}
+    with pytest.raises(ValueError, match=r"differ in their features \(mfcc_mean\): .* keeps its init's feature"):
+        combine([ckpt, dataclasses.replace(ckpt, features=restandardised)], ["a.pt", "b.pt"])
