@@ -101,8 +101,14 @@ class RuleConfig:
     ~0.99 at 0.5 s): with it the rule had to wait for 80% of the action and three confident decisions, and
     reached 52% against open-loop's 48% (seed 2, 40 episodes)."""
 
-    pour_stop: float = 0.9
-    """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either)."""
+    pour_stop: float = 0.97
+    """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either). Stricter than
+    `failure`: the monitor takes some nominal pours for spills (0.85-0.96 for seconds), while in this twin a stop
+    saves no pour (the content leaves in one slug, README known limits). At 0.9 the rule stopped 2 of 15 nominal
+    pours in 100 episodes (seed 4; both still successes): 3 false stops in 46 nominal runs, over the 5% allowed.
+    The open-loop verdicts there put no nominal pour over 0.97 on two decisions (1 of 15 over 0.95), nor any of
+    the 5 on the tuning episodes (seed 3) over 0.9. On 100 episodes held out (seed 5), 0.97 stopped none of the
+    46 nominal runs and 0.9 one, both with 69% task success."""
     failure: float = 0.8
     """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
     patience: int = 2
