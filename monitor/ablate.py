@@ -16,7 +16,7 @@ from pathlib import Path
 from monitor import data as D
 from monitor.baselines import run_baselines
 from monitor.evaluate import evaluate
-from monitor.labels import MODALITIES
+from monitor.labels import MODALITIES, TABLE_TASKS
 from monitor.train import TrainConfig, model_config, train
 
 PAPER_TABLE_III = {
@@ -30,7 +30,6 @@ PAPER_TABLE_III = {
 ROW_NAMES = {"rgb": "FINO-Net-RGB", "depth": "FINO-Net-D", "rgbd": "FINO-Net-RGB-D", "audio": "FINO-Net-A",
              "rgbda": "FINO-Net-RGB-D-A", "majority": "Majority class", "mfcc_svm": "MFCC statistics + SVM",
              "change_trees": "Frame change + MFCC trees (not in the paper)"}
-TABLE_TASKS = ("detect", "classify")
 
 
 @dataclass
@@ -55,6 +54,12 @@ class AblateConfig:
     """Random frame samplings in each evaluation (Table IV)."""
     modalities: tuple[str, ...] = MODALITIES
     """Variants to train (all five for the full table)."""
+    tasks: tuple[str, ...] = TABLE_TASKS
+    """Tasks to train each variant for (both for the full table)."""
+    class_weights: str = "balanced"
+    """Loss weighting of every variant (`TrainConfig.class_weights`). Balanced, because without it a detector
+    on the twin's mixes (70% failures) settles on answering "failure": FINO-Net-RGB on bal2000 held validation
+    F1 at the majority's 0.574 for 6 epochs."""
     model_overrides: dict = field(default_factory=dict)
     """FinoNetConfig fields to change from the preset in every variant."""
     threads: int | None = None
@@ -63,6 +68,12 @@ class AblateConfig:
     """torch device of training and evaluation ("auto": CUDA when available)."""
     progress: bool = True
     """Show progress bars."""
+
+    def __post_init__(self) -> None:
+        for name, given, valid in (("modalities", self.modalities, MODALITIES), ("tasks", self.tasks, TABLE_TASKS)):
+            unknown = [v for v in given if v not in valid]
+            if unknown or not given:
+                raise ValueError(f"AblateConfig.{name}: unknown {unknown or 'none given'}; valid: {', '.join(valid)}")
 
 
 def ablate(cfg: AblateConfig) -> dict:
@@ -78,13 +89,13 @@ def ablate(cfg: AblateConfig) -> dict:
     parts = D.apply_split(recset, D.load_split(split_path), split_path)
 
     results: dict[str, dict[str, dict]] = {}
-    for task in TABLE_TASKS:
+    for task in cfg.tasks:
         for modalities in cfg.modalities:
             tcfg = TrainConfig(
                 data=cfg.data, task=task, modalities=modalities, config=cfg.config, epochs=cfg.epochs,
                 out=out / f"{task}-{modalities}", seed=cfg.seed, batch_size=cfg.batch_size, patience=cfg.patience,
-                split=split_path, model_overrides=cfg.model_overrides, threads=cfg.threads, device=cfg.device,
-                progress=cfg.progress,
+                split=split_path, class_weights=cfg.class_weights, model_overrides=cfg.model_overrides,
+                threads=cfg.threads, device=cfg.device, progress=cfg.progress,
             )
             print(f"== {task} / {modalities} ==")
             m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed, threads=cfg.threads, device=cfg.device,
@@ -103,7 +114,7 @@ def ablate(cfg: AblateConfig) -> dict:
         "paper": {m: {t: dict(zip(("precision", "recall", "f1"), v)) for t, v in row.items()} for m, row in PAPER_TABLE_III.items()},
         "fusion_beats_single_modalities": {
             t: all(results["rgbda"][t]["f1"] > results[m][t]["f1"] for m in ("rgb", "depth", "rgbd", "audio"))
-            for t in TABLE_TASKS if all(m in results for m in ("rgb", "depth", "rgbd", "audio", "rgbda"))
+            for t in cfg.tasks if all(m in results for m in ("rgb", "depth", "rgbd", "audio", "rgbda"))
         },
     }
     D.atomic_write_text(out / "table3.json", json.dumps(table, indent=1))

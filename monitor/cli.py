@@ -13,7 +13,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from monitor.labels import MODALITIES, TASKS
+from monitor.labels import MODALITIES, TABLE_TASKS, TASKS
 
 _FORMATTER = argparse.ArgumentDefaultsHelpFormatter
 _DATA_HELP = ("data folder: a fino-twin native data set (dataset.json + manifest.jsonl) or a FAILURE-layout "
@@ -156,6 +156,12 @@ def add_commands(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the split, the runs and the evaluations")
     p.add_argument("--patience", type=int, default=10, help="early-stopping patience, epochs")
     p.add_argument("--samplings", type=int, default=50, help="random frame samplings in each evaluation")
+    p.add_argument("--modalities", type=choice_list(MODALITIES, "variant"), default=",".join(MODALITIES),
+                   help="comma-separated variants to train (all five for the full table)")
+    p.add_argument("--tasks", type=choice_list(TABLE_TASKS, "task"), default=",".join(TABLE_TASKS),
+                   help="comma-separated tasks to train each variant for")
+    p.add_argument("--class-weights", choices=("none", "balanced"), default="balanced",
+                   help="loss weighting of every variant (without it a detector settles on the majority)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -167,6 +173,17 @@ def add_commands(subparsers) -> None:
     p.add_argument("--run", type=Path, required=True, help="run folder (or a checkpoint file in one)")
     p.add_argument("--out", type=Path, default=None, help="ONNX file (default <run>/model.onnx)")
     p.set_defaults(func=_export)
+
+
+def choice_list(valid: tuple[str, ...], what: str):
+    """An argparse type: a comma-separated list of names from `valid`, each unknown one named."""
+    def parse(value: str) -> tuple[str, ...]:
+        names = tuple(v.strip() for v in value.split(",") if v.strip())
+        unknown = [n for n in names if n not in valid]
+        if unknown or not names:
+            raise argparse.ArgumentTypeError(f"unknown {what} {', '.join(unknown) or repr(value)}; valid: {', '.join(valid)}")
+        return names
+    return parse
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -243,7 +260,8 @@ def _ablate(args: argparse.Namespace) -> int:
     from monitor.ablate import AblateConfig, ablate
 
     ablate(AblateConfig(data=args.data, out=args.out, epochs=args.epochs, config=args.config, seed=args.seed,
-                        patience=args.patience, samplings=args.samplings, threads=args.threads,
+                        patience=args.patience, samplings=args.samplings, modalities=args.modalities,
+                        tasks=args.tasks, class_weights=args.class_weights, threads=args.threads,
                         device=args.device, progress=not args.quiet))
     return 0
 

@@ -11,16 +11,12 @@ import argparse
 import json
 from pathlib import Path
 
+from monitor.cli import choice_list
 from policies import ENV_IDS, LEARNED_BASES, POLICIES as POLICY_NAMES, TASKS
 _FORMATTER = argparse.ArgumentDefaultsHelpFormatter
 
 
-def _policy_list(value: str) -> tuple[str, ...]:
-    names = tuple(v.strip() for v in value.split(",") if v.strip())
-    unknown = [n for n in names if n not in POLICY_NAMES]
-    if unknown or not names:
-        raise argparse.ArgumentTypeError(f"unknown policy {', '.join(unknown) or value!r}; valid: {', '.join(POLICY_NAMES)}")
-    return names
+_policy_list = choice_list(POLICY_NAMES, "policy")
 
 
 def _policy(value: str) -> tuple[str, ...]:

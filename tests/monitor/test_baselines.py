@@ -5,6 +5,7 @@ from conftest import TINY
 from monitor import data as D
 from monitor.ablate import AblateConfig, ablate
 import numpy as np
+import pytest
 
 from monitor.baselines import frame_change, majority, mfcc_stats, run_baselines
 from monitor.features import FeatureConfig
@@ -23,6 +24,13 @@ def test_mfcc_svm_baseline_hears_the_classes(native_dir, tmp_path):
     scores = run_baselines(parts, "classify", cache, seed=0)
     assert scores["mfcc_svm"]["f1"] > 0.9 > scores["majority"]["f1"]  # each class has its own pitch
     assert scores["change_trees"]["f1"] > 0.9  # ... and its own patch colour, shown in the retreat only
+
+
+def test_ablate_config_names_an_unknown_variant_or_task(tmp_path):
+    with pytest.raises(ValueError, match="AblateConfig.modalities: unknown \\['sonar'\\]"):
+        AblateConfig(data=tmp_path, modalities=("rgb", "sonar"))
+    with pytest.raises(ValueError, match="AblateConfig.tasks: unknown \\['cascade'\\]"):
+        AblateConfig(data=tmp_path, tasks=("cascade",))
 
 
 def test_frame_change_statistics_see_what_changed():
@@ -53,6 +61,7 @@ def test_ablate_writes_table_iii_beside_the_paper(native_dir, tmp_path):
     for task in ("detect", "classify"):
         assert 0.0 <= table["ours"]["rgbda"][task]["f1"] <= 1.0
         assert (tmp_path / "ablate" / f"{task}-depth" / "metrics.json").exists()
+    assert json.loads((tmp_path / "ablate" / "detect-depth" / "train_config.json").read_text())["class_weights"] == "balanced"
     split = D.load_split(tmp_path / "ablate" / "split.json")
     assert all(D.load_split(tmp_path / "ablate" / f"{t}-{m}" / "split.json") == split
                for t in ("detect", "classify") for m in ("depth", "rgbda"))

@@ -21,7 +21,7 @@ def test_help_names_every_flag(capsys):
         "calibrate": ["--run", "--data", "--cuts", "--json"],
         "split": ["--data", "--out", "--extend", "--seed", "--json"],
         "ensemble": ["--runs", "--out", "--no-calibrate"],
-        "ablate": ["--data", "--out", "--epochs"],
+        "ablate": ["--data", "--out", "--epochs", "--modalities", "--tasks", "--class-weights"],
         "export": ["--run", "--out"],
     }.items():
         with pytest.raises(SystemExit):
@@ -42,6 +42,22 @@ def test_train_parses_into_a_train_config(monkeypatch):
     assert cfg.learning_rate == 1e-5  # the paper's
     with pytest.raises(SystemExit):
         parser().parse_args(["train", "--data", "d", "--task", "segment", "--modalities", "audio"])
+
+
+def test_ablate_parses_its_variants_and_tasks(monkeypatch, capsys):
+    seen = {}
+    monkeypatch.setattr("monitor.ablate.ablate", lambda cfg: seen.update(cfg=cfg))
+    args = parser().parse_args(["ablate", "--data", "d", "--modalities", "audio, rgbda", "--tasks", "classify"])
+    assert args.func(args) == 0
+    cfg = seen["cfg"]
+    assert (cfg.modalities, cfg.tasks, cfg.class_weights) == (("audio", "rgbda"), ("classify",), "balanced")
+    args = parser().parse_args(["ablate", "--data", "d"])
+    args.func(args)
+    assert seen["cfg"].modalities == ("rgb", "depth", "rgbd", "audio", "rgbda")  # the whole table by default
+    for flag, value, named in (("--modalities", "rgb,sonar", "unknown variant sonar"), ("--tasks", "segment", "unknown task segment")):
+        with pytest.raises(SystemExit):
+            parser().parse_args(["ablate", "--data", "d", flag, value])
+        assert named in capsys.readouterr().err
 
 
 def test_evaluate_json_prints_the_metrics_last(trained_run, capsys):
