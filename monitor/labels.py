@@ -7,8 +7,8 @@ CLASSES = ("success", "collision", "miss", "overflow", "spill", "overturn")
 DETECT = ("success", "failure")
 FAILURES = CLASSES[1:]
 TASKS = ("detect", "classify", "cascade")
-TABLE_TASKS = ("detect", "classify")  # the tasks of the paper's Table III
 """detect: success vs failure; classify: the 6 classes stand-alone; cascade: failure type given a failure."""
+TABLE_TASKS = ("detect", "classify")  # the tasks of the paper's Table III
 MODALITIES = ("rgb", "depth", "rgbd", "audio", "rgbda")
 AUDIO_MODALITIES = ("audio", "rgbda")
 UNTYPED_FAILURE = "failure"
