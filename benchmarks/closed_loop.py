@@ -44,8 +44,14 @@ def compact_checkpoint(folder: Path) -> Path:
     config = preset("compact", "rgbda", len(labels))
     torch.manual_seed(0)
     path = folder / "compact-untrained.pt"
-    save_checkpoint(path, FinoNet(config), task="classify", labels=labels,
-                    features=FeatureConfig.from_model(config).to_dict(), seed=0)
+    save_checkpoint(
+        path,
+        FinoNet(config),
+        task="classify",
+        labels=labels,
+        features=FeatureConfig.from_model(config).to_dict(),
+        seed=0,
+    )
     return path
 
 
@@ -61,19 +67,30 @@ def measure(env: BaxterRecoveryEnv, action: str, seeds: list[int]) -> dict:
         wall += time.perf_counter() - w0
         cpu += time.process_time() - c0
         sim += info["time_s"]
-    return {"sim_per_wall": round(sim / wall, 2), "sim_per_cpu": round(sim / cpu, 2),
-            "sim_s_per_episode": round(sim / len(seeds), 2)}
+    return {
+        "sim_per_wall": round(sim / wall, 2),
+        "sim_per_cpu": round(sim / cpu, 2),
+        "sim_s_per_episode": round(sim / len(seeds), 2),
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--monitor", type=Path, default=None, help="checkpoint (default: the shipped one, else an "
-                                                                   "untrained compact classifier)")
+    parser.add_argument(
+        "--monitor",
+        type=Path,
+        default=None,
+        help="checkpoint (default: the shipped one, else an untrained compact classifier)",
+    )
     parser.add_argument("--seeds", type=int, default=2, help="episodes per action and setting")
     parser.add_argument("--actions", nargs="*", default=list(ACTIONS))
     parser.add_argument("--interval", type=float, default=0.5, help="decision interval, s")
-    parser.add_argument("--camera-rate", type=float, default=10.0,
-                        help="head-camera frame rate, Hz (rendering is most of the cost; the monitor samples 8 frames)")
+    parser.add_argument(
+        "--camera-rate",
+        type=float,
+        default=10.0,
+        help="head-camera frame rate, Hz (rendering is most of the cost; the monitor samples 8 frames)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     seeds = list(range(args.seeds))
@@ -85,7 +102,9 @@ def main() -> None:
             "camera+microphone": BaxterRecoveryEnv(sensors="rgbda", **common),
             "camera+microphone+monitor": BaxterRecoveryEnv(monitor=str(monitor), **common),
         }
-        for env in settings.values():  # first-use costs (librosa's lazy import, torch's first passes) are not throughput
+        for (
+            env
+        ) in settings.values():  # first-use costs (librosa's lazy import, torch's first passes) are not throughput
             env.reset(seed=10_000)
             for _ in range(3):
                 env.step(CONTINUE)
@@ -94,15 +113,27 @@ def main() -> None:
             env.close()
     with_monitor = results["camera+microphone+monitor"]
     total_sim = sum(r["sim_s_per_episode"] for r in with_monitor.values())
-    overall = {key: round(total_sim / sum(r["sim_s_per_episode"] / r[key] for r in with_monitor.values()), 2)
-               for key in ("sim_per_wall", "sim_per_cpu")}
-    print(json.dumps({
-        "benchmark": "closed_loop_throughput", "monitor": str(args.monitor or ("shipped" if DEFAULT_MONITOR.is_file()
-                                                                             else "untrained compact rgbda")),
-        "decision_interval_s": args.interval, "camera_rate_hz": args.camera_rate, "seeds": args.seeds, "per_setting": results,
-        "with_monitor_overall": overall, "goal_real_time_factor": GOAL,
-        "goal_met_cpu": overall["sim_per_cpu"] >= GOAL, "load_average_1min": round(os.getloadavg()[0], 2),
-    }, indent=2))
+    overall = {
+        key: round(total_sim / sum(r["sim_s_per_episode"] / r[key] for r in with_monitor.values()), 2)
+        for key in ("sim_per_wall", "sim_per_cpu")
+    }
+    print(
+        json.dumps(
+            {
+                "benchmark": "closed_loop_throughput",
+                "monitor": str(args.monitor or ("shipped" if DEFAULT_MONITOR.is_file() else "untrained compact rgbda")),
+                "decision_interval_s": args.interval,
+                "camera_rate_hz": args.camera_rate,
+                "seeds": args.seeds,
+                "per_setting": results,
+                "with_monitor_overall": overall,
+                "goal_real_time_factor": GOAL,
+                "goal_met_cpu": overall["sim_per_cpu"] >= GOAL,
+                "load_average_1min": round(os.getloadavg()[0], 2),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

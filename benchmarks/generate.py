@@ -39,13 +39,21 @@ from twin.generate import GenerateConfig, episode_config, generate, plan  # noqa
 
 
 def throughput(episodes: int, workers: int, seed: int, root: Path) -> dict:
-    summary = generate(GenerateConfig(out=root / f"w{workers}", episodes=episodes, workers=workers, seed=seed,
-                                      progress=False))
+    summary = generate(
+        GenerateConfig(out=root / f"w{workers}", episodes=episodes, workers=workers, seed=seed, progress=False)
+    )
     made, wall = summary["new"], summary["seconds"]
     per_minute = made / wall * 60
-    return {"workers": workers, "episodes": made, "errors": len(summary["errors"]), "wall_s": round(wall, 1),
-            "episodes_per_minute": round(per_minute, 2), "episodes_per_core_minute": round(per_minute / workers, 2),
-            "minutes_for_1000": round(1000 / per_minute, 1), "agreement": summary["agreement"]}
+    return {
+        "workers": workers,
+        "episodes": made,
+        "errors": len(summary["errors"]),
+        "wall_s": round(wall, 1),
+        "episodes_per_minute": round(per_minute, 2),
+        "episodes_per_core_minute": round(per_minute / workers, 2),
+        "minutes_for_1000": round(1000 / per_minute, 1),
+        "agreement": summary["agreement"],
+    }
 
 
 @contextmanager
@@ -71,9 +79,13 @@ def split(episodes: int, seed: int) -> dict:
     config = episode_config(GenerateConfig(out=Path(".")))
     totals: dict[str, float] = defaultdict(float)
     wall, sim, recorded, errors = 0.0, 0.0, 0, []
-    with timed(world.World, "step", totals), timed(camera.HeadCamera, "capture", totals), \
-            timed(audio.Microphone, "_on_step", totals), timed(audio.Microphone, "read_all", totals), \
-            timed(dataset, "pack_episode", totals):
+    with (
+        timed(world.World, "step", totals),
+        timed(camera.HeadCamera, "capture", totals),
+        timed(audio.Microphone, "_on_step", totals),
+        timed(audio.Microphone, "read_all", totals),
+        timed(dataset, "pack_episode", totals),
+    ):
         for request in plan(episodes, seed=seed):
             before, start = dict(totals), time.perf_counter()
             try:
@@ -94,18 +106,23 @@ def split(episodes: int, seed: int) -> dict:
         "encoding": totals["pack_episode"],
     }
     parts["other"] = wall - sum(parts.values())
-    return {"episodes": recorded, "errors": errors, "wall_s_per_episode": round(wall / recorded, 3),
-            "sim_s_per_episode": round(sim / recorded, 2),
-            "seconds_per_episode": {k: round(v / recorded, 3) for k, v in parts.items()},
-            "fraction": {k: round(v / wall, 3) for k, v in parts.items()}}
+    return {
+        "episodes": recorded,
+        "errors": errors,
+        "wall_s_per_episode": round(wall / recorded, 3),
+        "sim_s_per_episode": round(sim / recorded, 2),
+        "seconds_per_episode": {k: round(v / recorded, 3) for k, v in parts.items()},
+        "fraction": {k: round(v / wall, 3) for k, v in parts.items()},
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=100, help="episodes per throughput run (0: no throughput run)")
     parser.add_argument("--workers", type=int, nargs="+", default=[2, 1], help="worker counts to measure")
-    parser.add_argument("--profile-episodes", type=int, default=10,
-                        help="episodes of the single-process time split (0: no split)")
+    parser.add_argument(
+        "--profile-episodes", type=int, default=10, help="episodes of the single-process time split (0: no split)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="plan seed")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
@@ -113,10 +130,14 @@ def main() -> None:
     agreement = max(runs, key=lambda r: r["episodes"])["agreement"] if runs else None
     for run in runs:
         del run["agreement"]
-    result = {"mix": "paper", "cpu_count": os.cpu_count(), "throughput": runs,
-              "split": split(args.profile_episodes, args.seed) if args.profile_episodes > 0 else None,
-              "agreement": agreement,
-              "goal": "1000 episodes in 10 min on 2 cores (>= 1000 in 30 min)"}
+    result = {
+        "mix": "paper",
+        "cpu_count": os.cpu_count(),
+        "throughput": runs,
+        "split": split(args.profile_episodes, args.seed) if args.profile_episodes > 0 else None,
+        "agreement": agreement,
+        "goal": "1000 episodes in 10 min on 2 cores (>= 1000 in 30 min)",
+    }
     print(json.dumps(result))
 
 

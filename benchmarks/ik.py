@@ -47,10 +47,15 @@ def summarise(times_s: list[float], errors: list[tuple[float, float]], limit_vio
         # what one usable answer costs: all the time spent over the targets reached within tolerance
         "ms_per_reached_target": round(1e3 * float(np.sum(times_s)) / reached.sum(), 3) if reached.any() else None,
         "ms_median": round(1e3 * float(np.median(times_s)), 3),
-        "position_error_mm": {"median": float(f"{np.median(pos_mm):.3g}"), "p90": float(f"{np.percentile(pos_mm, 90):.3g}"),
-                              "max": float(f"{pos_mm.max():.3g}")},
-        "orientation_error_deg": {"median": float(f"{np.median(rot_deg):.3g}"),
-                                  "p90": float(f"{np.percentile(rot_deg, 90):.3g}")},
+        "position_error_mm": {
+            "median": float(f"{np.median(pos_mm):.3g}"),
+            "p90": float(f"{np.percentile(pos_mm, 90):.3g}"),
+            "max": float(f"{pos_mm.max():.3g}"),
+        },
+        "orientation_error_deg": {
+            "median": float(f"{np.median(rot_deg):.3g}"),
+            "p90": float(f"{np.percentile(rot_deg, 90):.3g}"),
+        },
         "success_rate": float(np.mean(reached)),
         "joint_limit_violations": limit_violations,
     }
@@ -62,11 +67,18 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--iterations", type=int, default=100, help="PyBullet maxNumIterations")
     parser.add_argument("--threshold", type=float, default=1e-5, help="PyBullet residualThreshold")
-    parser.add_argument("--repeats", type=int, default=5,
-                        help="timed passes over the targets per solver (after one warm-up pass); the median pass is reported")
-    parser.add_argument("--both-arms", action="store_true",
-                        help="load Baxter with both arms active (19 links) instead of the twin's default, whose idle "
-                             "left arm is frozen (10 links); PyBullet's IK works over every movable joint of the body")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="timed passes over the targets per solver (after one warm-up pass); the median pass is reported",
+    )
+    parser.add_argument(
+        "--both-arms",
+        action="store_true",
+        help="load Baxter with both arms active (19 links) instead of the twin's default, whose idle "
+        "left arm is frozen (10 links); PyBullet's IK works over every movable joint of the body",
+    )
     args = parser.parse_args()
     random.seed(args.seed)
     rng = np.random.default_rng(args.seed)
@@ -91,8 +103,9 @@ def main() -> None:
         except IKError as err:
             return err.q_best
 
-    movable = [j for j in range(client.getNumJoints(robot.id))
-               if client.getJointInfo(robot.id, j)[2] != pybullet.JOINT_FIXED]  # the IK's DOF order
+    movable = [
+        j for j in range(client.getNumJoints(robot.id)) if client.getJointInfo(robot.id, j)[2] != pybullet.JOINT_FIXED
+    ]  # the IK's DOF order
     columns = [movable.index(j) for j in robot.arm_ids[side]]
     lower = [client.getJointInfo(robot.id, j)[8] for j in movable]
     upper = [client.getJointInfo(robot.id, j)[9] for j in movable]
@@ -108,16 +121,24 @@ def main() -> None:
         def solve(position, quat) -> np.ndarray:
             wrist_position, wrist_quat = client.multiplyTransforms(position, quat, *offset)
             solution = client.calculateInverseKinematics(
-                robot.id, link, wrist_position, wrist_quat, maxNumIterations=args.iterations,
-                residualThreshold=args.threshold, **options)
+                robot.id,
+                link,
+                wrist_position,
+                wrist_quat,
+                maxNumIterations=args.iterations,
+                residualThreshold=args.threshold,
+                **options,
+            )
             return np.array(solution)[columns]
+
         return solve
 
     solvers = {
         "pinocchio": pinocchio_ik,
         "pybullet": pybullet_ik(),
-        "pybullet_nullspace": pybullet_ik(lowerLimits=lower, upperLimits=upper, restPoses=rest,
-                                          jointRanges=[u - lo for lo, u in zip(lower, upper)]),
+        "pybullet_nullspace": pybullet_ik(
+            lowerLimits=lower, upperLimits=upper, restPoses=rest, jointRanges=[u - lo for lo, u in zip(lower, upper)]
+        ),
     }
     # Timed passes over all targets, the solvers interleaved so that a slow spell of the machine
     # hits them alike; each solver's per-call times are its median pass's. The first pass warms up.
@@ -143,22 +164,33 @@ def main() -> None:
     variants = [name for name in solvers if name != "pinocchio"]
 
     pin_ms, pb_ms = results["pinocchio"]["ms_mean"], min(results[v]["ms_mean"] for v in variants)
-    print(json.dumps({
-        "benchmark": "ik", "arm": side, "targets": args.targets, "seed": args.seed,
-        "pybullet_options": {"maxNumIterations": args.iterations, "residualThreshold": args.threshold},
-        "timed_passes": args.repeats,
-        "success_criterion": f"<= {ACCEPT_MM} mm and <= {ACCEPT_DEG} deg",
-        **results,
-        "robot_links": client.getNumJoints(robot.id),
-        "pinocchio_faster": pin_ms < pb_ms,
-        "pinocchio_faster_per_reached_target": all(
-            results[v]["ms_per_reached_target"] is None
-            or results["pinocchio"]["ms_per_reached_target"] < results[v]["ms_per_reached_target"] for v in variants),
-        "pinocchio_more_accurate": all(
-            results["pinocchio"]["success_rate"] >= results[v]["success_rate"]
-            and results["pinocchio"]["position_error_mm"]["p90"] <= results[v]["position_error_mm"]["p90"]
-            for v in variants),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "ik",
+                "arm": side,
+                "targets": args.targets,
+                "seed": args.seed,
+                "pybullet_options": {"maxNumIterations": args.iterations, "residualThreshold": args.threshold},
+                "timed_passes": args.repeats,
+                "success_criterion": f"<= {ACCEPT_MM} mm and <= {ACCEPT_DEG} deg",
+                **results,
+                "robot_links": client.getNumJoints(robot.id),
+                "pinocchio_faster": pin_ms < pb_ms,
+                "pinocchio_faster_per_reached_target": all(
+                    results[v]["ms_per_reached_target"] is None
+                    or results["pinocchio"]["ms_per_reached_target"] < results[v]["ms_per_reached_target"]
+                    for v in variants
+                ),
+                "pinocchio_more_accurate": all(
+                    results["pinocchio"]["success_rate"] >= results[v]["success_rate"]
+                    and results["pinocchio"]["position_error_mm"]["p90"] <= results[v]["position_error_mm"]["p90"]
+                    for v in variants
+                ),
+            },
+            indent=2,
+        )
+    )
     world.close()
 
 

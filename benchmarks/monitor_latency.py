@@ -55,10 +55,21 @@ def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: in
     mfcc = torch.randn(1, cfg.audio_windows, cfg.n_mfcc) if cfg.uses_audio else None
     macs = {key: members * n for key, n in estimate_macs(cfg).items()}  # one network's, times the members
     warmup = 2 if name == "compact" else 1
-    result = {"config": {"image_size": S, "filters": list(cfg.filters), "padded": cfg.padded, "pooled": cfg.pooled,
-                         "audio_filters": cfg.audio_filters, "audio_kernel": cfg.audio_kernel, "fc": cfg.fc,
-                         "frame_delta": cfg.frame_delta},
-              "members": members, "parameters": count_parameters(model), "repeats": repeats}
+    result = {
+        "config": {
+            "image_size": S,
+            "filters": list(cfg.filters),
+            "padded": cfg.padded,
+            "pooled": cfg.pooled,
+            "audio_filters": cfg.audio_filters,
+            "audio_kernel": cfg.audio_kernel,
+            "fc": cfg.fc,
+            "frame_delta": cfg.frame_delta,
+        },
+        "members": members,
+        "parameters": count_parameters(model),
+        "repeats": repeats,
+    }
     with torch.no_grad():
         if cfg.uses_vision:
             reference = frames[0, :1].expand_as(frames[0]) if cfg.frame_delta else None  # the sequence's first frame
@@ -95,9 +106,14 @@ def main() -> None:
     torch.manual_seed(args.seed)
     torch.set_num_threads(1)
     report = {
-        "benchmark": "monitor_latency", "threads": torch.get_num_threads(), "torch": torch.__version__,
-        "machine": platform.machine(), "modalities": args.modalities, "num_classes": args.num_classes,
-        "goals_ms": GOALS_MS, "loadavg_1min_before": round(os.getloadavg()[0], 2),
+        "benchmark": "monitor_latency",
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "machine": platform.machine(),
+        "modalities": args.modalities,
+        "num_classes": args.num_classes,
+        "goals_ms": GOALS_MS,
+        "loadavg_1min_before": round(os.getloadavg()[0], 2),
     }
     for name in args.presets:
         repeats = args.repeats if name == "compact" else max(3, args.repeats // 5)

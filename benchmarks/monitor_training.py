@@ -30,8 +30,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from monitor.train import seed_everything, train_step
 from monitor.model import FinoNet, preset
+from monitor.train import seed_everything, train_step
 
 
 def model_throughput(name: str, batch_size: int, steps: int, warmup: int, seed: int) -> dict:
@@ -50,8 +50,12 @@ def model_throughput(name: str, batch_size: int, steps: int, warmup: int, seed: 
     for _ in range(steps):
         train_step(model, optimizer, loss_fn, frames, mfcc, target)
     seconds = time.perf_counter() - start
-    return {"batch_size": batch_size, "steps": steps, "seconds_per_step": round(seconds / steps, 4),
-            "model_sequences_per_s": round(batch_size * steps / seconds, 3)}
+    return {
+        "batch_size": batch_size,
+        "steps": steps,
+        "seconds_per_step": round(seconds / steps, 4),
+        "model_sequences_per_s": round(batch_size * steps / seconds, 3),
+    }
 
 
 def data_throughput(items: int, seed: int) -> float:
@@ -68,8 +72,9 @@ def data_throughput(items: int, seed: int) -> float:
         recset = D.load_records(root)
         features = FeatureConfig.from_model(preset("compact", "rgbda", 6))
         features.mfcc_mean, features.mfcc_std = (0.0,) * 20, (1.0,) * 20
-        ds = D.SequenceDataset(recset.records, "classify", "rgbda", D.FeatureCache(Path(tmp) / "cache", features),
-                               train=True, seed=seed)
+        ds = D.SequenceDataset(
+            recset.records, "classify", "rgbda", D.FeatureCache(Path(tmp) / "cache", features), train=True, seed=seed
+        )
         for i in range(len(ds)):  # fill the cache
             ds[i]
         start = time.perf_counter()
@@ -81,14 +86,27 @@ def data_throughput(items: int, seed: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, nargs="+", default=[1, os.cpu_count() or 1],
-                        help="torch thread counts to measure (a busy shared machine can favour 1)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=[1, os.cpu_count() or 1],
+        help="torch thread counts to measure (a busy shared machine can favour 1)",
+    )
     parser.add_argument("--steps", type=int, default=10, help="timed optimizer steps, compact (batch 8)")
-    parser.add_argument("--paper-steps", type=int, default=1, help="timed optimizer steps, paper (batch 1; slow on CPU)")
+    parser.add_argument(
+        "--paper-steps", type=int, default=1, help="timed optimizer steps, paper (batch 1; slow on CPU)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    out = {"machine": {"cpu_count": os.cpu_count(), "processor": platform.processor() or platform.machine(),
-                       "torch": torch.__version__, "load_average_before": list(os.getloadavg())}}
+    out = {
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "processor": platform.processor() or platform.machine(),
+            "torch": torch.__version__,
+            "load_average_before": list(os.getloadavg()),
+        }
+    }
     torch.set_num_threads(1)
     data_rate = data_throughput(items=200, seed=args.seed)
     out["data_sequences_per_s"] = round(data_rate, 1)

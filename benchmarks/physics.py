@@ -36,9 +36,13 @@ def measure(action: str, seeds: list[int]) -> dict:
         wall += t2 - t1
         setup += t1 - t0
         execution.close()
-    return {"real_time_factor": round(sim / wall, 2), "sim_s_per_episode": round(sim / len(seeds), 2),
-            "wall_s_per_episode": round(wall / len(seeds), 3), "setup_s_per_episode": round(setup / len(seeds), 3),
-            "nominal_success": f"{successes}/{len(seeds)}"}
+    return {
+        "real_time_factor": round(sim / wall, 2),
+        "sim_s_per_episode": round(sim / len(seeds), 2),
+        "wall_s_per_episode": round(wall / len(seeds), 3),
+        "setup_s_per_episode": round(setup / len(seeds), 3),
+        "nominal_success": f"{successes}/{len(seeds)}",
+    }
 
 
 def main() -> None:
@@ -49,8 +53,16 @@ def main() -> None:
     measure(args.actions[0], [0])  # warm-up: the first episode of a process pays one-off import and cache costs
     results = {action: measure(action, list(range(args.seeds))) for action in args.actions}
     goals = {a: (5.0 if a == "pour" else 20.0) for a in args.actions}
-    print(json.dumps({"benchmark": "physics_real_time_factor", "per_action": results,
-                      "goal_met": {a: results[a]["real_time_factor"] >= goals[a] for a in args.actions}}, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "physics_real_time_factor",
+                "per_action": results,
+                "goal_met": {a: results[a]["real_time_factor"] >= goals[a] for a in args.actions},
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -27,9 +27,16 @@ PAPER_TABLE_III = {
     "audio": {"detect": (0.6801, 0.6486, 0.6640), "classify": (0.7475, 0.6216, 0.6788)},
     "rgbda": {"detect": (0.8665, 0.8648, 0.8656), "classify": (0.8085, 0.7837, 0.7959)},
 }
-ROW_NAMES = {"rgb": "FINO-Net-RGB", "depth": "FINO-Net-D", "rgbd": "FINO-Net-RGB-D", "audio": "FINO-Net-A",
-             "rgbda": "FINO-Net-RGB-D-A", "majority": "Majority class", "mfcc_svm": "MFCC statistics + SVM",
-             "change_trees": "Frame change + MFCC trees (not in the paper)"}
+ROW_NAMES = {
+    "rgb": "FINO-Net-RGB",
+    "depth": "FINO-Net-D",
+    "rgbd": "FINO-Net-RGB-D",
+    "audio": "FINO-Net-A",
+    "rgbda": "FINO-Net-RGB-D-A",
+    "majority": "Majority class",
+    "mfcc_svm": "MFCC statistics + SVM",
+    "change_trees": "Frame change + MFCC trees (not in the paper)",
+}
 
 
 @dataclass
@@ -92,29 +99,56 @@ def ablate(cfg: AblateConfig) -> dict:
     for task in cfg.tasks:
         for modalities in cfg.modalities:
             tcfg = TrainConfig(
-                data=cfg.data, task=task, modalities=modalities, config=cfg.config, epochs=cfg.epochs,
-                out=out / f"{task}-{modalities}", seed=cfg.seed, batch_size=cfg.batch_size, patience=cfg.patience,
-                split=split_path, class_weights=cfg.class_weights, model_overrides=cfg.model_overrides,
-                threads=cfg.threads, device=cfg.device, progress=cfg.progress,
+                data=cfg.data,
+                task=task,
+                modalities=modalities,
+                config=cfg.config,
+                epochs=cfg.epochs,
+                out=out / f"{task}-{modalities}",
+                seed=cfg.seed,
+                batch_size=cfg.batch_size,
+                patience=cfg.patience,
+                split=split_path,
+                class_weights=cfg.class_weights,
+                model_overrides=cfg.model_overrides,
+                threads=cfg.threads,
+                device=cfg.device,
+                progress=cfg.progress,
             )
             print(f"== {task} / {modalities} ==")
-            m = evaluate(train(tcfg), samplings=cfg.samplings, seed=cfg.seed, threads=cfg.threads, device=cfg.device,
-                         progress=cfg.progress)
-            results.setdefault(modalities, {})[task] = _scores(m) | {
-                "sampling_f1": m["sampling"]["f1"], "ece": m["ece"], "run": m["run"]} | (
-                {"as_detection_f1": m["as_detection"]["f1"]} if "as_detection" in m else {})
+            m = evaluate(
+                train(tcfg),
+                samplings=cfg.samplings,
+                seed=cfg.seed,
+                threads=cfg.threads,
+                device=cfg.device,
+                progress=cfg.progress,
+            )
+            results.setdefault(modalities, {})[task] = (
+                _scores(m)
+                | {"sampling_f1": m["sampling"]["f1"], "ece": m["ece"], "run": m["run"]}
+                | ({"as_detection_f1": m["as_detection"]["f1"]} if "as_detection" in m else {})
+            )
         cache = D.FeatureCache(D.default_cache_root(cfg.data), _features(cfg))
         for name, scores in run_baselines(parts, task, cache, cfg.seed).items():
             results.setdefault(name, {})[task] = _scores(scores)
 
     table = {
-        "data": str(cfg.data), "config": cfg.config, "seed": cfg.seed, "split": str(split_path),
-        "test_recordings": len(parts["test"]), "skipped_no_audio": len(recset.skipped_no_audio),
+        "data": str(cfg.data),
+        "config": cfg.config,
+        "seed": cfg.seed,
+        "split": str(split_path),
+        "test_recordings": len(parts["test"]),
+        "skipped_no_audio": len(recset.skipped_no_audio),
         "ours": results,
-        "paper": {m: {t: dict(zip(("precision", "recall", "f1"), v)) for t, v in row.items()} for m, row in PAPER_TABLE_III.items()},
+        "paper": {
+            m: {t: dict(zip(("precision", "recall", "f1"), v)) for t, v in row.items()}
+            for m, row in PAPER_TABLE_III.items()
+        },
         "fusion_beats_single_modalities": {
             t: all(results["rgbda"][t]["f1"] > results[m][t]["f1"] for m in ("rgb", "depth", "rgbd", "audio"))
-            for t in cfg.tasks if all(m in results for m in ("rgb", "depth", "rgbd", "audio", "rgbda"))
+            for t in cfg.tasks
+            if all(m in results for m in ("rgb", "depth", "rgbd", "audio", "rgbda"))
         },
     }
     D.atomic_write_text(out / "table3.json", json.dumps(table, indent=1))
@@ -131,8 +165,13 @@ def _features(cfg: AblateConfig):
     """The preprocessing settings of the runs (the baselines share their MFCC cache)."""
     from monitor.features import FeatureConfig
 
-    return FeatureConfig.from_model(model_config(TrainConfig(data=cfg.data, task="detect", modalities="audio",
-                                                             config=cfg.config, model_overrides=cfg.model_overrides)))
+    return FeatureConfig.from_model(
+        model_config(
+            TrainConfig(
+                data=cfg.data, task="detect", modalities="audio", config=cfg.config, model_overrides=cfg.model_overrides
+            )
+        )
+    )
 
 
 def table3_markdown(table: dict) -> str:
@@ -159,6 +198,10 @@ def table3_markdown(table: dict) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     fusion = table["fusion_beats_single_modalities"]
     if fusion:
-        lines += ["", "RGB-D-A beats every single modality: " + ", ".join(f"{t} {'yes' if v else 'no'}" for t, v in fusion.items())]
+        lines += [
+            "",
+            "RGB-D-A beats every single modality: "
+            + ", ".join(f"{t} {'yes' if v else 'no'}" for t, v in fusion.items()),
+        ]
     lines += ["", "Cls. read as Det.: the classifier's verdict scored as detection (failure when p(success) < 0.5)."]
     return "\n".join(lines) + "\n"

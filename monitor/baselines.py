@@ -44,15 +44,29 @@ def frame_change(first: np.ndarray, last: np.ndarray, depth_max_m: float) -> np.
     moved = change > CHANGE_LEVELS[1]
     rows, cols = np.nonzero(moved)
     side = change.shape[0]
-    return np.array([*((change > t).mean() for t in CHANGE_LEVELS), *((depth > t).mean() for t in DEPTH_LEVELS_M),
-                     *((depth < -t).mean() for t in DEPTH_LEVELS_M),
-                     rows.std() / side if rows.size else 0.0, cols.std() / side if cols.size else 0.0,
-                     *(colour[:, moved].mean(axis=1) if moved.any() else np.zeros(3)),
-                     *(np.abs(colour).mean(axis=(1, 2))), float(valid.mean())], dtype=np.float64)
+    return np.array(
+        [
+            *((change > t).mean() for t in CHANGE_LEVELS),
+            *((depth > t).mean() for t in DEPTH_LEVELS_M),
+            *((depth < -t).mean() for t in DEPTH_LEVELS_M),
+            rows.std() / side if rows.size else 0.0,
+            cols.std() / side if cols.size else 0.0,
+            *(colour[:, moved].mean(axis=1) if moved.any() else np.zeros(3)),
+            *(np.abs(colour).mean(axis=(1, 2))),
+            float(valid.mean()),
+        ],
+        dtype=np.float64,
+    )
 
 
-def frame_change_trees(train_x: np.ndarray, train_y: list[int], test_x: np.ndarray, test_y: list[int],
-                       labels: tuple[str, ...], seed: int = 0) -> dict:
+def frame_change_trees(
+    train_x: np.ndarray,
+    train_y: list[int],
+    test_x: np.ndarray,
+    test_y: list[int],
+    labels: tuple[str, ...],
+    seed: int = 0,
+) -> dict:
     """Frame-change and MFCC statistics into gradient-boosted trees."""
     from sklearn.ensemble import HistGradientBoostingClassifier
 
@@ -67,8 +81,14 @@ def majority(train_targets: list[int], test_targets: list[int], labels: tuple[st
     return {"predicts": labels[most], **summary(test_targets, [most] * len(test_targets), labels)}
 
 
-def mfcc_svm(train_x: np.ndarray, train_y: list[int], test_x: np.ndarray, test_y: list[int],
-             labels: tuple[str, ...], seed: int = 0) -> dict:
+def mfcc_svm(
+    train_x: np.ndarray,
+    train_y: list[int],
+    test_x: np.ndarray,
+    test_y: list[int],
+    labels: tuple[str, ...],
+    seed: int = 0,
+) -> dict:
     """Standardised MFCC statistics into an RBF SVM."""
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
@@ -104,8 +124,9 @@ def run_baselines(parts: dict[str, list[D.Recording]], task: str, cache: D.Featu
             rows.append(frame_change(feat.frames[idx[0]], feat.frames[idx[-1]], cache.cfg.depth_max_m))
         return np.stack(rows)
 
-    out["change_trees"] = frame_change_trees(np.hstack([change(fit), stats(fit)]), fit_y,
-                                             np.hstack([change(test), stats(test)]), test_y, labels, seed)
+    out["change_trees"] = frame_change_trees(
+        np.hstack([change(fit), stats(fit)]), fit_y, np.hstack([change(test), stats(test)]), test_y, labels, seed
+    )
     return out
 
 

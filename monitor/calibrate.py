@@ -60,14 +60,20 @@ def fit_temperature(logits, targets) -> float:
     logits = torch.as_tensor(np.asarray(logits), dtype=torch.float64)
     targets = torch.as_tensor(np.asarray(targets), dtype=torch.long)
     if logits.ndim != 2 or len(logits) != len(targets) or len(targets) == 0:
-        raise ValueError(f"fit_temperature needs (N, C) logits and N targets, N > 0; got {tuple(logits.shape)} "
-                         f"and {tuple(targets.shape)}")
+        raise ValueError(
+            f"fit_temperature needs (N, C) logits and N targets, N > 0; got {tuple(logits.shape)} "
+            f"and {tuple(targets.shape)}"
+        )
     if not torch.isfinite(logits).all():
         raise ValueError("fit_temperature: the logits hold NaN or inf values")
 
     low, high = (math.log(t) for t in TEMPERATURE_RANGE)
-    fit = minimize_scalar(lambda log_t: _nll(logits, targets, math.exp(log_t)), bounds=(low, high), method="bounded",
-                          options={"xatol": 1e-4})
+    fit = minimize_scalar(
+        lambda log_t: _nll(logits, targets, math.exp(log_t)),
+        bounds=(low, high),
+        method="bounded",
+        options={"xatol": 1e-4},
+    )
     return float(math.exp(fit.x))
 
 
@@ -91,8 +97,16 @@ def calibration_items(dataset: D.SequenceDataset, cuts: tuple[float, ...]) -> li
     return items
 
 
-def calibrate(run: Path, data: Path | None = None, *, cuts: tuple[float, ...] | None = None, batch_size: int = 16,
-              use_cache: bool = True, threads: int | None = None, device: str = "auto") -> dict:
+def calibrate(
+    run: Path,
+    data: Path | None = None,
+    *,
+    cuts: tuple[float, ...] | None = None,
+    batch_size: int = 16,
+    use_cache: bool = True,
+    threads: int | None = None,
+    device: str = "auto",
+) -> dict:
     """Fit the temperature of a run's checkpoint on its validation split and write it into the checkpoint
     (atomically). Returns what is also stored in the checkpoint's extra["calibration"]: temperature, the
     negative log-likelihood and expected calibration error before and after, the number of items, the cuts,
@@ -109,9 +123,13 @@ def calibrate(run: Path, data: Path | None = None, *, cuts: tuple[float, ...] | 
         cuts = PREFIX_CUTS if trained.get("prefixes", 0.0) > 0 else ()
     data, recset, cache_root = run_data(run_dir, data, need_audio=ckpt.config.uses_audio, use_cache=use_cache)
     val = D.apply_split(recset, D.load_split(split_path), split_path)["val"]
-    dataset = D.SequenceDataset(val, ckpt.task, ckpt.config.modalities,  # cuts labelled as the run learned them
-                                D.FeatureCache(cache_root, FeatureConfig.from_dict(ckpt.features)),
-                                anticipation_s=trained.get("anticipation_s", 0.0))
+    dataset = D.SequenceDataset(
+        val,
+        ckpt.task,
+        ckpt.config.modalities,  # cuts labelled as the run learned them
+        D.FeatureCache(cache_root, FeatureConfig.from_dict(ckpt.features)),
+        anticipation_s=trained.get("anticipation_s", 0.0),
+    )
     if len(dataset) == 0:
         raise ValueError(f"the validation split of {run_dir} on {data} has no recording for task {ckpt.task!r}")
     items = calibration_items(dataset, tuple(cuts))
@@ -123,24 +141,42 @@ def calibrate(run: Path, data: Path | None = None, *, cuts: tuple[float, ...] | 
     temperature = fit_temperature(logits, targets)
 
     def scores(t: float) -> dict:
-        return {"nll": _nll(logits, targets, t),
-                "ece": calibration(torch.softmax(logits / t, dim=1).numpy(), targets.numpy())["ece"]}
+        return {
+            "nll": _nll(logits, targets, t),
+            "ece": calibration(torch.softmax(logits / t, dim=1).numpy(), targets.numpy())["ece"],
+        }
 
     # At a bound the validation split is too small or too easy to say (every item right: the NLL falls as T -> 0).
     at_bound = not TEMPERATURE_RANGE[0] * 1.01 < temperature < TEMPERATURE_RANGE[1] / 1.01
-    result = {"temperature": temperature, "at_bound": at_bound, "before": scores(1.0), "after": scores(temperature),
-              "items": len(items), "recordings": len(dataset), "cuts": list(cuts)}
+    result = {
+        "temperature": temperature,
+        "at_bound": at_bound,
+        "before": scores(1.0),
+        "after": scores(temperature),
+        "items": len(items),
+        "recordings": len(dataset),
+        "cuts": list(cuts),
+    }
     model.temperature.fill_(temperature)
-    save_checkpoint(ckpt_path, model, task=ckpt.task, labels=ckpt.labels, features=ckpt.features, seed=ckpt.seed,
-                    extra={**ckpt.extra, "calibration": result})
+    save_checkpoint(
+        ckpt_path,
+        model,
+        task=ckpt.task,
+        labels=ckpt.labels,
+        features=ckpt.features,
+        seed=ckpt.seed,
+        extra={**ckpt.extra, "calibration": result},
+    )
     return result
 
 
 def describe(fit: dict) -> str:
     """One line on a `calibrate` result, for people."""
-    line = (f"temperature {fit['temperature']:.4f} on {fit['items']} validation items ({fit['recordings']} recordings, "
-            f"cuts {fit['cuts']}): NLL {fit['before']['nll']:.4f} -> {fit['after']['nll']:.4f}, "
-            f"ECE {fit['before']['ece']:.4f} -> {fit['after']['ece']:.4f}")
+    line = (
+        f"temperature {fit['temperature']:.4f} on {fit['items']} validation items ({fit['recordings']} recordings, "
+        f"cuts {fit['cuts']}): NLL {fit['before']['nll']:.4f} -> {fit['after']['nll']:.4f}, "
+        f"ECE {fit['before']['ece']:.4f} -> {fit['after']['ece']:.4f}"
+    )
     if fit["at_bound"]:
         line += " (at the bound of the search: too few validation errors to calibrate on)"
     return line

@@ -47,7 +47,13 @@ class Checkpoint:
 
 
 def save_checkpoint(
-    path: str | os.PathLike, model: FinoNet | FinoNetEnsemble, *, task: str, labels, features: dict, seed: int,
+    path: str | os.PathLike,
+    model: FinoNet | FinoNetEnsemble,
+    *,
+    task: str,
+    labels,
+    features: dict,
+    seed: int,
     extra: dict | None = None,
 ) -> None:
     """Write `model` and its metadata to `path` atomically (a crash never leaves a half-written checkpoint)."""
@@ -89,17 +95,23 @@ def load_checkpoint(
     except Exception as e:  # torch raises many kinds (zip, pickle, unpickler) for a file that is not a checkpoint
         # torch's first sentence, without its C++ source location: what follows is advice for trusted files
         reason = re.sub(r"^\[enforce fail at [^\]]*\]\s*\.?\s*", "", str(e).strip()).split("\n")[0].split(". ")[0]
-        raise ValueError(f"{path} is not a FINO-Net checkpoint: torch.load failed ({type(e).__name__}: {reason})") from None
+        raise ValueError(
+            f"{path} is not a FINO-Net checkpoint: torch.load failed ({type(e).__name__}: {reason})"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path} is not a FINO-Net checkpoint (no format tag {FORMAT!r}; a bare state_dict?)")
     if payload.get("version") not in (VERSION, ENSEMBLE_VERSION):
-        raise ValueError(f"checkpoint {path} has format version {payload.get('version')}; "
-                         f"this code reads {VERSION} and {ENSEMBLE_VERSION}")
+        raise ValueError(
+            f"checkpoint {path} has format version {payload.get('version')}; "
+            f"this code reads {VERSION} and {ENSEMBLE_VERSION}"
+        )
     ensemble = payload["version"] == ENSEMBLE_VERSION
     members = payload.get("members") if ensemble else 0
     if ensemble and not (isinstance(members, int) and members >= 2):
-        raise ValueError(f"checkpoint {path} is an ensemble (version {ENSEMBLE_VERSION}) without a valid "
-                         f"number of members: {payload.get('members')!r}")
+        raise ValueError(
+            f"checkpoint {path} is an ensemble (version {ENSEMBLE_VERSION}) without a valid "
+            f"number of members: {payload.get('members')!r}"
+        )
     missing = [k for k in _KEYS if k not in payload]
     if missing:
         raise ValueError(f"checkpoint {path} lacks the fields {missing}")
@@ -108,7 +120,8 @@ def load_checkpoint(
     if expected is not None and expected != config:
         diff = [
             f"{f.name} {getattr(config, f.name)!r} (file) vs {getattr(expected, f.name)!r} (expected)"
-            for f in fields(FinoNetConfig) if getattr(config, f.name) != getattr(expected, f.name)
+            for f in fields(FinoNetConfig)
+            if getattr(config, f.name) != getattr(expected, f.name)
         ]
         raise ValueError(f"checkpoint {path} was trained with another config: " + "; ".join(diff))
     labels = tuple(payload["labels"])
@@ -121,8 +134,13 @@ def load_checkpoint(
     _check_state_matches(model, state, config, path)
     model.load_state_dict(state, assign=True)
     return Checkpoint(
-        model=model.to(map_location).eval(), config=config, task=payload["task"], labels=labels,
-        features=payload["features"], seed=payload["seed"], extra=payload["extra"],
+        model=model.to(map_location).eval(),
+        config=config,
+        task=payload["task"],
+        labels=labels,
+        features=payload["features"],
+        seed=payload["seed"],
+        extra=payload["extra"],
     )
 
 
@@ -144,8 +162,9 @@ def _check_state_matches(model: FinoNet | FinoNetEnsemble, state: dict, config: 
     have = {k: tuple(v.shape) for k, v in state.items()}
     problems = [f"{k} missing" for k in want if k not in have]
     problems += [f"{k} unexpected" for k in have if k not in want]
-    problems += [f"{k} {have[k]} in the file vs {want[k]} for the config"
-                 for k in want if k in have and have[k] != want[k]]
+    problems += [
+        f"{k} {have[k]} in the file vs {want[k]} for the config" for k in want if k in have and have[k] != want[k]
+    ]
     if problems:
         shown = "; ".join(problems[:3]) + (f"; and {len(problems) - 3} more" if len(problems) > 3 else "")
         raise ValueError(

@@ -28,7 +28,16 @@ from pathlib import Path
 import numpy as np
 
 from monitor import features as F
-from monitor.labels import ACTIONS, AUDIO_MODALITIES, CLASSES, FAILURE_ACTIONS, FAILURES, UNTYPED_FAILURE, in_task, task_target
+from monitor.labels import (
+    ACTIONS,
+    AUDIO_MODALITIES,
+    CLASSES,
+    FAILURE_ACTIONS,
+    FAILURES,
+    UNTYPED_FAILURE,
+    in_task,
+    task_target,
+)
 
 SPLITS = ("train", "val", "test")
 SPLIT_FRACTIONS = (0.7, 0.1, 0.2)
@@ -120,8 +129,9 @@ class EpisodeFeatures:
 
 # -- telling the two kinds of folder apart ----------------------------------------------------------------------
 
+
 def detect_kind(root: Path) -> str:
-    """"native" or "failure" from a folder's contents; ValueError when it is neither."""
+    """ "native" or "failure" from a folder's contents; ValueError when it is neither."""
     root = Path(root)
     if not root.is_dir():
         raise ValueError(f"data folder {root} does not exist")
@@ -187,10 +197,17 @@ def _native_records(root: Path) -> list[Recording]:
         path = root / entry["file"]
         if not path.exists():
             raise ValueError(f"{where}: episode file {path} is missing")
-        records.append(Recording(
-            id=entry["id"], action=entry["action"], label=entry["label"], source="native", path=path,
-            onset_s=entry.get("onset_s"), digest=entry.get("sha256") or _stamp(path),
-        ))
+        records.append(
+            Recording(
+                id=entry["id"],
+                action=entry["action"],
+                label=entry["label"],
+                source="native",
+                path=path,
+                onset_s=entry.get("onset_s"),
+                digest=entry.get("sha256") or _stamp(path),
+            )
+        )
     if not records:
         raise ValueError(f"{manifest} lists no episode")
     return records
@@ -217,11 +234,13 @@ def _read_native(rec: Recording) -> Episode:
     frame_t = np.asarray(arrays["frame_t"], np.float64)
     if frame_t.shape != arrays["rgb"].shape[:1]:
         raise ValueError(f"{rec.path}: frame_t {frame_t.shape} does not match rgb {arrays['rgb'].shape}")
-    return Episode(arrays["rgb"], arrays["depth"], frame_t, region, arrays["audio"], sample_rate,
-                   float(arrays["audio_t0"]), phases)
+    return Episode(
+        arrays["rgb"], arrays["depth"], frame_t, region, arrays["audio"], sample_rate, float(arrays["audio_t0"]), phases
+    )
 
 
 # -- FAILURE layout ---------------------------------------------------------------------------------------------
+
 
 def _failure_records(root: Path) -> list[Recording]:
     records = []
@@ -229,8 +248,10 @@ def _failure_records(root: Path) -> list[Recording]:
         folder = annotation.name[: -len("_annotation.txt")]
         action = FAILURE_ACTIONS.get(folder, folder if folder in ACTIONS else None)
         if action is None:
-            raise ValueError(f"{annotation}: unknown action folder {folder!r}; expected one of "
-                             f"{sorted(FAILURE_ACTIONS)} (or {ACTIONS})")
+            raise ValueError(
+                f"{annotation}: unknown action folder {folder!r}; expected one of "
+                f"{sorted(FAILURE_ACTIONS)} (or {ACTIONS})"
+            )
         for row, line_no in _annotation_rows(annotation):
             name, label = row["name"], _failure_label(row, annotation, line_no)
             rgb_dir = root / "rgb_imgs" / folder / name
@@ -240,11 +261,19 @@ def _failure_records(root: Path) -> list[Recording]:
                     raise ValueError(f"{annotation} line {line_no} names recording {name!r}, but {d} is missing")
             wav = root / "audio" / folder / f"{name}.wav"
             start = row.get("start", "").strip()
-            records.append(Recording(
-                id=f"{folder}/{name}", action=action, label=label, source="failure", path=rgb_dir,
-                depth_dir=depth_dir, wav=wav if wav.exists() else None,
-                onset_s=float(start) if start else None, digest=_stamp(rgb_dir, depth_dir, wav),
-            ))
+            records.append(
+                Recording(
+                    id=f"{folder}/{name}",
+                    action=action,
+                    label=label,
+                    source="failure",
+                    path=rgb_dir,
+                    depth_dir=depth_dir,
+                    wav=wav if wav.exists() else None,
+                    onset_s=float(start) if start else None,
+                    digest=_stamp(rgb_dir, depth_dir, wav),
+                )
+            )
     return records
 
 
@@ -294,7 +323,9 @@ def _read_failure(rec: Recording) -> Episode:
     import cv2
 
     stems = sorted(p.stem for p in rec.path.glob("frame*.png"))
-    depth_stems = {p.stem for p in rec.depth_dir.glob("frame*.tiff")} | {p.stem for p in rec.depth_dir.glob("frame*.tif")}
+    depth_stems = {p.stem for p in rec.depth_dir.glob("frame*.tiff")} | {
+        p.stem for p in rec.depth_dir.glob("frame*.tif")
+    }
     paired = [s for s in stems if s in depth_stems]  # a frame needs both images
     if not paired:
         raise ValueError(f"{rec.path} and {rec.depth_dir} share no frame (frame*.png with frame*.tiff)")
@@ -372,15 +403,23 @@ class FeatureCache:
     def features(self, rec: Recording) -> EpisodeFeatures:
         if self.dir is None:
             return episode_features(rec, self.cfg)
-        entry = self.dir / (re.sub(r"[^A-Za-z0-9_.-]", "_", rec.id) + "-" + hashlib.sha1(f"{rec.id}|{rec.digest}".encode()).hexdigest()[:12])
+        entry = self.dir / (
+            re.sub(r"[^A-Za-z0-9_.-]", "_", rec.id)
+            + "-"
+            + hashlib.sha1(f"{rec.id}|{rec.digest}".encode()).hexdigest()[:12]
+        )
         if not (entry / "meta.json").exists():
             self._store(entry, episode_features(rec, self.cfg))
         meta = json.loads((entry / "meta.json").read_text())
         with np.load(entry / "arrays.npz") as small:
             frame_t, mean_depth, mfcc = small["frame_t"], small["mean_depth"], small["mfcc"]
         return EpisodeFeatures(
-            frames=np.load(entry / "frames.npy", mmap_mode="r"), frame_t=frame_t, mean_depth=mean_depth,
-            mfcc=mfcc if meta["has_audio"] else None, audio_t0=meta["audio_t0"], phases=meta["phases"],
+            frames=np.load(entry / "frames.npy", mmap_mode="r"),
+            frame_t=frame_t,
+            mean_depth=mean_depth,
+            mfcc=mfcc if meta["has_audio"] else None,
+            audio_t0=meta["audio_t0"],
+            phases=meta["phases"],
         )
 
     @staticmethod
@@ -390,8 +429,9 @@ class FeatureCache:
         np.save(tmp / "frames.npy", feat.frames.astype(np.float16))
         mfcc = np.zeros((0, 0), np.float32) if feat.mfcc is None else feat.mfcc
         np.savez(tmp / "arrays.npz", frame_t=feat.frame_t, mean_depth=feat.mean_depth, mfcc=mfcc)
-        (tmp / "meta.json").write_text(json.dumps(
-            {"has_audio": feat.mfcc is not None, "audio_t0": feat.audio_t0, "phases": feat.phases}))
+        (tmp / "meta.json").write_text(
+            json.dumps({"has_audio": feat.mfcc is not None, "audio_t0": feat.audio_t0, "phases": feat.phases})
+        )
         try:
             os.replace(tmp, entry)  # atomic: a reader sees the whole entry or none
         except OSError:  # another process stored it first
@@ -408,15 +448,19 @@ def default_cache_root(data: Path) -> Path:
 
 # -- model inputs -----------------------------------------------------------------------------------------------
 
-def frame_indices(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None,
-                  rng: np.random.Generator | None = None) -> np.ndarray:
+
+def frame_indices(
+    feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, rng: np.random.Generator | None = None
+) -> np.ndarray:
     """Which frames of a recording form its input sequence (occlusion drop, then phase sampling)."""
-    return F.sample_indices(feat.frame_t, F.visible(feat.mean_depth, cfg), cfg.n_frames,
-                            phases=feat.phases, until=until, rng=rng)
+    return F.sample_indices(
+        feat.frame_t, F.visible(feat.mean_depth, cfg), cfg.n_frames, phases=feat.phases, until=until, rng=rng
+    )
 
 
-def audio_windows_heard(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None,
-                        name: str = "recording") -> int:
+def audio_windows_heard(
+    feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, name: str = "recording"
+) -> int:
     """Complete MFCC windows of a recording's audio up to `until` (default: all of it)."""
     if feat.mfcc is None:
         raise ValueError(f"{name} has no audio, but the model needs it")
@@ -425,7 +469,9 @@ def audio_windows_heard(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: f
     return min(len(feat.mfcc), F.windows_until(F.samples_until(until, feat.audio_t0, cfg.sample_rate), cfg))
 
 
-def audio_input(feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, name: str = "recording") -> np.ndarray:
+def audio_input(
+    feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, name: str = "recording"
+) -> np.ndarray:
     """(audio_windows, n_mfcc) network input from the audio heard up to `until` (default: all of it)."""
     windows = feat.mfcc[: audio_windows_heard(feat, cfg, until=until, name=name)]
     return F.fit_windows(F.normalize_mfcc(windows, cfg), cfg.audio_windows)
@@ -462,8 +508,18 @@ class SequenceDataset:
     (`observed_label`'s horizon), so that the monitor learns to warn before the failure happens.
     """
 
-    def __init__(self, records: list[Recording], task: str, modalities: str, cache: FeatureCache, *,
-                 train: bool = False, seed: int = 0, prefixes: float = 0.0, anticipation_s: float = 0.0):
+    def __init__(
+        self,
+        records: list[Recording],
+        task: str,
+        modalities: str,
+        cache: FeatureCache,
+        *,
+        train: bool = False,
+        seed: int = 0,
+        prefixes: float = 0.0,
+        anticipation_s: float = 0.0,
+    ):
         if not 0.0 <= prefixes <= 1.0:
             raise ValueError(f"SequenceDataset prefixes must be a share in [0, 1], got {prefixes}")
         if not 0.0 <= anticipation_s < math.inf:
@@ -501,8 +557,9 @@ class SequenceDataset:
         seen = feat.frame_t[F.visible(feat.mean_depth, self.cfg)] if self.vision else feat.frame_t
         return float(seen[0]) if seen.size else float(feat.frame_t[0]), float(feat.frame_t[-1])
 
-    def prefix_item(self, i: int, until: float, rng: np.random.Generator | None = None,
-                    feat: EpisodeFeatures | None = None) -> dict:
+    def prefix_item(
+        self, i: int, until: float, rng: np.random.Generator | None = None, feat: EpisodeFeatures | None = None
+    ) -> dict:
         """Item `i` observed up to sim time `until`, labelled with what had happened by then (or within
         `anticipation_s` after); frames evenly spaced and not augmented unless `rng` is given. `cuttable`
         must hold for its recording; `feat`: its features, when already read."""
@@ -511,8 +568,14 @@ class SequenceDataset:
         target = task_target(self.task, observed_label(rec.label, rec.onset_s, until, self.anticipation_s))
         return {**self.inputs(feat, rec, until=until, rng=rng), "target": target, "until": until}
 
-    def inputs(self, feat: EpisodeFeatures, rec: Recording, *, until: float | None = None,
-               rng: np.random.Generator | None = None) -> dict:
+    def inputs(
+        self,
+        feat: EpisodeFeatures,
+        rec: Recording,
+        *,
+        until: float | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> dict:
         frames = mfcc = None
         if self.vision:
             try:
@@ -562,12 +625,14 @@ def extend_split(split: dict[str, list[str]], records: list[Recording], seed: in
 
 def save_split(path: Path, split: dict[str, list[str]], *, seed: int, data: Path, **extra) -> None:
     """Write a split file: its seed, fractions and data folder, `extra` fields, then the three id lists."""
-    atomic_write_text(path, json.dumps({"seed": seed, "fractions": SPLIT_FRACTIONS, "data": str(data), **extra,
-                                        **split}, indent=1))
+    atomic_write_text(
+        path, json.dumps({"seed": seed, "fractions": SPLIT_FRACTIONS, "data": str(data), **extra, **split}, indent=1)
+    )
 
 
-def write_split(data: Path, out: Path, *, seed: int = 0, extend: Path | None = None
-                ) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+def write_split(
+    data: Path, out: Path, *, seed: int = 0, extend: Path | None = None
+) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
     """Split the recordings of `data` 70/10/20 into the split file `out` (which must not exist yet), or, with
     `extend`, keep that split's parts and deal the recordings it does not name (`extend_split`). Returns the
     split written and the recordings this call dealt into each part (all of them without `extend`)."""
@@ -580,7 +645,7 @@ def write_split(data: Path, out: Path, *, seed: int = 0, extend: Path | None = N
         apply_split(recset, old, extend)  # every id it names must be in the data
     split = extend_split(old, recset.records, seed)
     save_split(out, split, seed=seed, data=data, **extra)
-    return split, {name: split[name][len(old[name]):] for name in SPLITS}
+    return split, {name: split[name][len(old[name]) :] for name in SPLITS}
 
 
 def load_split(path: Path) -> dict[str, list[str]]:
@@ -591,7 +656,9 @@ def load_split(path: Path) -> dict[str, list[str]]:
         raise ValueError(f"{path} is not a split file with train/val/test id lists: {exc}") from exc
 
 
-def apply_split(recset: RecordSet, split: dict[str, list[str]], split_path: Path | str = "the split") -> dict[str, list[Recording]]:
+def apply_split(
+    recset: RecordSet, split: dict[str, list[str]], split_path: Path | str = "the split"
+) -> dict[str, list[Recording]]:
     """Recordings of each part of a split. An id that the data folder lacks is an error, unless the folder
     has it but it was skipped for missing audio."""
     by_id, skipped = recset.by_id(), set(recset.skipped_no_audio)
@@ -599,12 +666,15 @@ def apply_split(recset: RecordSet, split: dict[str, list[str]], split_path: Path
     for name in SPLITS:
         missing = [i for i in split[name] if i not in by_id and i not in skipped]
         if missing:
-            raise ValueError(f"{split_path} names {len(missing)} recording(s) that {recset.root} lacks, e.g. {missing[:3]}")
+            raise ValueError(
+                f"{split_path} names {len(missing)} recording(s) that {recset.root} lacks, e.g. {missing[:3]}"
+            )
         parts[name] = [by_id[i] for i in split[name] if i in by_id]
     return parts
 
 
 # -- small file helpers -----------------------------------------------------------------------------------------
+
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
     """Call write(tmp) on a temporary file beside `path`, then rename it over `path` (all or nothing)."""

@@ -50,12 +50,19 @@ def combine(checkpoints: Sequence[Checkpoint], names: Sequence[str]) -> FinoNetE
     for ckpt, name in zip(checkpoints[1:], names[1:]):
         for field in ("config", "task", "labels", "features"):
             if getattr(ckpt, field) != getattr(first, field):
-                hint = " (a run fine-tuned with --init keeps its init's feature parameters)" if field == "features" else ""
-                raise ValueError(f"{name} and {names[0]} differ in their {field} "
-                                 f"({_differences(getattr(ckpt, field), getattr(first, field))}): an ensemble's "
-                                 f"members must share it{hint}")
-    networks = [net for ckpt in checkpoints
-                for net in (ckpt.model.members if isinstance(ckpt.model, FinoNetEnsemble) else [ckpt.model])]
+                hint = (
+                    " (a run fine-tuned with --init keeps its init's feature parameters)" if field == "features" else ""
+                )
+                raise ValueError(
+                    f"{name} and {names[0]} differ in their {field} "
+                    f"({_differences(getattr(ckpt, field), getattr(first, field))}): an ensemble's "
+                    f"members must share it{hint}"
+                )
+    networks = [
+        net
+        for ckpt in checkpoints
+        for net in (ckpt.model.members if isinstance(ckpt.model, FinoNetEnsemble) else [ckpt.model])
+    ]
     ensemble = FinoNetEnsemble(first.config, len(networks))
     for member, network in zip(ensemble.members, networks):
         member.load_state_dict(network.state_dict())
@@ -71,8 +78,9 @@ def _differences(a, b) -> str:
     return f"{a!r} vs {b!r}"
 
 
-def build_ensemble(runs: Sequence[Path], out: Path, *, calibrate: bool = True, threads: int | None = None,
-                   device: str = "auto") -> Path:
+def build_ensemble(
+    runs: Sequence[Path], out: Path, *, calibrate: bool = True, threads: int | None = None, device: str = "auto"
+) -> Path:
     """Write the ensemble run of `runs` into `out` (see the module docstring) and return `out`. The runs must
     share a split and the `AGREE` settings, or a ValueError names the two that differ."""
     if len(runs) < 2:
@@ -92,23 +100,43 @@ def build_ensemble(runs: Sequence[Path], out: Path, *, calibrate: bool = True, t
         configs.append(read_train_config(run_dir) or {})
     for i in range(1, len(resolved)):
         if splits[i] != splits[0]:
-            raise ValueError(f"{resolved[i][0]} and {resolved[0][0]} were trained on different splits: an ensemble "
-                             "of them would have seen part of its test set (train them with the same --split)")
+            raise ValueError(
+                f"{resolved[i][0]} and {resolved[0][0]} were trained on different splits: an ensemble "
+                "of them would have seen part of its test set (train them with the same --split)"
+            )
         differ = [k for k in AGREE if configs[i].get(k) != configs[0].get(k)]
         if differ:
-            raise ValueError(f"{resolved[i][0]} and {resolved[0][0]} were trained with different "
-                             + ", ".join(f"{k} ({configs[i].get(k)!r} vs {configs[0].get(k)!r})" for k in differ))
+            raise ValueError(
+                f"{resolved[i][0]} and {resolved[0][0]} were trained with different "
+                + ", ".join(f"{k} ({configs[i].get(k)!r} vs {configs[0].get(k)!r})" for k in differ)
+            )
 
     checkpoints = [load_checkpoint(path) for _, path in resolved]
     ensemble = combine(checkpoints, names)
-    members = [{"run": name, "seed": ckpt.seed, "epoch": ckpt.extra.get("epoch"), "val_f1": ckpt.extra.get("val_f1"),
-                "temperature": float(ckpt.model.temperature)} for name, ckpt in zip(names, checkpoints)]
+    members = [
+        {
+            "run": name,
+            "seed": ckpt.seed,
+            "epoch": ckpt.extra.get("epoch"),
+            "val_f1": ckpt.extra.get("val_f1"),
+            "temperature": float(ckpt.model.temperature),
+        }
+        for name, ckpt in zip(names, checkpoints)
+    ]
     D.atomic_write_text(out / "split.json", (resolved[0][0] / "split.json").read_text())
-    D.atomic_write_text(out / "train_config.json",
-                        json.dumps({**configs[0], "out": str(out), "members": names}, indent=1))
+    D.atomic_write_text(
+        out / "train_config.json", json.dumps({**configs[0], "out": str(out), "members": names}, indent=1)
+    )
     first = checkpoints[0]
-    save_checkpoint(out / "best.pt", ensemble, task=first.task, labels=first.labels, features=first.features,
-                    seed=first.seed, extra={"members": members})
+    save_checkpoint(
+        out / "best.pt",
+        ensemble,
+        task=first.task,
+        labels=first.labels,
+        features=first.features,
+        seed=first.seed,
+        extra={"members": members},
+    )
     if calibrate:
         from monitor.calibrate import calibrate as fit_temperature
 

@@ -91,8 +91,12 @@ class SequencePredictor:
         self.chunk = chunk
 
     @torch.no_grad()
-    def predict(self, feat: D.EpisodeFeatures, requests: list[tuple[float | None, np.random.Generator | None]],
-                name: str = "recording") -> np.ndarray:
+    def predict(
+        self,
+        feat: D.EpisodeFeatures,
+        requests: list[tuple[float | None, np.random.Generator | None]],
+        name: str = "recording",
+    ) -> np.ndarray:
         """requests: (until, rng) per sequence (until None: the whole execution; rng None: evenly spaced
         frames) -> (len(requests), num_classes) probabilities. Requests that come to the same frames and
         the same audio are computed once."""
@@ -113,23 +117,30 @@ class SequencePredictor:
             # a stem depends on its frame and, with frame_delta, on its sequence's first frame
             refs = np.repeat(rows[:, :1], rows.shape[1], axis=1) if self.mcfg.frame_delta else np.zeros_like(rows)
             needed, position = np.unique(np.stack([rows.ravel(), refs.ravel()], axis=1), axis=0, return_inverse=True)
+
             def frames_of(rows: np.ndarray) -> torch.Tensor:
-                return torch.from_numpy(np.asarray(feat.frames[rows], np.float32))[:, self.mcfg.vision_slice].to(self.device)
+                return torch.from_numpy(np.asarray(feat.frames[rows], np.float32))[:, self.mcfg.vision_slice].to(
+                    self.device
+                )
 
             per_frame = []
             for start in range(0, len(needed), self.chunk):
-                chunk = needed[start:start + self.chunk]
+                chunk = needed[start : start + self.chunk]
                 ref = frames_of(chunk[:, 1]) if self.mcfg.frame_delta else None  # read only when used
                 per_frame.append(self.model.frame_stem(frames_of(chunk[:, 0]), ref))
             stems = torch.cat(per_frame)[torch.from_numpy(position.reshape(rows.shape))]  # (U, T, *stem_shape)
         if self.mcfg.uses_audio:
-            mfcc = torch.from_numpy(np.stack([D.audio_input(feat, self.features, until=requests[i][0], name=name)
-                                              for i in first])).to(self.device)
+            mfcc = torch.from_numpy(
+                np.stack([D.audio_input(feat, self.features, until=requests[i][0], name=name) for i in first])
+            ).to(self.device)
         logits = []
         for start in range(0, len(first), self.chunk):
             part = slice(start, start + self.chunk)
-            logits.append(self.model.forward_from_stem(None if stems is None else stems[part],
-                                                       None if mfcc is None else mfcc[part]))
+            logits.append(
+                self.model.forward_from_stem(
+                    None if stems is None else stems[part], None if mfcc is None else mfcc[part]
+                )
+            )
         return torch.softmax(torch.cat(logits), dim=1).cpu().numpy()[inverse.reshape(-1)]
 
 
@@ -140,9 +151,14 @@ def summary(y_true, y_pred, labels: tuple[str, ...]) -> dict:
     ids = list(range(len(labels)))
     p, r, f, _ = precision_recall_fscore_support(y_true, y_pred, labels=ids, average="weighted", zero_division=0)
     return {
-        "precision": float(p), "recall": float(r), "f1": float(f), "accuracy": float(accuracy_score(y_true, y_pred)),
+        "precision": float(p),
+        "recall": float(r),
+        "f1": float(f),
+        "accuracy": float(accuracy_score(y_true, y_pred)),
         "n": int(len(y_true)),
-        "report": classification_report(y_true, y_pred, labels=ids, target_names=list(labels), output_dict=True, zero_division=0),
+        "report": classification_report(
+            y_true, y_pred, labels=ids, target_names=list(labels), output_dict=True, zero_division=0
+        ),
         "confusion_matrix": confusion_matrix(y_true, y_pred, labels=ids).tolist(),
     }
 
@@ -158,14 +174,32 @@ def calibration(probs: np.ndarray, y_true: np.ndarray, bins: int = 10) -> dict:
         if inside.any():
             conf, acc = float(confidence[inside].mean()), float(correct[inside].mean())
             ece += inside.mean() * abs(acc - conf)
-            table.append({"low": float(edges[b]), "high": float(edges[b + 1]), "count": int(inside.sum()),
-                          "confidence": conf, "accuracy": acc})
+            table.append(
+                {
+                    "low": float(edges[b]),
+                    "high": float(edges[b + 1]),
+                    "count": int(inside.sum()),
+                    "confidence": conf,
+                    "accuracy": acc,
+                }
+            )
     return {"ece": float(ece), "bins": table}
 
 
-def evaluate(run: Path, data: Path | None = None, *, split: Path | None = None, out: Path | None = None,
-             detector: Path | None = None, samplings: int = 50, seed: int = 0, use_cache: bool = True,
-             threads: int | None = None, device: str = "auto", progress: bool = True) -> dict:
+def evaluate(
+    run: Path,
+    data: Path | None = None,
+    *,
+    split: Path | None = None,
+    out: Path | None = None,
+    detector: Path | None = None,
+    samplings: int = 50,
+    seed: int = 0,
+    use_cache: bool = True,
+    threads: int | None = None,
+    device: str = "auto",
+    progress: bool = True,
+) -> dict:
     """Evaluate a run on its test split (see the module docstring and EvalConfig); returns what
     metrics.json holds. `progress`: a progress bar over the test recordings."""
     if threads:
@@ -201,24 +235,42 @@ def evaluate(run: Path, data: Path | None = None, *, split: Path | None = None, 
     labels = ckpt.labels
     full = rows["full"][task_mask]
     metrics = {
-        "run": str(run_dir), "checkpoint": str(ckpt_path), "task": ckpt.task, "modalities": ckpt.config.modalities,
-        "labels": list(labels), "data": str(data),
-        "test_set": {"source": test_source, "n": int(task_mask.sum()), "skipped_no_audio": len(recset.skipped_no_audio)},
+        "run": str(run_dir),
+        "checkpoint": str(ckpt_path),
+        "task": ckpt.task,
+        "modalities": ckpt.config.modalities,
+        "labels": list(labels),
+        "data": str(data),
+        "test_set": {
+            "source": test_source,
+            "n": int(task_mask.sum()),
+            "skipped_no_audio": len(recset.skipped_no_audio),
+        },
         **summary(y_true, full.argmax(1), labels),
-        "calibration": calibration(full, y_true), "temperature": float(ckpt.model.temperature),
+        "calibration": calibration(full, y_true),
+        "temperature": float(ckpt.model.temperature),
     }
     metrics["ece"] = metrics["calibration"]["ece"]
     actions = np.array([r.action for r in records])[task_mask]
     metrics["by_action"] = {  # where the monitor errs: each action's own F1 and confusion over the same labels
-        action: {k: v for k, v in summary(y_true[actions == action], full[actions == action].argmax(1), labels).items()
-                 if k in ("f1", "accuracy", "n", "confusion_matrix")}
+        action: {
+            k: v
+            for k, v in summary(y_true[actions == action], full[actions == action].argmax(1), labels).items()
+            if k in ("f1", "accuracy", "n", "confusion_matrix")
+        }
         for action in sorted(set(actions))
     }
     if ckpt.task == "classify":  # the verdict as the recovery loop reads it: failure when p(success) < 0.5
         metrics["as_detection"] = summary((y_true != 0).astype(int), (full[:, 0] < 0.5).astype(int), DETECT)
     metrics["fraction_curve"] = [
-        {"fraction": f, **{k: v for k, v in summary(y_true, rows["fractions"][i][task_mask].argmax(1), labels).items()
-                            if k in ("precision", "recall", "f1", "accuracy")}}
+        {
+            "fraction": f,
+            **{
+                k: v
+                for k, v in summary(y_true, rows["fractions"][i][task_mask].argmax(1), labels).items()
+                if k in ("precision", "recall", "f1", "accuracy")
+            },
+        }
         for i, f in enumerate(FRACTIONS)
     ]
     if ckpt.task != "cascade":  # against what had happened by then: the verdict a recovery policy acts on
@@ -226,15 +278,25 @@ def evaluate(run: Path, data: Path | None = None, *, split: Path | None = None, 
         targets = {"f1_so_far": 0.0, **({"f1_anticipated": horizon} if horizon > 0 else {})}
         for i, point in enumerate(metrics["fraction_curve"]):
             for key, ahead in targets.items():  # f1_anticipated: against what happened by then + the run's horizon
-                expected = [task_target(ckpt.task, D.observed_label(r.label, r.onset_s, until, ahead))
-                            for r, until in zip(records, rows["untils"][:, i])]
+                expected = [
+                    task_target(ckpt.task, D.observed_label(r.label, r.onset_s, until, ahead))
+                    for r, until in zip(records, rows["untils"][:, i])
+                ]
                 point[key] = summary(np.array(expected), rows["fractions"][i].argmax(1), labels)["f1"]
         if horizon > 0:
             metrics["anticipation_s"] = horizon
     per_sampling = [summary(y_true, rows["samplings"][s][task_mask].argmax(1), labels) for s in range(samplings)]
-    metrics["sampling"] = {"n": samplings, "seed": seed, **{
-        k: {"mean": float(np.mean([m[k] for m in per_sampling])), "std": float(np.std([m[k] for m in per_sampling]))}
-        for k in ("precision", "recall", "f1")}}
+    metrics["sampling"] = {
+        "n": samplings,
+        "seed": seed,
+        **{
+            k: {
+                "mean": float(np.mean([m[k] for m in per_sampling])),
+                "std": float(np.std([m[k] for m in per_sampling])),
+            }
+            for k in ("precision", "recall", "f1")
+        },
+    }
     onsets = rows["onset_fraction"][task_mask]
     onsets = onsets[np.isfinite(onsets)]
     if onsets.size:  # where in the execution the failures' evidence appeared (native onset_s, FAILURE `start`)
@@ -252,8 +314,14 @@ def evaluate(run: Path, data: Path | None = None, *, split: Path | None = None, 
     return metrics
 
 
-def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: list[D.Recording],
-                 samplings: int, seed: int, progress: bool = True) -> dict[str, np.ndarray]:
+def _predict_all(
+    predictor: SequencePredictor,
+    cache: D.FeatureCache,
+    records: list[D.Recording],
+    samplings: int,
+    seed: int,
+    progress: bool = True,
+) -> dict[str, np.ndarray]:
     """full (N, C); fractions (len(FRACTIONS), N, C); samplings (samplings, N, C); onset_fraction (N,) (NaN:
     unknown); untils (N, len(FRACTIONS)): the sim time each fraction was observed up to."""
     from tqdm import tqdm
@@ -269,14 +337,20 @@ def _predict_all(predictor: SequencePredictor, cache: D.FeatureCache, records: l
         requests += [(None, np.random.default_rng([seed, s, i])) for s in range(samplings)]
         probs = predictor.predict(feat, requests, name=rec.id)
         full.append(probs[0])
-        fractions.append(probs[1:1 + len(FRACTIONS)])
-        sampled.append(probs[1 + len(FRACTIONS):])
-    return {"full": np.stack(full), "fractions": np.stack(fractions, axis=1), "samplings": np.stack(sampled, axis=1),
-            "onset_fraction": np.array(onsets, np.float64), "untils": np.array(untils, np.float64)}
+        fractions.append(probs[1 : 1 + len(FRACTIONS)])
+        sampled.append(probs[1 + len(FRACTIONS) :])
+    return {
+        "full": np.stack(full),
+        "fractions": np.stack(fractions, axis=1),
+        "samplings": np.stack(sampled, axis=1),
+        "onset_fraction": np.array(onsets, np.float64),
+        "untils": np.array(untils, np.float64),
+    }
 
 
-def _test_records(run_dir: Path, recset: D.RecordSet, split_path: Path | None = None,
-                  also_unseen_by: Path | None = None) -> tuple[list[D.Recording], str]:
+def _test_records(
+    run_dir: Path, recset: D.RecordSet, split_path: Path | None = None, also_unseen_by: Path | None = None
+) -> tuple[list[D.Recording], str]:
     """The run's test split in this data folder; the whole folder if it holds none of it (another data set).
     With `split_path`, that file's test part, which neither the run nor `also_unseen_by` (a gating
     detector's run) may have trained or validated on."""
@@ -305,16 +379,19 @@ def _refuse_seen(run_dir: Path, test_ids: list[str], split_path: Path) -> bool:
     seen = {i for part in ("train", "val") for i in D.load_split(own)[part]}
     leaked = [i for i in test_ids if i in seen]
     if leaked:
-        raise ValueError(f"{len(leaked)} of the test recordings of {split_path} are in the training or validation "
-                         f"part of {own}, e.g. {leaked[:3]}: the score would flatter {run_dir}")
+        raise ValueError(
+            f"{len(leaked)} of the test recordings of {split_path} are in the training or validation "
+            f"part of {own}, e.g. {leaked[:3]}: the score would flatter {run_dir}"
+        )
     return True
 
 
 def _same_test_split(run_dir: Path, gate_dir: Path) -> None:
     a, b = run_dir / "split.json", gate_dir / "split.json"
     if a.exists() and b.exists() and set(D.load_split(a)["test"]) != set(D.load_split(b)["test"]):
-        raise ValueError(f"{run_dir} and its detector {gate_dir} have different test splits; train the cascade "
-                         f"with --split {b}")
+        raise ValueError(
+            f"{run_dir} and its detector {gate_dir} have different test splits; train the cascade with --split {b}"
+        )
 
 
 def read_train_config(run_dir: Path) -> dict | None:
@@ -323,8 +400,9 @@ def read_train_config(run_dir: Path) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def run_data(run_dir: Path, data: Path | None, *, need_audio: bool, use_cache: bool = True
-             ) -> tuple[Path, D.RecordSet, Path | None]:
+def run_data(
+    run_dir: Path, data: Path | None, *, need_audio: bool, use_cache: bool = True
+) -> tuple[Path, D.RecordSet, Path | None]:
     """(data folder, its recordings, feature cache root) for a run: `data`, default the run's training
     data, and the run's feature cache (None without `use_cache`)."""
     train_cfg = read_train_config(run_dir)
@@ -340,6 +418,7 @@ def run_data(run_dir: Path, data: Path | None, *, need_audio: bool, use_cache: b
 
 # -- plots ------------------------------------------------------------------------------------------------------
 
+
 def _plots(out_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, str]:
     import matplotlib
 
@@ -352,21 +431,34 @@ def _plots(out_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
 
     fig, ax = plt.subplots(figsize=(5.5, 5))
     ConfusionMatrixDisplay(np.array(metrics["confusion_matrix"]), display_labels=metrics["labels"]).plot(
-        ax=ax, colorbar=False, xticks_rotation=45)
+        ax=ax, colorbar=False, xticks_rotation=45
+    )
     ax.set_title(f"{title}: weighted F1 {metrics['f1']:.3f}")
     paths["confusion_matrix"] = _save(fig, out_dir / "confusion_matrix.png")
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     curve = metrics["fraction_curve"]
     ax.plot([100 * c["fraction"] for c in curve], [c["f1"] for c in curve], marker="o", label="weighted F1")
-    ax.plot([100 * c["fraction"] for c in curve], [c["precision"] for c in curve], ls="--", alpha=0.6, label="precision")
+    ax.plot(
+        [100 * c["fraction"] for c in curve], [c["precision"] for c in curve], ls="--", alpha=0.6, label="precision"
+    )
     ax.plot([100 * c["fraction"] for c in curve], [c["recall"] for c in curve], ls=":", alpha=0.6, label="recall")
     if "f1_so_far" in curve[0]:
-        ax.plot([100 * c["fraction"] for c in curve], [c["f1_so_far"] for c in curve], marker="s", alpha=0.8,
-                label="weighted F1 against what had happened by then")
+        ax.plot(
+            [100 * c["fraction"] for c in curve],
+            [c["f1_so_far"] for c in curve],
+            marker="s",
+            alpha=0.8,
+            label="weighted F1 against what had happened by then",
+        )
     if "f1_anticipated" in curve[0]:
-        ax.plot([100 * c["fraction"] for c in curve], [c["f1_anticipated"] for c in curve], marker="^", alpha=0.8,
-                label=f"... or would within {metrics['anticipation_s']:g} s (the run's horizon)")
+        ax.plot(
+            [100 * c["fraction"] for c in curve],
+            [c["f1_anticipated"] for c in curve],
+            marker="^",
+            alpha=0.8,
+            label=f"... or would within {metrics['anticipation_s']:g} s (the run's horizon)",
+        )
     if "onset_fraction" in metrics:
         ax.axvline(100 * metrics["onset_fraction"]["median"], color="tab:red", alpha=0.5, label="median failure onset")
     ax.set(xlabel="execution observed (%)", ylabel="score", ylim=(0, 1.02), title=f"{title}: on-demand prediction")
@@ -387,18 +479,32 @@ def _plots(out_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[str, 
     fig, ax = plt.subplots(figsize=(5, 5))
     bins = metrics["calibration"]["bins"]
     ax.plot([0, 1], [0, 1], color="gray", ls="--", label="perfect calibration")
-    ax.bar([(b["low"] + b["high"]) / 2 for b in bins], [b["accuracy"] for b in bins],
-           width=[b["high"] - b["low"] for b in bins], edgecolor="k", alpha=0.7, label="accuracy")
-    ax.plot([b["confidence"] for b in bins], [b["accuracy"] for b in bins], "o", color="tab:red", label="mean confidence")
-    ax.set(xlabel="top-class probability", ylabel="accuracy", xlim=(0, 1), ylim=(0, 1),
-           title=f"{title}: ECE {metrics['ece']:.3f}")
+    ax.bar(
+        [(b["low"] + b["high"]) / 2 for b in bins],
+        [b["accuracy"] for b in bins],
+        width=[b["high"] - b["low"] for b in bins],
+        edgecolor="k",
+        alpha=0.7,
+        label="accuracy",
+    )
+    ax.plot(
+        [b["confidence"] for b in bins], [b["accuracy"] for b in bins], "o", color="tab:red", label="mean confidence"
+    )
+    ax.set(
+        xlabel="top-class probability",
+        ylabel="accuracy",
+        xlim=(0, 1),
+        ylim=(0, 1),
+        title=f"{title}: ECE {metrics['ece']:.3f}",
+    )
     ax.legend(loc="upper left")
     paths["reliability"] = _save(fig, out_dir / "reliability.png")
 
     if "cascade_pipeline" in metrics:
         fig, ax = plt.subplots(figsize=(6, 5.5))
         ConfusionMatrixDisplay(np.array(metrics["cascade_pipeline"]["confusion_matrix"]), display_labels=CLASSES).plot(
-            ax=ax, colorbar=False, xticks_rotation=45)
+            ax=ax, colorbar=False, xticks_rotation=45
+        )
         ax.set_title(f"cascade (detector + failure type): F1 {metrics['cascade_pipeline']['f1']:.3f}")
         paths["cascade_confusion_matrix"] = _save(fig, out_dir / "cascade_confusion_matrix.png")
     return paths
@@ -417,24 +523,34 @@ def _save(fig, path: Path) -> str:
 
 def print_summary(metrics: dict) -> None:
     """A short human-readable summary of evaluate()'s result."""
-    print(f"{metrics['task']} / {metrics['modalities']} on {metrics['test_set']['n']} test recordings "
-          f"({metrics['test_set']['source']})")
-    print(f"  weighted precision {metrics['precision']:.4f}  recall {metrics['recall']:.4f}  F1 {metrics['f1']:.4f}  "
-          f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f} (temperature {metrics['temperature']:.3g})")
+    print(
+        f"{metrics['task']} / {metrics['modalities']} on {metrics['test_set']['n']} test recordings "
+        f"({metrics['test_set']['source']})"
+    )
+    print(
+        f"  weighted precision {metrics['precision']:.4f}  recall {metrics['recall']:.4f}  F1 {metrics['f1']:.4f}  "
+        f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f} (temperature {metrics['temperature']:.3g})"
+    )
     print("  F1 by action: " + "  ".join(f"{a} {m['f1']:.3f} (n={m['n']})" for a, m in metrics["by_action"].items()))
     s = metrics["sampling"]
     print(f"  {s['n']} random samplings: F1 {s['f1']['mean']:.4f} +/- {s['f1']['std']:.4f}")
     curve = metrics["fraction_curve"]
     print("  F1 by execution observed: " + "  ".join(f"{int(100 * c['fraction'])}% {c['f1']:.3f}" for c in curve))
     if "f1_so_far" in curve[0]:
-        print("  ... against what had happened by then: "
-              + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_so_far']:.3f}" for c in curve))
+        print(
+            "  ... against what had happened by then: "
+            + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_so_far']:.3f}" for c in curve)
+        )
     if "f1_anticipated" in curve[0]:
-        print(f"  ... or would within {metrics['anticipation_s']:g} s: "
-              + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_anticipated']:.3f}" for c in curve))
+        print(
+            f"  ... or would within {metrics['anticipation_s']:g} s: "
+            + "  ".join(f"{int(100 * c['fraction'])}% {c['f1_anticipated']:.3f}" for c in curve)
+        )
     if "as_detection" in metrics:
         d = metrics["as_detection"]
-        print(f"  read as detection (failure when p(success) < 0.5): weighted F1 {d['f1']:.4f}  accuracy {d['accuracy']:.4f}")
+        print(
+            f"  read as detection (failure when p(success) < 0.5): weighted F1 {d['f1']:.4f}  accuracy {d['accuracy']:.4f}"
+        )
     if "cascade_pipeline" in metrics:
         print(f"  cascade (detector + type): weighted F1 {metrics['cascade_pipeline']['f1']:.4f}")
     for name, path in metrics["plots"].items():

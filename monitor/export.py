@@ -60,14 +60,21 @@ def export_onnx(ckpt_path: str | os.PathLike, out_path: str | os.PathLike | None
         for message in (".*dynamic axes will not be renamed", ".*axis name: batch will not be used", ".*LeafSpec"):
             warnings.filterwarnings("ignore", message=message)
         program = torch.onnx.export(
-            ckpt.model, args, input_names=list(inputs), output_names=["logits"],
-            dynamic_shapes=dynamic, dynamo=True, verbose=False,
+            ckpt.model,
+            args,
+            input_names=list(inputs),
+            output_names=["logits"],
+            dynamic_shapes=dynamic,
+            dynamo=True,
+            verbose=False,
         )
-    program.model.metadata_props.update({
-        "fino_twin.task": ckpt.task,
-        "fino_twin.labels": json.dumps(list(ckpt.labels)),
-        "fino_twin.config": json.dumps(asdict(config)),
-    })
+    program.model.metadata_props.update(
+        {
+            "fino_twin.task": ckpt.task,
+            "fino_twin.labels": json.dumps(list(ckpt.labels)),
+            "fino_twin.config": json.dumps(asdict(config)),
+        }
+    )
     # one self-contained file (the paper model is ~0.3 GB, under protobuf's 2 GB limit)
     write_atomic(out, lambda tmp: program.save(tmp, external_data=False))
     return out

@@ -99,10 +99,15 @@ class FeatureConfig:
     @classmethod
     def from_model(cls, model_config, **overrides) -> FeatureConfig:
         """The features a FinoNetConfig expects (its image size, frame count, MFCC size and window count)."""
-        return cls(**{
-            "image_size": model_config.image_size, "n_frames": model_config.n_frames,
-            "n_mfcc": model_config.n_mfcc, "audio_windows": model_config.audio_windows, **overrides,
-        })
+        return cls(
+            **{
+                "image_size": model_config.image_size,
+                "n_frames": model_config.n_frames,
+                "n_mfcc": model_config.n_mfcc,
+                "audio_windows": model_config.audio_windows,
+                **overrides,
+            }
+        )
 
     @property
     def camera_size(self) -> int:
@@ -123,13 +128,16 @@ class FeatureConfig:
 
 # -- frames -----------------------------------------------------------------------------------------------------
 
+
 def crop_box(region: tuple, stored_region: tuple, stored_size: tuple[int, int]) -> tuple[int, int, int, int]:
     """Pixel box [x0, y0, x1, y1] of `region` (head-camera coordinates) inside a stored frame of
     `stored_size` (W, H) that covers `stored_region` of the head-camera image."""
     sx0, sy0, sx1, sy1 = stored_region
     rx0, ry0, rx1, ry1 = region
     if rx0 < sx0 or ry0 < sy0 or rx1 > sx1 or ry1 > sy1:
-        raise ValueError(f"the crop region {tuple(region)} lies outside the stored frames' region {tuple(stored_region)}")
+        raise ValueError(
+            f"the crop region {tuple(region)} lies outside the stored frames' region {tuple(stored_region)}"
+        )
     w, h = stored_size
     kx, ky = w / (sx1 - sx0), h / (sy1 - sy0)
     box = (round((rx0 - sx0) * kx), round((ry0 - sy0) * ky), round((rx1 - sx0) * kx), round((ry1 - sy0) * ky))
@@ -138,7 +146,9 @@ def crop_box(region: tuple, stored_region: tuple, stored_size: tuple[int, int]) 
     return box
 
 
-def preprocess_frames(rgb: np.ndarray, depth: np.ndarray, cfg: FeatureConfig, region: tuple | None = None) -> np.ndarray:
+def preprocess_frames(
+    rgb: np.ndarray, depth: np.ndarray, cfg: FeatureConfig, region: tuple | None = None
+) -> np.ndarray:
     """(T, H, W, 3) uint8 colour + (T, H, W) depth covering `region` (default: cfg.region, i.e. frames stored
     as the crop; FULL_FRAME for 640x480 frames) -> (T, 4, S, S) float32, channels R, G, B, D."""
     import cv2
@@ -187,6 +197,7 @@ def visible(mean_depth: np.ndarray, cfg: FeatureConfig) -> np.ndarray:
 
 # -- frame sampling ---------------------------------------------------------------------------------------------
 
+
 def observed_until(times: np.ndarray, fraction: float) -> float:
     """Sim time up to which the first `fraction` (0, 1] of an execution spanning `times` has been seen."""
     if not 0.0 < fraction <= 1.0:
@@ -214,11 +225,15 @@ def sample_indices(
     """
     times, visible_mask = np.asarray(times, np.float64), np.asarray(visible_mask, bool)
     if times.ndim != 1 or times.shape != visible_mask.shape or times.size == 0:
-        raise ValueError(f"times and visible_mask must be equal non-empty (T,) arrays, got {times.shape}, {visible_mask.shape}")
+        raise ValueError(
+            f"times and visible_mask must be equal non-empty (T,) arrays, got {times.shape}, {visible_mask.shape}"
+        )
     until = float(times[-1]) if until is None else float(until)
     seen = np.flatnonzero(visible_mask & (times <= until + 1e-9))
     if seen.size == 0:
-        raise ValueError(f"no visible frame up to t={until:.3f} s ({visible_mask.sum()} of {times.size} frames visible)")
+        raise ValueError(
+            f"no visible frame up to t={until:.3f} s ({visible_mask.sum()} of {times.size} frames visible)"
+        )
     first, second = _phase_parts(times, seen, phases) or _time_halves(times, seen, until)
     first, second = (first if first.size else second), (second if second.size else first)
     half = n_frames // 2
@@ -247,6 +262,7 @@ def _pick(part: np.ndarray, k: int, rng: np.random.Generator | None) -> np.ndarr
 
 
 # -- audio ------------------------------------------------------------------------------------------------------
+
 
 def mono(audio: np.ndarray, name: str = "audio") -> np.ndarray:
     """A 1-D float32 clip; a 2-D clip (samples x channels or channels x samples) is mixed down."""
@@ -279,7 +295,12 @@ def mfcc_windows(audio: np.ndarray, sample_rate: int, cfg: FeatureConfig, name: 
     if audio.size < cfg.n_fft:
         return np.zeros((0, cfg.n_mfcc), np.float32)
     power = librosa.feature.melspectrogram(
-        y=audio, sr=cfg.sample_rate, n_fft=cfg.n_fft, hop_length=cfg.hop_length, center=False, n_mels=cfg.n_mels,
+        y=audio,
+        sr=cfg.sample_rate,
+        n_fft=cfg.n_fft,
+        hop_length=cfg.hop_length,
+        center=False,
+        n_mels=cfg.n_mels,
     )
     # no top_db floor: it depends on the loudest window of the whole clip, so a prefix would differ
     log_power = librosa.power_to_db(power, top_db=None)
@@ -317,6 +338,7 @@ def mfcc(audio: np.ndarray, sample_rate: int, cfg: FeatureConfig) -> np.ndarray:
 
 # -- augmentation -----------------------------------------------------------------------------------------------
 
+
 def augment(frames: np.ndarray, rng: np.random.Generator, jitter_p: float = 0.2, flip_p: float = 0.5) -> np.ndarray:
     """The paper's augmentation of one (T, 4, S, S) sequence, the same for every frame and for RGB and depth:
     with probability jitter_p a colour jitter (brightness, contrast, saturation +-20 %, hue +-0.05 turn) of
@@ -337,7 +359,9 @@ def _jitter(rgb: np.ndarray, brightness: float, contrast: float, saturation: flo
     T, _, S, _ = rgb.shape
     rgb = np.clip(rgb * brightness, 0.0, 1.0)
     gray = (0.299 * rgb[:, 0] + 0.587 * rgb[:, 1] + 0.114 * rgb[:, 2])[:, None]
-    rgb = np.clip((rgb - gray.mean(axis=(2, 3), keepdims=True)) * contrast + gray.mean(axis=(2, 3), keepdims=True), 0, 1)
+    rgb = np.clip(
+        (rgb - gray.mean(axis=(2, 3), keepdims=True)) * contrast + gray.mean(axis=(2, 3), keepdims=True), 0, 1
+    )
     gray = (0.299 * rgb[:, 0] + 0.587 * rgb[:, 1] + 0.114 * rgb[:, 2])[:, None]
     rgb = np.clip(gray + (rgb - gray) * saturation, 0.0, 1.0).astype(np.float32)
     hsv = cv2.cvtColor(rgb.transpose(0, 2, 3, 1).reshape(T * S, S, 3), cv2.COLOR_RGB2HSV)  # float: H in [0, 360)

@@ -183,9 +183,19 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
         return paper
     if name == "compact":
         return replace(
-            paper, image_size=32, filters=(32, 64, 64), padded=True, pooled=True,
-            audio_filters=32, audio_kernel=16, fc=256, block_dropout=0.1, spatial_dropout=True, frame_delta=True,
-            input_norm=True, stem_shortcut=True,
+            paper,
+            image_size=32,
+            filters=(32, 64, 64),
+            padded=True,
+            pooled=True,
+            audio_filters=32,
+            audio_kernel=16,
+            fc=256,
+            block_dropout=0.1,
+            spatial_dropout=True,
+            frame_delta=True,
+            input_norm=True,
+            stem_shortcut=True,
         )
     raise ValueError(f"unknown FinoNet preset {name!r}; choose one of {PRESETS}")
 
@@ -203,8 +213,11 @@ def _channels_last(x: Tensor) -> Tensor:
 
 def _conv_bn_relu(c_in: int, c_out: int, padded: bool, stride: int = 1) -> list[nn.Module]:
     # bias is redundant before BatchNorm
-    return [nn.Conv2d(c_in, c_out, 3, stride=stride, padding=int(padded), bias=False), nn.BatchNorm2d(c_out),
-            nn.ReLU(inplace=True)]
+    return [
+        nn.Conv2d(c_in, c_out, 3, stride=stride, padding=int(padded), bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    ]
 
 
 class ConvLSTM(nn.Module):
@@ -245,13 +258,23 @@ class VisionBlock(nn.Module):
     """conv-BN-ReLU, conv-BN-ReLU, maxpool 2 (per frame), then a ConvLSTM over the sequence."""
 
     def __init__(
-        self, c_in: int, c_out: int, *, padded: bool, first_drop: float, lstm_drop: float, drop: float, spatial: bool,
+        self,
+        c_in: int,
+        c_out: int,
+        *,
+        padded: bool,
+        first_drop: float,
+        lstm_drop: float,
+        drop: float,
+        spatial: bool,
         stride: int = 1,
     ):
         super().__init__()
         self.convs = nn.Sequential(  # (N, c_in, H, W) -> (N, c_out, H', W')
-            *_conv_bn_relu(c_in, c_out, padded, stride), _dropout(first_drop, spatial),
-            *_conv_bn_relu(c_out, c_out, padded), _dropout(drop, spatial),
+            *_conv_bn_relu(c_in, c_out, padded, stride),
+            _dropout(first_drop, spatial),
+            *_conv_bn_relu(c_out, c_out, padded),
+            _dropout(drop, spatial),
             nn.MaxPool2d(2),
         )
         self.lstm = ConvLSTM(c_out, c_out)
@@ -290,26 +313,36 @@ class FinoNet(nn.Module):
         common = dict(padded=cfg.padded, drop=drop, spatial=spatial)
         if cfg.uses_vision:
             self.input_norm = nn.BatchNorm2d(cfg.stem_channels) if cfg.input_norm else nn.Identity()
-            self.blocks = nn.ModuleList([
-                # the paper: no dropout after block 1's first conv, none after block 3's ConvLSTM
-                VisionBlock(cfg.stem_channels, f1, first_drop=0.0, lstm_drop=drop, stride=cfg.stem_stride, **common),
-                VisionBlock(f1, f2, first_drop=drop, lstm_drop=drop, **common),
-                VisionBlock(f2, f3, first_drop=drop, lstm_drop=0.0, **common),
-            ])
+            self.blocks = nn.ModuleList(
+                [
+                    # the paper: no dropout after block 1's first conv, none after block 3's ConvLSTM
+                    VisionBlock(
+                        cfg.stem_channels, f1, first_drop=0.0, lstm_drop=drop, stride=cfg.stem_stride, **common
+                    ),
+                    VisionBlock(f1, f2, first_drop=drop, lstm_drop=drop, **common),
+                    VisionBlock(f2, f3, first_drop=drop, lstm_drop=0.0, **common),
+                ]
+            )
         if cfg.uses_audio:
             k, a = cfg.audio_kernel, cfg.audio_filters
             # A conv of k x n_mfcc over the (time, coefficient) image is a 1-D conv over time with the
             # coefficients as channels; the second conv (k x 1) is likewise a 1-D conv.
             self.audio = nn.Sequential(  # (B, n_mfcc, W) -> (B, a, W - 2(k-1))
-                nn.Conv1d(cfg.n_mfcc, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True),
+                nn.Conv1d(cfg.n_mfcc, a, k, bias=False),
+                nn.BatchNorm1d(a),
+                nn.ReLU(inplace=True),
                 _dropout(drop, spatial, nn.Dropout1d),
-                nn.Conv1d(a, a, k, bias=False), nn.BatchNorm1d(a), nn.ReLU(inplace=True),
+                nn.Conv1d(a, a, k, bias=False),
+                nn.BatchNorm1d(a),
+                nn.ReLU(inplace=True),
                 _dropout(drop, spatial, nn.Dropout1d),
             )
         hidden = cfg.fc if cfg.uses_vision else cfg.audio_fc
         self.head = nn.Sequential(
-            nn.Linear(cfg.vision_features + cfg.audio_features, hidden), nn.ReLU(inplace=True),
-            _dropout(cfg.dropout), nn.Linear(hidden, cfg.num_classes),
+            nn.Linear(cfg.vision_features + cfg.audio_features, hidden),
+            nn.ReLU(inplace=True),
+            _dropout(cfg.dropout),
+            nn.Linear(hidden, cfg.num_classes),
         )
         # Temperature scaling (monitor.calibrate): the logits are divided by it, which leaves their argmax
         # alone and makes the softmax's confidence match held-out accuracy. 1 while training.
@@ -461,6 +494,13 @@ def estimate_macs(config: FinoNetConfig) -> dict[str, int]:
 
 
 __all__ = [
-    "MODALITIES", "PRESETS", "ConvLSTM", "FinoNet", "FinoNetConfig", "FinoNetEnsemble", "count_parameters",
-    "estimate_macs", "preset",
+    "MODALITIES",
+    "PRESETS",
+    "ConvLSTM",
+    "FinoNet",
+    "FinoNetConfig",
+    "FinoNetEnsemble",
+    "count_parameters",
+    "estimate_macs",
+    "preset",
 ]

@@ -49,7 +49,9 @@ class StreamingMonitor:
         self.phases = phases
         self._times: list[float] = []
         self._visible: list[bool] = []
-        self._frames: dict[int, torch.Tensor] = {}  # frame number -> (1, C, S, S) input of each visible frame (frame_delta)
+        self._frames: dict[
+            int, torch.Tensor
+        ] = {}  # frame number -> (1, C, S, S) input of each visible frame (frame_delta)
         self._stems: dict[tuple[int, int], torch.Tensor] = {}  # (frame, reference frame) -> (stem C, H, W)
         self._pending = np.zeros(0, np.float32)  # audio samples not yet part of a complete window
         self._windows: list[np.ndarray] = []  # normalised MFCC windows so far (at most audio_windows)
@@ -60,19 +62,25 @@ class StreamingMonitor:
         return len(self._times)
 
     @torch.no_grad()
-    def update(self, rgb: np.ndarray | None, depth: np.ndarray | None, audio_chunk: np.ndarray | None, t: float) -> None:
+    def update(
+        self, rgb: np.ndarray | None, depth: np.ndarray | None, audio_chunk: np.ndarray | None, t: float
+    ) -> None:
         """Add the frame taken at sim time t (s) and the audio recorded since the previous update."""
         if self._times and t <= self._times[-1]:
             raise ValueError(f"update times must increase: got t={t} after t={self._times[-1]}")
         if self.mcfg.uses_vision:
             if rgb is None or depth is None:
                 raise ValueError(f"FinoNet-{self.mcfg.modalities} needs rgb and depth in every update")
-            frame = F.preprocess_frames(np.asarray(rgb)[None], np.asarray(depth)[None], self.features, region=self.region)
+            frame = F.preprocess_frames(
+                np.asarray(rgb)[None], np.asarray(depth)[None], self.features, region=self.region
+            )
             seen = bool(F.visible(F.mean_depth_m(frame, self.features), self.features)[0])
             if seen:
                 i = len(self._times)
                 self._frames[i] = torch.from_numpy(frame)[:, self.mcfg.vision_slice]
-                self._stem(i, min(self._frames))  # now, so that a decision costs little (the first frame is the usual reference)
+                self._stem(
+                    i, min(self._frames)
+                )  # now, so that a decision costs little (the first frame is the usual reference)
                 if not self.mcfg.frame_delta:
                     del self._frames[i]  # its stem is all a decision needs
         else:
@@ -100,7 +108,7 @@ class StreamingMonitor:
             used = self._pending[: (complete - 1) * cfg.hop_length + cfg.n_fft]
             self._windows.append(F.normalize_mfcc(F.mfcc_windows(used, cfg.sample_rate, cfg), cfg))
         self._n_windows += complete
-        self._pending = self._pending[complete * cfg.hop_length:]
+        self._pending = self._pending[complete * cfg.hop_length :]
 
     @torch.no_grad()
     def predict(self) -> dict[str, float]:
@@ -109,13 +117,20 @@ class StreamingMonitor:
         if self.mcfg.uses_vision:
             if not any(self._visible):
                 raise ValueError(f"no visible frame yet ({self.frames_seen} updates, all occluded or none)")
-            idx = F.sample_indices(np.array(self._times), np.array(self._visible), self.features.n_frames,
-                                   phases=self.phases, until=self._times[-1])
+            idx = F.sample_indices(
+                np.array(self._times),
+                np.array(self._visible),
+                self.features.n_frames,
+                phases=self.phases,
+                until=self._times[-1],
+            )
             stem = torch.stack([self._stem(int(i), int(idx[0])) for i in idx])[None]
         if self.mcfg.uses_audio:
             if not self._windows and self._pending.size == 0:
                 raise ValueError("no audio yet: an audio model needs the audio chunks in update()")
-            windows = np.concatenate(self._windows) if self._windows else np.zeros((0, self.features.n_mfcc), np.float32)
+            windows = (
+                np.concatenate(self._windows) if self._windows else np.zeros((0, self.features.n_mfcc), np.float32)
+            )
             mfcc = torch.from_numpy(F.fit_windows(windows, self.features.audio_windows))[None]
         probs = torch.softmax(self.model.forward_from_stem(stem, mfcc), dim=1)[0]
         return dict(zip(self.labels, probs.tolist()))

@@ -146,8 +146,20 @@ class TrainConfig:
 
 
 # What may change when a run is resumed; anything else would make a different run.
-_RESUMABLE = {"epochs", "patience", "min_epochs", "threads", "workers", "device", "progress", "cache", "use_cache", "data", "out",
-              "calibrate"}
+_RESUMABLE = {
+    "epochs",
+    "patience",
+    "min_epochs",
+    "threads",
+    "workers",
+    "device",
+    "progress",
+    "cache",
+    "use_cache",
+    "data",
+    "out",
+    "calibrate",
+}
 
 
 def seed_everything(seed: int) -> None:
@@ -171,8 +183,9 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def collate(items: list[dict], mcfg: FinoNetConfig, device: torch.device | str = "cpu"
-            ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
+def collate(
+    items: list[dict], mcfg: FinoNetConfig, device: torch.device | str = "cpu"
+) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
     """Dataset items -> (frames (B, T, C, S, S) of the variant's channels or None, mfcc (B, W, n) or None, targets)."""
     frames = mfcc = None
     if mcfg.uses_vision:
@@ -185,7 +198,7 @@ def collate(items: list[dict], mcfg: FinoNetConfig, device: torch.device | str =
 def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | None = None, workers: int = 0):
     """Lists of dataset items, batch_size at a time, in `order` (default: dataset order)."""
     order = np.arange(len(dataset)) if order is None else order
-    chunks = [order[start:start + batch_size].tolist() for start in range(0, len(order), batch_size)]
+    chunks = [order[start : start + batch_size].tolist() for start in range(0, len(order), batch_size)]
     if workers == 0:
         yield from ([dataset[i] for i in chunk] for chunk in chunks)
         return
@@ -251,8 +264,10 @@ def prepare_data(cfg: TrainConfig) -> RunData:
     parts = D.apply_split(recset, split, cfg.split or own)
     unused = len(recset.records) - sum(map(len, parts.values()))
     if unused:  # e.g. the data set grew after the split was made
-        print(f"{unused} recording(s) of {cfg.data} are in no part of {cfg.split or own} and are not used "
-              f"(`fino-twin split --extend` deals them into it)")
+        print(
+            f"{unused} recording(s) of {cfg.data} are in no part of {cfg.split or own} and are not used "
+            f"(`fino-twin split --extend` deals them into it)"
+        )
     return RunData(recset, parts)
 
 
@@ -297,21 +312,32 @@ def train(cfg: TrainConfig) -> Path:
             model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}
     cache = feature_cache(cfg, features)
-    train_set = D.SequenceDataset(run.parts["train"], cfg.task, cfg.modalities, cache, train=True, seed=cfg.seed,
-                                  prefixes=cfg.prefixes, anticipation_s=cfg.anticipation_s)
+    train_set = D.SequenceDataset(
+        run.parts["train"],
+        cfg.task,
+        cfg.modalities,
+        cache,
+        train=True,
+        seed=cfg.seed,
+        prefixes=cfg.prefixes,
+        anticipation_s=cfg.anticipation_s,
+    )
     val_set = D.SequenceDataset(run.parts["val"], cfg.task, cfg.modalities, cache)
     for name, ds in (("training", train_set), ("validation", val_set)):
         if len(ds) == 0:
-            raise ValueError(f"the {name} split of {cfg.data} has no recording for task {cfg.task!r}; "
-                             f"{len(run.recset.records)} recordings are not enough")
+            raise ValueError(
+                f"the {name} split of {cfg.data} has no recording for task {cfg.task!r}; "
+                f"{len(run.recset.records)} recordings are not enough"
+            )
 
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
     if cfg.lr_schedule == "cosine":
         horizon = state.setdefault("lr_horizon", cfg.epochs)  # a resumed run keeps the curve it began on
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda done: cosine_factor(done, horizon))
     else:
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, mode="max", factor=cfg.lr_decay,
-                                                               patience=cfg.lr_patience - 1)
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, mode="max", factor=cfg.lr_decay, patience=cfg.lr_patience - 1
+        )
     if state["optimizer"] is not None:
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
@@ -322,8 +348,9 @@ def train(cfg: TrainConfig) -> Path:
     if resumed and state["epoch"] < cfg.epochs:
         print(f"{out}: resuming after epoch {state['epoch']}")
 
-    loss_fn = nn.CrossEntropyLoss(weight=class_weights(train_set.targets, len(labels), device)
-                                  if cfg.class_weights == "balanced" else None)
+    loss_fn = nn.CrossEntropyLoss(
+        weight=class_weights(train_set.targets, len(labels), device) if cfg.class_weights == "balanced" else None
+    )
     for epoch in range(state["epoch"] + 1, cfg.epochs + 1):
         started = time.perf_counter()
         seed_everything(cfg.seed * 100_003 + epoch)  # dropout and shuffling of this epoch, independent of resumes
@@ -346,8 +373,12 @@ def train(cfg: TrainConfig) -> Path:
         if improved:
             state.update(best_f1=val_f1, best_epoch=epoch)
         entry = {
-            "epoch": epoch, "train_loss": total_loss / len(train_set), "train_accuracy": correct / len(train_set),
-            "val_f1": val_f1, "best_val_f1": state["best_f1"], "lr": optimizer.param_groups[0]["lr"],
+            "epoch": epoch,
+            "train_loss": total_loss / len(train_set),
+            "train_accuracy": correct / len(train_set),
+            "val_f1": val_f1,
+            "best_val_f1": state["best_f1"],
+            "lr": optimizer.param_groups[0]["lr"],
             "seconds": time.perf_counter() - started,
         }
         if cfg.lr_schedule == "plateau":
@@ -356,24 +387,36 @@ def train(cfg: TrainConfig) -> Path:
             scheduler.step()
         extra = {"epoch": epoch, "val_f1": val_f1, "train_config": cfg.to_json()}
         if improved:
-            save_checkpoint(out / "best.pt", model, task=cfg.task, labels=labels, features=features.to_dict(),
-                            seed=cfg.seed, extra=extra)
-        save_checkpoint(last_path, model, task=cfg.task, labels=labels, features=features.to_dict(),
-                        seed=cfg.seed, extra=extra)
+            save_checkpoint(
+                out / "best.pt",
+                model,
+                task=cfg.task,
+                labels=labels,
+                features=features.to_dict(),
+                seed=cfg.seed,
+                extra=extra,
+            )
+        save_checkpoint(
+            last_path, model, task=cfg.task, labels=labels, features=features.to_dict(), seed=cfg.seed, extra=extra
+        )
         resume = {**state, "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
         D.write_atomic(state_path, lambda tmp: torch.save(resume, tmp))
         history.append(entry)
         D.atomic_write_text(out / "metrics.jsonl", "".join(json.dumps(h) + "\n" for h in history))
         if cfg.progress:
-            print(f"epoch {epoch}: loss {entry['train_loss']:.4f}  train acc {entry['train_accuracy']:.3f}  "
-                  f"val F1 {val_f1:.4f}  (best {state['best_f1']:.4f} @ {state['best_epoch']})")
+            print(
+                f"epoch {epoch}: loss {entry['train_loss']:.4f}  train acc {entry['train_accuracy']:.3f}  "
+                f"val F1 {val_f1:.4f}  (best {state['best_f1']:.4f} @ {state['best_epoch']})"
+            )
         if _stops(state, cfg):
             print(f"early stop: no better validation F1 for {cfg.patience} epochs")
             break
     if cfg.calibrate:
         from monitor.calibrate import calibrate, describe
 
-        fit = calibrate(out / "best.pt", cfg.data, batch_size=cfg.batch_size, use_cache=cfg.use_cache, device=cfg.device)
+        fit = calibrate(
+            out / "best.pt", cfg.data, batch_size=cfg.batch_size, use_cache=cfg.use_cache, device=cfg.device
+        )
         if cfg.progress:
             print(f"calibrated best.pt: {describe(fit)}")
     return out
@@ -396,8 +439,14 @@ def _stops(state: dict, cfg: TrainConfig) -> bool:
     return state["bad_epochs"] >= cfg.patience and state["epoch"] >= cfg.min_epochs
 
 
-def train_step(model: FinoNet, optimizer: torch.optim.Optimizer, loss_fn: nn.Module, frames: torch.Tensor | None,
-               mfcc: torch.Tensor | None, target: torch.Tensor) -> tuple[float, int]:
+def train_step(
+    model: FinoNet,
+    optimizer: torch.optim.Optimizer,
+    loss_fn: nn.Module,
+    frames: torch.Tensor | None,
+    mfcc: torch.Tensor | None,
+    target: torch.Tensor,
+) -> tuple[float, int]:
     """One Adam step on a batch -> (mean loss, correct predictions)."""
     logits = model(frames, mfcc)
     loss = loss_fn(logits, target)
@@ -417,8 +466,10 @@ def _check_resume(cfg: TrainConfig) -> None:
     old = {**json.loads(json.dumps({k: v for k, v in defaults.items() if k in new})), **old}
     changed = [k for k in new if k not in _RESUMABLE and old.get(k) != new[k]]
     if changed:
-        raise ValueError(f"{cfg.out} holds a run with other settings ({', '.join(f'{k}: {old.get(k)!r} -> {new[k]!r}' for k in changed)}); "
-                         "choose another --out or the same settings to resume it")
+        raise ValueError(
+            f"{cfg.out} holds a run with other settings ({', '.join(f'{k}: {old.get(k)!r} -> {new[k]!r}' for k in changed)}); "
+            "choose another --out or the same settings to resume it"
+        )
 
 
 def _read_metrics(path: Path, upto: int) -> list[dict]:
@@ -432,4 +483,3 @@ def _progress(cfg: TrainConfig, epoch: int, total: int):
     from tqdm import tqdm
 
     return tqdm(total=total, desc=f"epoch {epoch}/{cfg.epochs}", unit="seq", disable=not cfg.progress, leave=False)
-

@@ -33,5 +33,6 @@ def register_envs() -> None:
 
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="policies.env:BaxterRecoveryEnv", kwargs=dict(kwargs),
-                               disable_env_checker=False)
+            gymnasium.register(
+                id=env_id, entry_point="policies.env:BaxterRecoveryEnv", kwargs=dict(kwargs), disable_env_checker=False
+            )

@@ -19,6 +19,7 @@ import numpy as np
 from policies import POLICIES
 from policies.env import ACTION_NAMES, CONTINUE, PHASES, RETRY, STOP
 from twin.labels import ACTIONS, LABELS, possible_labels
+
 POUR_FAILURES = ("overflow", "spill")
 
 
@@ -120,7 +121,9 @@ class RuleConfig:
     def __post_init__(self) -> None:
         for name in ("pour_stop", "failure", "min_progress"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"RuleConfig.{name} is a probability or a fraction in [0, 1], got {getattr(self, name)}")
+                raise ValueError(
+                    f"RuleConfig.{name} is a probability or a fraction in [0, 1], got {getattr(self, name)}"
+                )
         if self.patience < 1:
             raise ValueError(f"RuleConfig.patience must be >= 1, got {self.patience}")
 

@@ -18,10 +18,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fino-twin",
         description="A PyBullet digital twin of a Baxter robot that executes the FINO-Net tabletop actions "
-                    "(push, pick_place, pour, put_in_container, stack_tower), makes them fail, perceives them "
-                    "and monitors them. Run `fino-twin COMMAND --help` for each command.",
+        "(push, pick_place, pour, put_in_container, stack_tower), makes them fail, perceives them "
+        "and monitors them. Run `fino-twin COMMAND --help` for each command.",
         epilog="Bad input ends a command with one line that names it and exit status 2 (FINO_TWIN_TRACEBACK=1: "
-               "the traceback instead).")
+        "the traceback instead).",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     twin_cli.add_commands(sub)
     monitor_cli.add_commands(sub)

@@ -144,12 +144,20 @@ class EnvConfig:
 
     def damage_cost(self, damage: dict) -> float:
         """The reward's price of damage terms (`info["damage"]`: spilled fraction, displaced, tipped, collisions)."""
-        return (self.spill_cost * damage["spilled_fraction"] + self.displaced_cost * damage["displaced"]
-                + self.tipped_cost * damage["tipped"] + self.collision_cost * damage["collisions"])
+        return (
+            self.spill_cost * damage["spilled_fraction"]
+            + self.displaced_cost * damage["displaced"]
+            + self.tipped_cost * damage["tipped"]
+            + self.collision_cost * damage["collisions"]
+        )
 
     def check(self) -> None:
-        for name, value, allowed in (("task", self.task, TASKS), ("mix", self.mix, MIXES),
-                                     ("obs_mode", self.obs_mode, OBS_MODES), ("sensors", self.sensors, SENSORS)):
+        for name, value, allowed in (
+            ("task", self.task, TASKS),
+            ("mix", self.mix, MIXES),
+            ("obs_mode", self.obs_mode, OBS_MODES),
+            ("sensors", self.sensors, SENSORS),
+        ):
             if value not in allowed:
                 raise ValueError(f"EnvConfig.{name} {value!r} is not one of {', '.join(allowed)}")
         positive = ("decision_interval_s", "camera_rate_hz", "time_limit_s")
@@ -188,13 +196,15 @@ def make_env(env_id: str = "fino_twin/BaxterRecovery-v0", **kwargs) -> gym.Env:
 
 # --- the monitor, as the env feeds it ------------------------------------------------------------------------
 
+
 class MonitorLink:
     """A FINO-Net checkpoint checked against what the env senses, fed frame by frame, read as six-class
     probabilities. A detection checkpoint's failure probability is shared out evenly among the failure types
     the running action can show (Table II); a cascade checkpoint needs a detector and is refused."""
 
-    def __init__(self, ckpt, path: str | Path, camera: CameraConfig, has_audio: bool, sample_rate: int,
-                 threads: int | None = 1) -> None:
+    def __init__(
+        self, ckpt, path: str | Path, camera: CameraConfig, has_audio: bool, sample_rate: int, threads: int | None = 1
+    ) -> None:
         import torch
 
         from monitor.streaming import StreamingMonitor
@@ -227,27 +237,36 @@ def check_monitor(ckpt, path: Path, camera: CameraConfig, has_audio: bool, sampl
 
     cfg = ckpt.config
     if ckpt.task == "cascade":
-        raise ValueError(f"monitor {path} is a cascade checkpoint (failure type given a failure); the env needs a "
-                         "detect or classify checkpoint")
+        raise ValueError(
+            f"monitor {path} is a cascade checkpoint (failure type given a failure); the env needs a "
+            "detect or classify checkpoint"
+        )
     if cfg.uses_audio and not has_audio:
-        raise ValueError(f"monitor {path} is FinoNet-{cfg.modalities}, which needs audio, but the env senses "
-                         "rgbd only (EnvConfig.sensors); use sensors='rgbda' or a checkpoint without audio")
+        raise ValueError(
+            f"monitor {path} is FinoNet-{cfg.modalities}, which needs audio, but the env senses "
+            "rgbd only (EnvConfig.sensors); use sensors='rgbda' or a checkpoint without audio"
+        )
     features = FeatureConfig.from_dict(ckpt.features)
     if cfg.uses_vision:
         size = (features.camera_size, features.camera_size)
         if tuple(camera.size) != size:
-            raise ValueError(f"monitor {path} was trained on {size[0]}x{size[1]} frames, but the env's camera "
-                             f"renders {camera.size[0]}x{camera.size[1]} (EnvConfig.camera_size)")
+            raise ValueError(
+                f"monitor {path} was trained on {size[0]}x{size[1]} frames, but the env's camera "
+                f"renders {camera.size[0]}x{camera.size[1]} (EnvConfig.camera_size)"
+            )
         try:
             crop_box(features.region, camera.render_region, camera.render_size)
         except ValueError as exc:
             raise ValueError(f"monitor {path}: {exc} (the env's camera region)") from None
     if cfg.uses_audio and features.sample_rate != sample_rate:
-        raise ValueError(f"monitor {path} expects {features.sample_rate} Hz audio, the env's microphone records "
-                         f"{sample_rate} Hz (EnvConfig.audio.sample_rate)")
+        raise ValueError(
+            f"monitor {path} expects {features.sample_rate} Hz audio, the env's microphone records "
+            f"{sample_rate} Hz (EnvConfig.audio.sample_rate)"
+        )
 
 
 # --- putting a held object back ------------------------------------------------------------------------------
+
 
 class PutBack(Primitive):
     """Carry the object in the gripper above where it stood, set it down there and go home: what a stopped
@@ -265,8 +284,9 @@ class PutBack(Primitive):
         obj_position, obj_orientation = self._world.pose(self._obj)
         yaw = float(np.arctan2(*_yaw_vector(obj_orientation)[::-1]))
         self._mark("manipulate")
-        yield from self._carry_and_release(position, orientation, obj_position[2] - self._size[2] / 2, yaw,
-                                           self._dest_xy, yaw, self._surface_z)
+        yield from self._carry_and_release(
+            position, orientation, obj_position[2] - self._size[2] / 2, yaw, self._dest_xy, yaw, self._surface_z
+        )
         yield from self._retreat()
 
 
@@ -277,6 +297,7 @@ def _yaw_vector(orientation) -> np.ndarray:
 
 
 # --- one action of an episode --------------------------------------------------------------------------------
+
 
 @dataclass
 class ActionRun:
@@ -323,8 +344,10 @@ class BaxterRecoveryEnv(gym.Env):
         self.config = cfg = env_config(config, **overrides)
         self.render_mode = render_mode
         self.execution_config = dataclasses.replace(
-            cfg.execution, gui=render_mode == "human",
-            max_duration_s=cfg.execution.max_duration_s * (1 + cfg.max_retries))  # every attempt gets its budget
+            cfg.execution,
+            gui=render_mode == "human",
+            max_duration_s=cfg.execution.max_duration_s * (1 + cfg.max_retries),
+        )  # every attempt gets its budget
         checkpoint = None
         if cfg.monitor is not None:
             from monitor.checkpoint import load_checkpoint
@@ -337,8 +360,14 @@ class BaxterRecoveryEnv(gym.Env):
         self.camera_config = CameraConfig(size=(size, size), rate_hz=cfg.camera_rate_hz)
         self.monitor: MonitorLink | None = None
         if checkpoint is not None:  # checked against the sensors before any episode runs
-            self.monitor = MonitorLink(checkpoint, cfg.monitor, self.camera_config, cfg.sensors == "rgbda",
-                                       cfg.audio.sample_rate, cfg.monitor_threads)
+            self.monitor = MonitorLink(
+                checkpoint,
+                cfg.monitor,
+                self.camera_config,
+                cfg.sensors == "rgbda",
+                cfg.audio.sample_rate,
+                cfg.monitor_threads,
+            )
         self.audio_samples = round(cfg.decision_interval_s * cfg.audio.sample_rate)
         self.action_space = spaces.Discrete(len(ACTION_NAMES))
         self.observation_space = self._observation_space()
@@ -386,7 +415,9 @@ class BaxterRecoveryEnv(gym.Env):
 
     def step(self, action):
         if not self.action_space.contains(action):
-            raise AssertionError(f"{action!r} ({type(action).__name__}) invalid: the action space is {self.action_space}")
+            raise AssertionError(
+                f"{action!r} ({type(action).__name__}) invalid: the action space is {self.action_space}"
+            )
         if not self.runs or self.runs[-1].ended:
             raise RuntimeError("step() after the episode ended; call reset()")
         run = self.runs[-1]
@@ -446,16 +477,26 @@ class BaxterRecoveryEnv(gym.Env):
         attempt = oracle.outcome(execution.true_targets, execution.primitive.phases)
         evidence = attempt.evidence
         held = self._held_object(run)
-        tilting = [name for name in scene.primaries
-                   if name != held and tilt_deg(world.pose(name)[1]) > TILTING_DEG] if "overturn" in possible else []
+        tilting = (
+            [name for name in scene.primaries if name != held and tilt_deg(world.pose(name)[1]) > TILTING_DEG]
+            if "overturn" in possible
+            else []
+        )
         hit = sorted(set(run.touched) & set(oracle.first_touch)) if "collision" in possible else []
         return {
-            "action": run.action, "phase": self._phase(run), "hit": hit, "tilting": tilting,
-            "tipped": sorted(oracle.tipped) if "overturn" in possible else [], "missed": self._missed(run, attempt.label),
-            "spilled": int(evidence.get("particles_spilled", 0)), "spilling": self._spilling(run),
-            "in_target": int(evidence.get("particles_in_target", 0)), "particles": len(scene.particles),
+            "action": run.action,
+            "phase": self._phase(run),
+            "hit": hit,
+            "tilting": tilting,
+            "tipped": sorted(oracle.tipped) if "overturn" in possible else [],
+            "missed": self._missed(run, attempt.label),
+            "spilled": int(evidence.get("particles_spilled", 0)),
+            "spilling": self._spilling(run),
+            "in_target": int(evidence.get("particles_in_target", 0)),
+            "particles": len(scene.particles),
             "target_full": bool(evidence.get("target_full", False)),
-            "holding": held is not None, "can_retry": self._can_retry(run),
+            "holding": held is not None,
+            "can_retry": self._can_retry(run),
         }
 
     def _spilling(self, run: ActionRun) -> int:
@@ -464,8 +505,9 @@ class BaxterRecoveryEnv(gym.Env):
         if not scene.particles:
             return 0
         positions = scene.particle_positions(world)
-        loose = ~scene.particles_inside(world, scene.target, positions) & ~scene.particles_inside(world, scene.primary,
-                                                                                                 positions)
+        loose = ~scene.particles_inside(world, scene.target, positions) & ~scene.particles_inside(
+            world, scene.primary, positions
+        )
         centre = world.pose(scene.target)[0]
         radius = 0.5 * scene.spec.object(scene.target).size[0]
         return int((loose & (np.hypot(*(positions[:, :2] - centre[:2]).T) > radius)).sum())
@@ -476,7 +518,9 @@ class BaxterRecoveryEnv(gym.Env):
         world, client = execution.world, execution.world.client
         movers = [execution.robot.id] + [world.body(name) for name in execution.scene.primaries]
         for name in execution.scene.secondary:
-            if name not in run.touched and any(client.getContactPoints(bodyA=m, bodyB=world.body(name)) for m in movers):
+            if name not in run.touched and any(
+                client.getContactPoints(bodyA=m, bodyB=world.body(name)) for m in movers
+            ):
                 run.touched[name] = world.time_s
 
     # --- episodes ----------------------------------------------------------------------------------------------
@@ -498,7 +542,9 @@ class BaxterRecoveryEnv(gym.Env):
             plan = [(action, options.get("intended", intended))]
         for action, intended in plan:
             if intended not in TABLE_II[action]:
-                raise ValueError(f"{action} cannot be asked for {intended!r}; Table II has {', '.join(TABLE_II[action])}")
+                raise ValueError(
+                    f"{action} cannot be asked for {intended!r}; Table II has {', '.join(TABLE_II[action])}"
+                )
         return plan
 
     def _draw_outcome(self, action: str) -> str:
@@ -526,14 +572,26 @@ class BaxterRecoveryEnv(gym.Env):
             materials = MaterialMap(execution.world, fallback=execution.scene.material_of).assign_robot(execution.robot)
             microphone = Microphone(execution.world, execution.robot, materials, audio, mic_rng)
         now = execution.world.time_s
-        run = ActionRun(action, intended, failure, seed, domain, execution, camera, microphone, self._time_s,
-                        self._attempt_oracle(execution), now)
+        run = ActionRun(
+            action,
+            intended,
+            failure,
+            seed,
+            domain,
+            execution,
+            camera,
+            microphone,
+            self._time_s,
+            self._attempt_oracle(execution),
+            now,
+        )
         self.runs.append(run)
         self._begin_attempt(run)
 
     def _attempt_oracle(self, execution: Execution) -> OutcomeOracle:
-        return OutcomeOracle(execution.action, execution.world, execution.scene, execution.robot,
-                             execution.oracle.config)
+        return OutcomeOracle(
+            execution.action, execution.world, execution.scene, execution.robot, execution.oracle.config
+        )
 
     def _begin_attempt(self, run: ActionRun) -> None:
         """Start watching an attempt: the monitor forgets, the camera takes a frame now."""
@@ -633,8 +691,16 @@ class BaxterRecoveryEnv(gym.Env):
         if held is not None:
             start_position = run.attempt_oracle.start[held][0]
             size = execution.scene.spec.object(held).size
-            put_back = PutBack(run.action, execution.context, execution.targets, execution.world, held, size,
-                               start_position[:2], start_position[2] - size[2] / 2)
+            put_back = PutBack(
+                run.action,
+                execution.context,
+                execution.targets,
+                execution.world,
+                held,
+                size,
+                start_position[:2],
+                start_position[2] - size[2] / 2,
+            )
             if not self._run_primitive(run, put_back) or self._held_object(run) is not None:
                 return False
         persists = not run.failure.nominal and self.np_random.random() < self.config.fault_persist_prob
@@ -660,12 +726,21 @@ class BaxterRecoveryEnv(gym.Env):
         run.success = finished and (attempt.label == "success" or _pour_stopped_full(run.action, attempt.evidence))
         t0 = execution.start_s
         run.summary = {
-            "action": run.action, "intended": run.intended, "cause": run.failure.cause, "seed": run.seed,
-            "label": outcome.label, "success": bool(run.success), "finished": finished,
+            "action": run.action,
+            "intended": run.intended,
+            "cause": run.failure.cause,
+            "seed": run.seed,
+            "label": outcome.label,
+            "success": bool(run.success),
+            "finished": finished,
             "onset_s": None if outcome.onset_s is None else round(outcome.onset_s - t0, 4),
             "first_alarm_s": None if run.first_alarm_s is None else round(run.first_alarm_s, 4),
-            "retries": run.retries, "stopped": run.stopped, "retry_refused": run.retry_refused,
-            "planner_errors": list(run.planner_errors), "duration_s": round(execution.world.time_s - t0, 4), "damage": self._damage(run),
+            "retries": run.retries,
+            "stopped": run.stopped,
+            "retry_refused": run.retry_refused,
+            "planner_errors": list(run.planner_errors),
+            "duration_s": round(execution.world.time_s - t0, 4),
+            "damage": self._damage(run),
             "evidence": outcome.evidence,
         }
         if run.microphone is not None:
@@ -692,9 +767,9 @@ class BaxterRecoveryEnv(gym.Env):
             obs["rgb"] = run.frame.rgb.copy()
             obs["depth"] = run.frame.depth.astype(np.uint16, copy=True)
             if self.config.sensors == "rgbda":
-                chunk = np.concatenate(self._interval_audio)[-self.audio_samples:] if self._interval_audio else []
+                chunk = np.concatenate(self._interval_audio)[-self.audio_samples :] if self._interval_audio else []
                 audio = np.zeros(self.audio_samples, np.float32)
-                audio[self.audio_samples - len(chunk):] = chunk
+                audio[self.audio_samples - len(chunk) :] = chunk
                 obs["audio"] = np.clip(audio, -1.0, 1.0)
         self._interval_audio = []
         return obs
@@ -706,11 +781,16 @@ class BaxterRecoveryEnv(gym.Env):
         run = self.runs[-1]
         label, onset = (run.summary["label"], run.summary["onset_s"]) if run.ended else ("pending", None)
         info = {
-            "action": run.action, "intended": run.intended, "cause": run.failure.cause, "label": label,
+            "action": run.action,
+            "intended": run.intended,
+            "cause": run.failure.cause,
+            "label": label,
             "onset_s": None if onset is None else onset + run.start_s,  # None, not NaN: NaN != NaN breaks
             "first_alarm_s": None if run.first_alarm_s is None else run.first_alarm_s + run.start_s,  # equality
-            "time_s": self._time_s, "retries": sum(r.retries for r in self.runs),
-            "stopped": any(r.stopped for r in self.runs), "damage": self._episode_damage(),
+            "time_s": self._time_s,
+            "retries": sum(r.retries for r in self.runs),
+            "stopped": any(r.stopped for r in self.runs),
+            "damage": self._episode_damage(),
         }
         if over:
             info["success"] = len(self.runs) == len(self._plan) and all(r.success for r in self.runs)
@@ -749,8 +829,10 @@ class BaxterRecoveryEnv(gym.Env):
         if run.action == "pour" and self._held_object(run) is not None:
             return False  # an aborted pour carries the cup home; the twin has no way to set it down again
         held = self._held_object(run)
-        return all(name == held or tilt_deg(execution.world.pose(name)[1]) <= RETRY_TILT_DEG
-                   for name in execution.scene.primaries)
+        return all(
+            name == held or tilt_deg(execution.world.pose(name)[1]) <= RETRY_TILT_DEG
+            for name in execution.scene.primaries
+        )
 
     def _missed(self, run: ActionRun, label: str) -> bool:
         """The attempt has missed its object: a grasp rose without it, or a push stroke is over and the attempt
@@ -782,8 +864,9 @@ class BaxterRecoveryEnv(gym.Env):
         w, h = self.config.render_size
         view = world.client.computeViewMatrix([1.75, -1.05, 1.45], [0.65, -0.2, 0.7], [0, 0, 1])
         projection = world.client.computeProjectionMatrixFOV(45.0, w / h, 0.05, 6.0)
-        _, _, rgba, _, _ = world.client.getCameraImage(w, h, view, projection, renderer=pybullet.ER_TINY_RENDERER,
-                                                       flags=pybullet.ER_NO_SEGMENTATION_MASK)
+        _, _, rgba, _, _ = world.client.getCameraImage(
+            w, h, view, projection, renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK
+        )
         return np.asarray(rgba, np.uint8).reshape(h, w, 4)[..., :3].copy()
 
 

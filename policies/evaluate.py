@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from policies import ENV_IDS, POLICIES as POLICY_NAMES
+from policies import ENV_IDS
+from policies import POLICIES as POLICY_NAMES
 
 SEED_STRIDE = 1_000_000
 
@@ -97,8 +98,11 @@ class EvalConfig:
 
             table = QPolicy.load(self.learned)  # a missing or foreign file is named before any episode runs
             if self.monitor is not None and learned_with(table, self.monitor) is False:
-                print(f"note: the learned policy {self.learned} was learned with another monitor than {self.monitor} "
-                      f"({table.meta['monitor']['file']}); its table may not fit this monitor's verdicts", file=sys.stderr)
+                print(
+                    f"note: the learned policy {self.learned} was learned with another monitor than {self.monitor} "
+                    f"({table.meta['monitor']['file']}); its table may not fit this monitor's verdicts",
+                    file=sys.stderr,
+                )
         if self.monitor is None and any(p in ("rule", "learned") for p in self.policies):
             raise ValueError("the rule and learned policies act on the monitor's verdict: give a monitor checkpoint")
         if self.gifs and self.out is None:
@@ -106,8 +110,13 @@ class EvalConfig:
         env_config(**self.env_overrides())  # names a bad field or value before any episode runs
 
     def env_overrides(self) -> dict:
-        return {**ENV_IDS[self.env_id], **({"task": self.task} if self.task != "mix" else {}),
-                "mix": self.mix, "monitor": None if self.monitor is None else str(self.monitor), **self.env}
+        return {
+            **ENV_IDS[self.env_id],
+            **({"task": self.task} if self.task != "mix" else {}),
+            "mix": self.mix,
+            "monitor": None if self.monitor is None else str(self.monitor),
+            **self.env,
+        }
 
 
 @dataclass(frozen=True)
@@ -125,6 +134,7 @@ class Job:
 
 
 # --- the episodes -------------------------------------------------------------------------------------------
+
 
 def episode_options(cfg: EvalConfig) -> list[tuple[int, dict]]:
     """(reset seed, reset options) of every episode of the evaluation."""
@@ -188,8 +198,13 @@ def run_episode(job: Job) -> dict:
             write_episode_gif(Path(job.gif), env.recording, decisions, title=f"{job.policy} {record['tasks']}")
             record["gif"] = job.gif
     except Exception as exc:  # one broken episode (a physics blow-up) must not end the evaluation
-        record = {"policy": job.policy, "index": job.index, "seed": job.seed,
-                  "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+        record = {
+            "policy": job.policy,
+            "index": job.index,
+            "seed": job.seed,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+        }
     record["wall_s"] = round(time.perf_counter() - started, 3)
     return record
 
@@ -202,22 +217,31 @@ def episode_record(job: Job, info: dict, total: float, decisions: list, truncate
     alarms = [a["first_alarm_s"] for a in actions]
     detection = [alarm - onset for onset, alarm in zip(onsets, alarms) if onset is not None and alarm is not None]
     return {
-        "policy": job.policy, "index": job.index, "seed": job.seed,
+        "policy": job.policy,
+        "index": job.index,
+        "seed": job.seed,
         "tasks": "+".join(f"{a['action']}:{a['intended']}" for a in actions),
-        "causes": [a["cause"] for a in actions], "labels": [a["label"] for a in actions],
+        "causes": [a["cause"] for a in actions],
+        "labels": [a["label"] for a in actions],
         "nominal": all(a["cause"] == "none" for a in actions),
-        "success": bool(info["success"]), "truncated": bool(truncated), "reward": round(total, 6),
-        "damage": info["damage"], "damage_cost": damage_cost, "time_s": round(info["time_s"], 4),
+        "success": bool(info["success"]),
+        "truncated": bool(truncated),
+        "reward": round(total, 6),
+        "damage": info["damage"],
+        "damage_cost": damage_cost,
+        "time_s": round(info["time_s"], 4),
         "retries": int(info["retries"]),
         "intervened": bool(info["stopped"] or info["retries"]),
         "failure_onset": any(o is not None for o in onsets),
         "detected": any(o is not None and a is not None for o, a in zip(onsets, alarms)),
         "time_to_detection_s": float(np.mean(detection)) if detection else None,
-        "decisions": decisions, "actions": actions,  # decisions: (episode time, action, monitor's p(failure))
+        "decisions": decisions,
+        "actions": actions,  # decisions: (episode time, action, monitor's p(failure))
     }
 
 
 # --- running -------------------------------------------------------------------------------------------------
+
 
 def _init_worker() -> None:
     from twin.generate import _init_worker as quiet_single_threaded
@@ -234,9 +258,20 @@ def evaluate(cfg: EvalConfig) -> dict:
     gif_dir = None if cfg.out is None else Path(cfg.out) / "gifs"
     if gif_dir is not None and cfg.gifs:
         gif_dir.mkdir(parents=True, exist_ok=True)
-    jobs = [Job(policy, i, seed, options, overrides, None if cfg.learned is None else str(cfg.learned), cfg.rule,
-                str(gif_dir / f"{policy}-{i:04d}.gif") if gif_dir is not None and i < cfg.gifs else None)
-            for policy in cfg.policies for i, (seed, options) in enumerate(episode_options(cfg))]
+    jobs = [
+        Job(
+            policy,
+            i,
+            seed,
+            options,
+            overrides,
+            None if cfg.learned is None else str(cfg.learned),
+            cfg.rule,
+            str(gif_dir / f"{policy}-{i:04d}.gif") if gif_dir is not None and i < cfg.gifs else None,
+        )
+        for policy in cfg.policies
+        for i, (seed, options) in enumerate(episode_options(cfg))
+    ]
     records = _run_jobs(jobs, cfg.workers or os.cpu_count() or 1, cfg.progress)
     by_policy = {p: sorted((r for r in records if r["policy"] == p), key=lambda r: r["index"]) for p in cfg.policies}
     summary = {p: summarise(rs, seed=cfg.seed) for p, rs in by_policy.items()}
@@ -245,8 +280,13 @@ def evaluate(cfg: EvalConfig) -> dict:
         for p, rs in by_policy.items():
             paired = [r for r in rs if "error" not in r and r["index"] in succeeded]
             summary[p]["false_stops_on_successes"] = wilson(sum(r["intervened"] for r in paired), len(paired))
-    return {"records": by_policy, "summary": summary, "by_fault": by_fault(by_policy),
-            "seconds": round(time.perf_counter() - started, 2), "config": _config_json(cfg)}
+    return {
+        "records": by_policy,
+        "summary": summary,
+        "by_fault": by_fault(by_policy),
+        "seconds": round(time.perf_counter() - started, 2),
+        "config": _config_json(cfg),
+    }
 
 
 def _check_env_builds(overrides: dict) -> None:
@@ -267,8 +307,9 @@ def _run_jobs(jobs: list[Job], workers: int, progress: bool) -> list[dict]:
                 bar.update(1)
             return out
         out = []
-        with cf.ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn"),
-                                    initializer=_init_worker) as pool:
+        with cf.ProcessPoolExecutor(
+            min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+        ) as pool:
             for record in pool.map(run_episode, jobs, chunksize=1):
                 out.append(record)
                 bar.update(1)
@@ -278,11 +319,14 @@ def _run_jobs(jobs: list[Job], workers: int, progress: bool) -> list[dict]:
 
 
 def _config_json(cfg: EvalConfig) -> dict:
-    return {k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v)
-            for k, v in dataclasses.asdict(cfg).items()}
+    return {
+        k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v)
+        for k, v in dataclasses.asdict(cfg).items()
+    }
 
 
 # --- statistics ----------------------------------------------------------------------------------------------
+
 
 def wilson(successes: int, n: int, confidence: float = 0.95) -> dict:
     """A rate with its Wilson score interval."""
@@ -304,8 +348,14 @@ def bootstrap_mean(values, seed: int = 0, confidence: float = 0.95, resamples: i
         return {"value": mean, "low": mean, "high": mean, "n": int(x.size)}
     from scipy.stats import bootstrap
 
-    ci = bootstrap((x,), np.mean, confidence_level=confidence, n_resamples=resamples, method="percentile",
-                   random_state=np.random.default_rng(seed)).confidence_interval
+    ci = bootstrap(
+        (x,),
+        np.mean,
+        confidence_level=confidence,
+        n_resamples=resamples,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    ).confidence_interval
     return {"value": mean, "low": float(ci.low), "high": float(ci.high), "n": int(x.size)}
 
 
@@ -314,12 +364,16 @@ def summarise(records: list[dict], seed: int = 0) -> dict:
     ok = [r for r in records if "error" not in r]
     failures = [r for r in ok if r["failure_onset"]]
     nominal = [r for r in ok if r["nominal"]]
-    terms = {k: bootstrap_mean([r["damage"][k] for r in ok], seed) for k in ("spilled_fraction", "displaced", "tipped",
-                                                                              "collisions")}
+    terms = {
+        k: bootstrap_mean([r["damage"][k] for r in ok], seed)
+        for k in ("spilled_fraction", "displaced", "tipped", "collisions")
+    }
     return {
-        "episodes": len(ok), "errors": len(records) - len(ok),
+        "episodes": len(ok),
+        "errors": len(records) - len(ok),
         "success": wilson(sum(r["success"] for r in ok), len(ok)),
-        "damage": bootstrap_mean([r["damage_cost"] for r in ok], seed), "damage_terms": terms,
+        "damage": bootstrap_mean([r["damage_cost"] for r in ok], seed),
+        "damage_terms": terms,
         "time_to_detection_s": bootstrap_mean([r["time_to_detection_s"] for r in ok], seed),
         "detected": wilson(sum(r["detected"] for r in failures), len(failures)),
         "false_stops": wilson(sum(r["intervened"] for r in nominal), len(nominal)),
@@ -350,12 +404,17 @@ def by_fault(records: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
 
 def headline(result: dict) -> dict:
     """The one JSON object `recover --json` prints last: per policy the figures (value, low, high)."""
+
     def brief(stat: dict) -> dict:
-        return {k: (None if stat[k] is None else round(stat[k], 4)) for k in ("value", "low", "high")} | {"n": stat["n"]}
+        return {k: (None if stat[k] is None else round(stat[k], 4)) for k in ("value", "low", "high")} | {
+            "n": stat["n"]
+        }
 
     keys = ("success", "damage", "time_to_detection_s", "detected", "false_stops", "retries", "reward")
-    out = {p: {k: brief(s[k]) for k in keys} | {"episodes": s["episodes"], "errors": s["errors"]}
-           for p, s in result["summary"].items()}
+    out = {
+        p: {k: brief(s[k]) for k in keys} | {"episodes": s["episodes"], "errors": s["errors"]}
+        for p, s in result["summary"].items()
+    }
     return {"policies": out, "by_fault": result["by_fault"], "seconds": result["seconds"], "config": result["config"]}
 
 

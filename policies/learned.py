@@ -76,9 +76,15 @@ class QPolicy(Policy):
 
     name = "learned"
 
-    def __init__(self, q: dict[str, list[float]] | None = None, n: dict[str, list[int]] | None = None,
-                 meta: dict | None = None, epsilon: float = 0.0, seed: int | None = None,
-                 m2: dict[str, list[float]] | None = None) -> None:
+    def __init__(
+        self,
+        q: dict[str, list[float]] | None = None,
+        n: dict[str, list[int]] | None = None,
+        meta: dict | None = None,
+        epsilon: float = 0.0,
+        seed: int | None = None,
+        m2: dict[str, list[float]] | None = None,
+    ) -> None:
         self.q = q if q is not None else {}
         """State -> mean return of each action."""
         self.n = n if n is not None else {}
@@ -128,7 +134,9 @@ class QPolicy(Policy):
             return default
         known = [a for a in range(len(ACTION_NAMES)) if n[a] >= self.min_visits]
         challenger = max(known, key=lambda a: (q[a], a == default))
-        if challenger == default or q[challenger] - q[default] <= self.confidence * self._stderr(state, challenger, default):
+        if challenger == default or q[challenger] - q[default] <= self.confidence * self._stderr(
+            state, challenger, default
+        ):
             return default
         return challenger
 
@@ -157,10 +165,16 @@ class QPolicy(Policy):
     def save(self, path: str | Path) -> None:
         from monitor.data import atomic_write_text
 
-        payload = {"format": FORMAT, "version": VERSION, "bins": list(P_FAIL_BINS), "actions": list(ACTION_NAMES),
-                   "meta": self.meta, "q": {k: [round(v, 6) for v in q] for k, q in sorted(self.q.items())},
-                   "n": dict(sorted(self.n.items())),
-                   "m2": {k: [round(v, 6) for v in self.m2.get(k, [0.0] * len(ACTION_NAMES))] for k in sorted(self.q)}}
+        payload = {
+            "format": FORMAT,
+            "version": VERSION,
+            "bins": list(P_FAIL_BINS),
+            "actions": list(ACTION_NAMES),
+            "meta": self.meta,
+            "q": {k: [round(v, 6) for v in q] for k, q in sorted(self.q.items())},
+            "n": dict(sorted(self.n.items())),
+            "m2": {k: [round(v, 6) for v in self.m2.get(k, [0.0] * len(ACTION_NAMES))] for k in sorted(self.q)},
+        }
         atomic_write_text(Path(path), json.dumps(payload, indent=1) + "\n")
 
     @classmethod
@@ -175,18 +189,29 @@ class QPolicy(Policy):
         if not isinstance(payload, dict) or payload.get("format") != FORMAT:
             raise ValueError(f"{path} is not a learned recovery policy (no format tag {FORMAT!r})")
         if payload.get("version") != VERSION:
-            raise ValueError(f"learned policy {path} has format version {payload.get('version')}, this fino-twin "
-                             f"reads version {VERSION} (its states carry the base's proposal); train it again")
+            raise ValueError(
+                f"learned policy {path} has format version {payload.get('version')}, this fino-twin "
+                f"reads version {VERSION} (its states carry the base's proposal); train it again"
+            )
         if list(payload.get("bins", [])) != list(P_FAIL_BINS) or list(payload.get("actions", [])) != list(ACTION_NAMES):
-            raise ValueError(f"learned policy {path} was made with other bins or actions "
-                             f"({payload.get('bins')}, {payload.get('actions')}); train it again")
+            raise ValueError(
+                f"learned policy {path} was made with other bins or actions "
+                f"({payload.get('bins')}, {payload.get('actions')}); train it again"
+            )
         q, n, m2 = payload.get("q"), payload.get("n"), payload.get("m2")
         width = len(ACTION_NAMES)
         if not all(isinstance(t, dict) and t.keys() == q.keys() for t in (q, n, m2)) or any(
-                not isinstance(v, list) or len(v) != width for v in (*q.values(), *n.values(), *m2.values())):
-            raise ValueError(f"learned policy {path}: 'q', 'n' and 'm2' must map the same states to {width} numbers each")
-        return cls({k: [float(v) for v in vs] for k, vs in q.items()}, {k: [int(v) for v in vs] for k, vs in n.items()},
-                   payload.get("meta", {}), m2={k: [float(v) for v in vs] for k, vs in m2.items()})
+            not isinstance(v, list) or len(v) != width for v in (*q.values(), *n.values(), *m2.values())
+        ):
+            raise ValueError(
+                f"learned policy {path}: 'q', 'n' and 'm2' must map the same states to {width} numbers each"
+            )
+        return cls(
+            {k: [float(v) for v in vs] for k, vs in q.items()},
+            {k: [int(v) for v in vs] for k, vs in n.items()},
+            payload.get("meta", {}),
+            m2={k: [float(v) for v in vs] for k, vs in m2.items()},
+        )
 
 
 @dataclass
@@ -227,9 +252,8 @@ class TrainPolicyConfig:
 
 def collect(job) -> dict:
     """One training episode in a worker: its [(state, action, reward)] and whether it succeeded."""
-    from policies.evaluate import _env_for
-
     from monitor.train import seed_everything
+    from policies.evaluate import _env_for
 
     q, n, m2, meta, epsilon, seed, options, overrides = job
     seed_everything(seed)
@@ -257,15 +281,22 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
 
     from tqdm import tqdm
 
-    from policies.evaluate import EvalConfig, _check_env_builds, _init_worker, episode_options
-
     from monitor.train import seed_everything
+    from policies.evaluate import EvalConfig, _check_env_builds, _init_worker, episode_options
 
     started = time.perf_counter()
     seed_everything(cfg.seed)
     # the episodes and env of an evaluation of a policy that acts on the monitor (the table is not written yet)
-    ev = EvalConfig(policies=("rule",), monitor=cfg.monitor, episodes=cfg.episodes, mix=cfg.mix, task=cfg.task,
-                    seed=cfg.seed, workers=cfg.workers, env=cfg.env)
+    ev = EvalConfig(
+        policies=("rule",),
+        monitor=cfg.monitor,
+        episodes=cfg.episodes,
+        mix=cfg.mix,
+        task=cfg.task,
+        seed=cfg.seed,
+        workers=cfg.workers,
+        env=cfg.env,
+    )
     ev.check()
     overrides = ev.env_overrides()
     _check_env_builds(overrides)
@@ -275,11 +306,16 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
         raise ValueError(f"TrainPolicyConfig.min_visits must be >= 1, got {cfg.min_visits}")
     if cfg.confidence < 0:
         raise ValueError(f"TrainPolicyConfig.confidence must be >= 0, got {cfg.confidence}")
-    learner = QPolicy(meta={"base": cfg.base, "min_visits": cfg.min_visits, "confidence": cfg.confidence})  # an unknown base is named here
+    learner = QPolicy(
+        meta={"base": cfg.base, "min_visits": cfg.min_visits, "confidence": cfg.confidence}
+    )  # an unknown base is named here
     successes = []
     bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
-    pool = None if workers == 1 else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                                             initializer=_init_worker)
+    pool = (
+        None
+        if workers == 1
+        else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker)
+    )
     try:
         for start in range(0, len(episodes), workers):
             jobs = []
@@ -300,8 +336,11 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
             pool.shutdown()
     meta = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "out", "monitor")}
     meta["monitor"] = monitor_record(cfg.monitor)
-    meta.update(seconds=round(time.perf_counter() - started, 1), states=len(learner.q),
-                success_while_exploring=float(np.mean(successes)) if successes else None)
+    meta.update(
+        seconds=round(time.perf_counter() - started, 1),
+        states=len(learner.q),
+        success_while_exploring=float(np.mean(successes)) if successes else None,
+    )
     learner.meta = meta
     learner.save(cfg.out)
     return {"out": str(cfg.out), **meta}

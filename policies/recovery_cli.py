@@ -12,7 +12,9 @@ import json
 from pathlib import Path
 
 from monitor.cli import choice_list
-from policies import ENV_IDS, LEARNED_BASES, POLICIES as POLICY_NAMES, TASKS
+from policies import ENV_IDS, LEARNED_BASES, TASKS
+from policies import POLICIES as POLICY_NAMES
+
 _FORMATTER = argparse.ArgumentDefaultsHelpFormatter
 
 
@@ -32,72 +34,137 @@ def _env_id(value: str) -> str:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--monitor", default=None, metavar="CKPT",
-                   help="FINO-Net checkpoint in the loop, or a run folder (its best.pt) (default: the shipped "
-                        "policies/assets/monitor.pt; 'none': no monitor, for open_loop and oracle only)")
+    p.add_argument(
+        "--monitor",
+        default=None,
+        metavar="CKPT",
+        help="FINO-Net checkpoint in the loop, or a run folder (its best.pt) (default: the shipped "
+        "policies/assets/monitor.pt; 'none': no monitor, for open_loop and oracle only)",
+    )
     p.add_argument("--episodes", type=int, default=20, help="episodes (per policy)")
     p.add_argument("--mix", choices=("paper", "balanced"), default="paper", help="the generator's mix of faults")
-    p.add_argument("--task", choices=TASKS, default="mix",
-                   help="mix: the action drawn from the mix too; an action; compound: pour, put_in_container, push")
+    p.add_argument(
+        "--task",
+        choices=TASKS,
+        default="mix",
+        help="mix: the action drawn from the mix too; an action; compound: pour, put_in_container, push",
+    )
     p.add_argument("--workers", type=int, default=None, help="parallel processes (default: the number of CPUs)")
-    p.add_argument("--env", type=_env_id, default="fino_twin/BaxterRecovery-v0", metavar="ID",
-                   help=f"environment id, one of: {', '.join(ENV_IDS)}")
-    p.add_argument("--fault-persist", type=float, default=None, metavar="P",
-                   help="probability that the injected fault persists on a retry (default: EnvConfig's)")
-    p.add_argument("--interval", type=float, default=None, metavar="S",
-                   help="decision interval, s of simulated time (default: EnvConfig's)")
-    p.add_argument("--detect-threshold", type=float, default=None, metavar="P",
-                   help="the monitor's failure probability that counts as a confident verdict, for the time to "
-                        "detection (default: EnvConfig's)")
-    p.add_argument("--sensors", choices=("rgbda", "rgbd"), default="rgbda",
-                   help="what the robot senses: rgbda (camera and microphone) or rgbd (no microphone: faster, for a "
-                        "monitor without audio)")
+    p.add_argument(
+        "--env",
+        type=_env_id,
+        default="fino_twin/BaxterRecovery-v0",
+        metavar="ID",
+        help=f"environment id, one of: {', '.join(ENV_IDS)}",
+    )
+    p.add_argument(
+        "--fault-persist",
+        type=float,
+        default=None,
+        metavar="P",
+        help="probability that the injected fault persists on a retry (default: EnvConfig's)",
+    )
+    p.add_argument(
+        "--interval",
+        type=float,
+        default=None,
+        metavar="S",
+        help="decision interval, s of simulated time (default: EnvConfig's)",
+    )
+    p.add_argument(
+        "--detect-threshold",
+        type=float,
+        default=None,
+        metavar="P",
+        help="the monitor's failure probability that counts as a confident verdict, for the time to "
+        "detection (default: EnvConfig's)",
+    )
+    p.add_argument(
+        "--sensors",
+        choices=("rgbda", "rgbd"),
+        default="rgbda",
+        help="what the robot senses: rgbda (camera and microphone) or rgbd (no microphone: faster, for a "
+        "monitor without audio)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def add_commands(subparsers) -> None:
     """Register `recover` and `train-policy` on the top-level parser's subparsers."""
     p = subparsers.add_parser(
-        "recover", formatter_class=_FORMATTER, help="run closed-loop episodes with a recovery policy and report",
+        "recover",
+        formatter_class=_FORMATTER,
+        help="run closed-loop episodes with a recovery policy and report",
         description="Run episodes of the recovery env (the monitor watching, a policy choosing continue, stop or "
-                    "retry every decision interval) in parallel processes and report task success, damage, time "
-                    "to detection, false stops on successful executions and retries, with 95% confidence "
-                    "intervals. --compare runs several policies on the very same episodes. With --out, a report "
-                    "folder (summary.md with a per-fault table, results.json, plots, episode GIFs). With --json "
-                    "the last line printed is one JSON object of the figures.")
+        "retry every decision interval) in parallel processes and report task success, damage, time "
+        "to detection, false stops on successful executions and retries, with 95% confidence "
+        "intervals. --compare runs several policies on the very same episodes. With --out, a report "
+        "folder (summary.md with a per-fault table, results.json, plots, episode GIFs). With --json "
+        "the last line printed is one JSON object of the figures.",
+    )
     group = p.add_mutually_exclusive_group(required=True)
     group.add_argument("--policy", type=_policy, metavar="NAME", help=f"one of: {', '.join(POLICY_NAMES)}")
-    group.add_argument("--compare", type=_policy_list, metavar="A,B,...",
-                       help="comma-separated policies, each run on the same episodes (e.g. open_loop,rule,oracle)")
+    group.add_argument(
+        "--compare",
+        type=_policy_list,
+        metavar="A,B,...",
+        help="comma-separated policies, each run on the same episodes (e.g. open_loop,rule,oracle)",
+    )
     _common(p)
     p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED*1000000+i")
-    p.add_argument("--learned", type=Path, default=None, metavar="FILE",
-                   help="the learned policy's file (fino-twin train-policy; default: the shipped "
-                        "policies/assets/learned.json, learned with the shipped monitor)")
-    p.add_argument("--rule", action="append", default=[], metavar="FIELD=VALUE",
-                   help="a RuleConfig field of the rule policy (pour_stop, failure, patience, min_progress); repeatable")
+    p.add_argument(
+        "--learned",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the learned policy's file (fino-twin train-policy; default: the shipped "
+        "policies/assets/learned.json, learned with the shipped monitor)",
+    )
+    p.add_argument(
+        "--rule",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a RuleConfig field of the rule policy (pour_stop, failure, patience, min_progress); repeatable",
+    )
     p.add_argument("--out", type=Path, default=None, help="report folder")
     p.add_argument("--gifs", type=int, default=2, help="episodes per policy saved as GIFs in the report (needs --out)")
     p.add_argument("--json", action="store_true", help="end with the figures as one JSON line")
     p.set_defaults(func=_recover)
 
     p = subparsers.add_parser(
-        "train-policy", formatter_class=_FORMATTER, help="learn the recovery policy (tabular Monte Carlo control)",
+        "train-policy",
+        formatter_class=_FORMATTER,
+        help="learn the recovery policy (tabular Monte Carlo control)",
         description="Every-visit Monte Carlo control of a tabular action-value function on the recovery env, with "
-                    "the monitor in the loop and epsilon-greedy exploration; writes the table as JSON. "
-                    "Its episodes have other seeds than recover's default ones.")
+        "the monitor in the loop and epsilon-greedy exploration; writes the table as JSON. "
+        "Its episodes have other seeds than recover's default ones.",
+    )
     p.add_argument("--out", type=Path, required=True, help="policy file to write (JSON)")
     _common(p)
     p.set_defaults(episodes=200)
     p.add_argument("--seed", type=int, default=1, help="training episode i is reset with seed SEED*1000000+i")
-    p.add_argument("--base", choices=LEARNED_BASES, default="rule",
-                   help="what the policy does where its table knows too little (and explores around): the rule "
-                        "policy's action, or continue")
-    p.add_argument("--min-visits", type=int, default=3, metavar="N",
-                   help="tries of an action in a state before its learned value may overrule the base")
-    p.add_argument("--confidence", type=float, default=1.0, metavar="Z",
-                   help="standard errors by which an action's mean return must beat the base's to overrule it "
-                        "(0: plain greedy)")
+    p.add_argument(
+        "--base",
+        choices=LEARNED_BASES,
+        default="rule",
+        help="what the policy does where its table knows too little (and explores around): the rule "
+        "policy's action, or continue",
+    )
+    p.add_argument(
+        "--min-visits",
+        type=int,
+        default=3,
+        metavar="N",
+        help="tries of an action in a state before its learned value may overrule the base",
+    )
+    p.add_argument(
+        "--confidence",
+        type=float,
+        default=1.0,
+        metavar="Z",
+        help="standard errors by which an action's mean return must beat the base's to overrule it (0: plain greedy)",
+    )
     p.add_argument("--json", action="store_true", help="end with the summary as one JSON line")
     p.set_defaults(func=_train_policy)
 
@@ -108,8 +175,10 @@ def _resolve_monitor(args, needed: bool) -> Path | None:
 
     if args.monitor is None:
         if not DEFAULT_MONITOR.is_file():
-            raise FileNotFoundError(f"the shipped monitor {DEFAULT_MONITOR} is missing; pass --monitor CKPT "
-                                    "(or --monitor none for open_loop and oracle without a monitor)")
+            raise FileNotFoundError(
+                f"the shipped monitor {DEFAULT_MONITOR} is missing; pass --monitor CKPT "
+                "(or --monitor none for open_loop and oracle without a monitor)"
+            )
         return DEFAULT_MONITOR
     if args.monitor.lower() == "none":
         if needed:
@@ -167,10 +236,22 @@ def _recover(args) -> int:
         if not DEFAULT_LEARNED.is_file():
             raise FileNotFoundError(f"the shipped learned policy {DEFAULT_LEARNED} is missing; pass --learned FILE")
         learned = DEFAULT_LEARNED
-    cfg = EvalConfig(policies=policies, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
-                     seed=args.seed, workers=args.workers, env_id=args.env, env=_env_overrides(args),
-                     learned=learned, rule=_rule_fields(args.rule), gifs=args.gifs if args.out is not None else 0, out=args.out,
-                     progress=not args.no_progress)
+    cfg = EvalConfig(
+        policies=policies,
+        monitor=monitor,
+        episodes=args.episodes,
+        mix=args.mix,
+        task=args.task,
+        seed=args.seed,
+        workers=args.workers,
+        env_id=args.env,
+        env=_env_overrides(args),
+        learned=learned,
+        rule=_rule_fields(args.rule),
+        gifs=args.gifs if args.out is not None else 0,
+        out=args.out,
+        progress=not args.no_progress,
+    )
     result = evaluate(cfg)
     from policies.report import summary_table, write_report
 
@@ -186,10 +267,20 @@ def _train_policy(args) -> int:
     from policies.learned import TrainPolicyConfig, train_policy
 
     monitor = _resolve_monitor(args, needed=True)
-    cfg = TrainPolicyConfig(out=args.out, monitor=monitor, episodes=args.episodes, mix=args.mix, task=args.task,
-                            seed=args.seed, workers=args.workers, env=_env_overrides(args), base=args.base,
-                            min_visits=args.min_visits, confidence=args.confidence,
-                            progress=not args.no_progress)
+    cfg = TrainPolicyConfig(
+        out=args.out,
+        monitor=monitor,
+        episodes=args.episodes,
+        mix=args.mix,
+        task=args.task,
+        seed=args.seed,
+        workers=args.workers,
+        env=_env_overrides(args),
+        base=args.base,
+        min_visits=args.min_visits,
+        confidence=args.confidence,
+        progress=not args.no_progress,
+    )
     summary = train_policy(cfg)
     print(f"wrote {summary['out']}: {summary['states']} states from {args.episodes} episodes in {summary['seconds']} s")
     if args.json:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.data import write_atomic  # a temporary file beside the target, then a rename
 from monitor.data import atomic_write_text as write_text
+from monitor.data import write_atomic  # a temporary file beside the target, then a rename
 from policies.evaluate import fmt, headline
 
 GIF_SCALE = 4
@@ -23,16 +23,29 @@ POLICY_COLOURS = {"open_loop": "#7f7f7f", "rule": "#1f77b4", "oracle": "#2ca02c"
 
 def summary_table(result: dict) -> str:
     """The Markdown table of the figures, one row per policy."""
-    rows = ["| policy | episodes | task success | damage | time to detection (s) | failures detected | "
-            "false stops (nominal) | false stops (open-loop successes) | retries | reward |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| policy | episodes | task success | damage | time to detection (s) | failures detected | "
+        "false stops (nominal) | false stops (open-loop successes) | retries | reward |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for policy, s in result["summary"].items():
         paired = s.get("false_stops_on_successes")
-        rows.append(" | ".join([
-            f"| {policy}", f"{s['episodes']}" + (f" ({s['errors']} errors)" if s["errors"] else ""),
-            fmt(s["success"], percent=True), fmt(s["damage"]), fmt(s["time_to_detection_s"]),
-            fmt(s["detected"], percent=True), fmt(s["false_stops"], percent=True),
-            fmt(paired, percent=True) if paired else "-", fmt(s["retries"]), fmt(s["reward"]) + " |"]))
+        rows.append(
+            " | ".join(
+                [
+                    f"| {policy}",
+                    f"{s['episodes']}" + (f" ({s['errors']} errors)" if s["errors"] else ""),
+                    fmt(s["success"], percent=True),
+                    fmt(s["damage"]),
+                    fmt(s["time_to_detection_s"]),
+                    fmt(s["detected"], percent=True),
+                    fmt(s["false_stops"], percent=True),
+                    fmt(paired, percent=True) if paired else "-",
+                    fmt(s["retries"]),
+                    fmt(s["reward"]) + " |",
+                ]
+            )
+        )
     return "\n".join(rows)
 
 
@@ -41,8 +54,14 @@ def fault_table(result: dict) -> str:
     policies = list(result["summary"])
     rows = ["| task | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
     for task, cells in result["by_fault"].items():
-        rows.append(f"| {task} | " + " | ".join(
-            f"{c['successes']}/{c['episodes']} ({c['damage']:.2f})" if (c := cells.get(p)) else "-" for p in policies) + " |")
+        rows.append(
+            f"| {task} | "
+            + " | ".join(
+                f"{c['successes']}/{c['episodes']} ({c['damage']:.2f})" if (c := cells.get(p)) else "-"
+                for p in policies
+            )
+            + " |"
+        )
     return "\n".join(rows)
 
 
@@ -51,31 +70,50 @@ def write_report(out: Path, result: dict) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "results.json", json.dumps(headline(result), indent=1) + "\n")
-    write_text(out / "episodes.jsonl", "".join(json.dumps(r, default=_jsonable) + "\n"
-                                               for rs in result["records"].values() for r in rs))
-    plots = [plot_success_damage(out / "success_damage.png", result), plot_detection(out / "time_to_detection.png", result)]
+    write_text(
+        out / "episodes.jsonl",
+        "".join(json.dumps(r, default=_jsonable) + "\n" for rs in result["records"].values() for r in rs),
+    )
+    plots = [
+        plot_success_damage(out / "success_damage.png", result),
+        plot_detection(out / "time_to_detection.png", result),
+    ]
     cfg = result["config"]
     lines = [
-        "# Closed-loop recovery", "",
+        "# Closed-loop recovery",
+        "",
         f"{cfg['episodes']} episodes per policy, task `{cfg['task']}`, mix `{cfg['mix']}`, seed {cfg['seed']}, "
         f"monitor `{cfg['monitor']}`, environment `{cfg['env_id']}` (overrides: {cfg['env'] or 'none'}); "
-        f"{result['seconds']:.0f} s wall.", "",
+        f"{result['seconds']:.0f} s wall.",
+        "",
         "Values with their 95% confidence intervals (Wilson for rates, bootstrap for means). Task success is the "
         "oracle's judgement of the final attempt; damage is the env's damage cost per episode (spilled fraction, "
         "displaced and tipped objects, objects hit); time to detection runs from the failure's onset to the "
         "monitor's first confident failure verdict (negative: before the onset); false stops count stops and "
         "retries of nominal executions (no fault injected) and, against open_loop, of the executions it got right.",
-        "", summary_table(result), "",
-        "## Damage terms (mean per episode)", "",
-        "| policy | spilled fraction | displaced | tipped | objects hit |", "|---|---|---|---|---|",
+        "",
+        summary_table(result),
+        "",
+        "## Damage terms (mean per episode)",
+        "",
+        "| policy | spilled fraction | displaced | tipped | objects hit |",
+        "|---|---|---|---|---|",
     ]
     for policy, s in result["summary"].items():
         t = s["damage_terms"]
-        lines.append(f"| {policy} | {fmt(t['spilled_fraction'], digits=3)} | {fmt(t['displaced'])} | {fmt(t['tipped'])} "
-                     f"| {fmt(t['collisions'])} |")
-    lines += ["", "## By fault", "", "Episodes of each task (action: the outcome asked for) that each policy turned into a "
-              "task success, and its mean damage there: where reacting helps, and where even the oracle cannot.", "",
-              fault_table(result)]
+        lines.append(
+            f"| {policy} | {fmt(t['spilled_fraction'], digits=3)} | {fmt(t['displaced'])} | {fmt(t['tipped'])} "
+            f"| {fmt(t['collisions'])} |"
+        )
+    lines += [
+        "",
+        "## By fault",
+        "",
+        "Episodes of each task (action: the outcome asked for) that each policy turned into a "
+        "task success, and its mean damage there: where reacting helps, and where even the oracle cannot.",
+        "",
+        fault_table(result),
+    ]
     checks = goal_checks(result)
     if checks:
         lines += ["", "## Goals (issue 5)", "", "| goal | measured | met |", "|---|---|---|"]
@@ -86,8 +124,9 @@ def write_report(out: Path, result: dict) -> Path:
         lines += ["", "## Episodes", ""] + [f"- [{Path(g).name}](gifs/{Path(g).name})" for g in gifs]
     errors = [r for rs in result["records"].values() for r in rs if "error" in r]
     if errors:
-        lines += ["", "## Errors", ""] + [f"- {r['policy']} episode {r['index']} (seed {r['seed']}): {r['error']}"
-                                          for r in errors]
+        lines += ["", "## Errors", ""] + [
+            f"- {r['policy']} episode {r['index']} (seed {r['seed']}): {r['error']}" for r in errors
+        ]
     path = out / "summary.md"
     write_text(path, "\n".join(lines) + "\n")
     return path
@@ -103,18 +142,35 @@ def goal_checks(result: dict) -> list[tuple[str, str, bool]]:
     reduction = 1.0 - damage["rule"] / damage["open_loop"] if damage["open_loop"] else None
     stops = s["rule"].get("false_stops_on_successes") or s["rule"]["false_stops"]
     checks = [
-        ("rule success >= open_loop + 30 points", f"{100 * (rate['rule'] - rate['open_loop']):+.0f} points",
-         rate["rule"] - rate["open_loop"] >= 0.30),
-        ("rule success within 5 points of oracle", f"{100 * (rate['rule'] - rate['oracle']):+.0f} points",
-         rate["rule"] >= rate["oracle"] - 0.05),
-        ("rule damage <= 30% of open_loop's", "n/a (no open-loop damage)" if reduction is None
-         else f"{100 * reduction:.0f}% less", reduction is not None and reduction >= 0.70),
-        ("rule false stops on successful executions <= 5%", fmt(stops, percent=True),
-         stops["value"] is not None and stops["value"] <= 0.05),
+        (
+            "rule success >= open_loop + 30 points",
+            f"{100 * (rate['rule'] - rate['open_loop']):+.0f} points",
+            rate["rule"] - rate["open_loop"] >= 0.30,
+        ),
+        (
+            "rule success within 5 points of oracle",
+            f"{100 * (rate['rule'] - rate['oracle']):+.0f} points",
+            rate["rule"] >= rate["oracle"] - 0.05,
+        ),
+        (
+            "rule damage <= 30% of open_loop's",
+            "n/a (no open-loop damage)" if reduction is None else f"{100 * reduction:.0f}% less",
+            reduction is not None and reduction >= 0.70,
+        ),
+        (
+            "rule false stops on successful executions <= 5%",
+            fmt(stops, percent=True),
+            stops["value"] is not None and stops["value"] <= 0.05,
+        ),
     ]
     if "learned" in s:
-        checks.append(("learned success >= rule's", f"{100 * (s['learned']['success']['value'] - rate['rule']):+.0f} points",
-                       s["learned"]["success"]["value"] >= rate["rule"]))
+        checks.append(
+            (
+                "learned success >= rule's",
+                f"{100 * (s['learned']['success']['value'] - rate['rule']):+.0f} points",
+                s["learned"]["success"]["value"] >= rate["rule"],
+            )
+        )
     return checks
 
 
@@ -125,6 +181,7 @@ def _jsonable(value):
 
 
 # --- plots ---------------------------------------------------------------------------------------------------
+
 
 def _pyplot():
     import matplotlib
@@ -160,8 +217,10 @@ def plot_success_damage(path: Path, result: dict) -> Path:
 
 def plot_detection(path: Path, result: dict) -> Path | None:
     """Histogram of the time to detection of each policy's episodes (None when no episode has one)."""
-    values = {p: [r["time_to_detection_s"] for r in rs if r.get("time_to_detection_s") is not None]
-              for p, rs in result["records"].items()}
+    values = {
+        p: [r["time_to_detection_s"] for r in rs if r.get("time_to_detection_s") is not None]
+        for p, rs in result["records"].items()
+    }
     if not any(values.values()):
         return None
     plt = _pyplot()
@@ -182,6 +241,7 @@ def plot_detection(path: Path, result: dict) -> Path | None:
 
 
 # --- episode GIFs ---------------------------------------------------------------------------------------------
+
 
 def verdict_text(probs: np.ndarray) -> tuple[str, tuple[int, int, int]]:
     """The monitor's verdict as one line, and its colour (green success, red failure)."""
@@ -220,4 +280,6 @@ def write_episode_gif(path: Path, recording: list, decisions: list[tuple], title
     for t, rgb, probs in recording:
         last = [name for when, name in interventions if when <= t + 1e-9]
         frames.append(annotate(rgb, t, probs, last[-1] if last else None, title))
-    write_atomic(Path(path), lambda tmp: iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000 / GIF_FPS, loop=0))
+    write_atomic(
+        Path(path), lambda tmp: iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000 / GIF_FPS, loop=0)
+    )

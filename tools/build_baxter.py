@@ -50,8 +50,8 @@ def decimate(mesh: trimesh.Trimesh, ratio: float, min_faces: int = MIN_FACES) ->
     if target >= len(mesh.faces):
         return mesh
     points, faces = fast_simplification.simplify(
-        mesh.vertices.astype(np.float32), mesh.faces.astype(np.int32),
-        target_reduction=1.0 - target / len(mesh.faces))
+        mesh.vertices.astype(np.float32), mesh.faces.astype(np.int32), target_reduction=1.0 - target / len(mesh.faces)
+    )
     return trimesh.Trimesh(points, faces, process=True)
 
 
@@ -98,12 +98,13 @@ def build(out: Path, ratio: float, coarse_ratio: float) -> None:
         uri = mesh.get("filename", "")
         if not uri.startswith(PACKAGE_PREFIX):
             raise SystemExit(f"unexpected mesh path in baxter.urdf: {uri}")
-        relative = uri[len(PACKAGE_PREFIX):]
+        relative = uri[len(PACKAGE_PREFIX) :]
         if relative not in converted:
             target = Path(relative).with_suffix(".obj")
             totals += convert(source / relative, out / target, ratio)
-            coarse += convert(source / relative, out / "meshes_coarse" / target.relative_to("meshes"),
-                              coarse_ratio, COARSE_MIN_FACES)[1]
+            coarse += convert(
+                source / relative, out / "meshes_coarse" / target.relative_to("meshes"), coarse_ratio, COARSE_MIN_FACES
+            )[1]
             converted[relative] = target.as_posix()
         mesh.set("filename", converted[relative])
     # Drop ROS-only elements that neither PyBullet nor Pinocchio uses.
@@ -127,17 +128,23 @@ def build(out: Path, ratio: float, coarse_ratio: float) -> None:
         f"({coarse} triangles, ratio {coarse_ratio}, at least {COARSE_MIN_FACES} per part);\n"
         "`<transmission>` and `<gazebo>` elements removed. Joints, links, inertias and\n"
         "collision primitives are unchanged, so the kinematics are the upstream ones.\n\n"
-        f"Source URDF sha256 prefix: `{digest}`. Rebuild with `python tools/build_baxter.py`.\n")
+        f"Source URDF sha256 prefix: `{digest}`. Rebuild with `python tools/build_baxter.py`.\n"
+    )
     print(f"wrote {out / 'baxter.urdf'}: {len(converted)} meshes, {totals[0]} -> {totals[1]} triangles")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent.parent / "urdf/baxter")
-    parser.add_argument("--target-ratio", type=float, default=0.13,
-                        help="fraction of each sub-mesh's triangles to keep (default 0.13)")
-    parser.add_argument("--coarse-ratio", type=float, default=0.012,
-                        help="the same for the coarse visual meshes of small camera frames (default 0.012)")
+    parser.add_argument(
+        "--target-ratio", type=float, default=0.13, help="fraction of each sub-mesh's triangles to keep (default 0.13)"
+    )
+    parser.add_argument(
+        "--coarse-ratio",
+        type=float,
+        default=0.012,
+        help="the same for the coarse visual meshes of small camera frames (default 0.012)",
+    )
     args = parser.parse_args()
     build(args.out, args.target_ratio, args.coarse_ratio)
 

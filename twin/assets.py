@@ -26,7 +26,9 @@ def urdf_dir() -> Path:
             return candidate
     raise FileNotFoundError(
         "fino-twin's urdf/ folder was not found (looked in: "
-        + ", ".join(map(str, _CANDIDATES)) + "); rebuild it with `python tools/build_baxter.py`")
+        + ", ".join(map(str, _CANDIDATES))
+        + "); rebuild it with `python tools/build_baxter.py`"
+    )
 
 
 def baxter_urdf() -> Path:
@@ -89,6 +91,8 @@ def _frozen_text(urdf: Path, positions: tuple[tuple[str, float], ...], coarse_vi
     for mesh in tree.getroot().iter("mesh"):
         path = (urdf.parent / mesh.get("filename")).resolve()
         if not path.is_file():
-            raise FileNotFoundError(f"{urdf.name} refers to a missing mesh {path}; rebuild it with `python tools/build_baxter.py`")
+            raise FileNotFoundError(
+                f"{urdf.name} refers to a missing mesh {path}; rebuild it with `python tools/build_baxter.py`"
+            )
         mesh.set("filename", str(path))
     return ET.tostring(tree.getroot(), encoding="unicode")

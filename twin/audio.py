@@ -47,6 +47,7 @@ from twin.materials import Material, Modes, material, sample_modes
 from twin.robot import Baxter, BaxterConfig
 from twin.world import World
 
+
 @dataclass
 class AudioConfig:
     """Everything the microphone does; levels are linear amplitudes at the microphone, before `output_gain`."""
@@ -134,14 +135,38 @@ class AudioConfig:
     reference level then sitting `snr_db` above it: a per-episode microphone gain for domain randomisation."""
 
     def __post_init__(self) -> None:
-        positive = ("sample_rate", "reference_distance_m", "min_distance_m", "block_s", "reference_speed_m_s",
-                    "reference_mass_kg", "max_mass_kg", "scrape_highpass_hz", "max_ring_s", "reference_force_n", "max_force_n",
-                    "max_impact_speed_m_s", "output_gain", "max_joint_speed_rad_s", "joint_speed_rate_hz")
+        positive = (
+            "sample_rate",
+            "reference_distance_m",
+            "min_distance_m",
+            "block_s",
+            "reference_speed_m_s",
+            "reference_mass_kg",
+            "max_mass_kg",
+            "scrape_highpass_hz",
+            "max_ring_s",
+            "reference_force_n",
+            "max_force_n",
+            "max_impact_speed_m_s",
+            "output_gain",
+            "max_joint_speed_rad_s",
+            "joint_speed_rate_hz",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"AudioConfig.{name} must be positive, got {getattr(self, name)!r}")
-        non_negative = ("speed_of_sound_m_s", "min_impact_speed_m_s", "slide_speed_m_s", "impact_gain", "scrape_gain",
-                        "grain_gain", "grain_surface_weight", "whine_gain", "motor_noise_gain", "reference_level_rms")
+        non_negative = (
+            "speed_of_sound_m_s",
+            "min_impact_speed_m_s",
+            "slide_speed_m_s",
+            "impact_gain",
+            "scrape_gain",
+            "grain_gain",
+            "grain_surface_weight",
+            "whine_gain",
+            "motor_noise_gain",
+            "reference_level_rms",
+        )
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ValueError(f"AudioConfig.{name} must be non-negative, got {getattr(self, name)!r}")
@@ -155,8 +180,10 @@ class AudioConfig:
             raise ValueError(f"AudioConfig.room_noise_dbfs must be below 0 dBFS, got {self.room_noise_dbfs!r}")
         low, high = self.motor_noise_band_hz
         if not 0 < low < high < self.sample_rate / 2:
-            raise ValueError(f"AudioConfig.motor_noise_band_hz {self.motor_noise_band_hz} must satisfy "
-                             f"0 < low < high < sample_rate / 2")
+            raise ValueError(
+                f"AudioConfig.motor_noise_band_hz {self.motor_noise_band_hz} must satisfy "
+                f"0 < low < high < sample_rate / 2"
+            )
         if len(self.mic_offset_m) != 3:
             raise ValueError(f"AudioConfig.mic_offset_m must have 3 components, got {self.mic_offset_m!r}")
 
@@ -174,8 +201,12 @@ class AudioConfig:
 
     def with_domain(self, domain) -> "AudioConfig":
         """This config with a `twin.domain.Domain` draw's audio_snr_db, room_noise_dbfs and room_noise_exponent."""
-        return dataclasses.replace(self, snr_db=float(domain.audio_snr_db), room_noise_dbfs=float(domain.room_noise_dbfs),
-                                   room_noise_exponent=float(domain.room_noise_exponent))
+        return dataclasses.replace(
+            self,
+            snr_db=float(domain.audio_snr_db),
+            room_noise_dbfs=float(domain.room_noise_dbfs),
+            room_noise_exponent=float(domain.room_noise_exponent),
+        )
 
 
 class SoundEvent(NamedTuple):
@@ -210,17 +241,18 @@ def contact_pulse(contact_time_s: float, sample_rate: int) -> np.ndarray:
     return pulse / pulse.sum()
 
 
-def struck_pair(a: "_Part", b: "_Part", rng: np.random.Generator, sample_rate: int, max_duration_s: float,
-                weight_b: float = 1.0) -> np.ndarray:
+def struck_pair(
+    a: "_Part", b: "_Part", rng: np.random.Generator, sample_rate: int, max_duration_s: float, weight_b: float = 1.0
+) -> np.ndarray:
     """Both bodies ring (b scaled by `weight_b`), excited by the softer one's contact pulse."""
     limit = 0.45 * sample_rate
     ring_a = modal_ring(sample_modes(a.material, a.size_m, rng, limit), sample_rate, max_duration_s)
     ring_b = weight_b * modal_ring(sample_modes(b.material, b.size_m, rng, limit), sample_rate, max_duration_s)
     if len(ring_a) < len(ring_b):
         ring_a, ring_b = ring_b, ring_a
-    ring_a[:len(ring_b)] += ring_b
+    ring_a[: len(ring_b)] += ring_b
     pulse = contact_pulse(max(a.material.contact_time_s, b.material.contact_time_s), sample_rate)
-    return np.convolve(ring_a, pulse)[:len(ring_a)]
+    return np.convolve(ring_a, pulse)[: len(ring_a)]
 
 
 def slope_profile(rng: np.random.Generator, n: int, tilt_db_per_octave: float) -> np.ndarray:
@@ -254,7 +286,7 @@ def _unit_rms_scale(sos_bytes: bytes, sections: int) -> float:
     impulse = np.zeros(1 << 15)
     impulse[0] = 1.0
     response = sps.sosfilt(np.frombuffer(sos_bytes).reshape(sections, 6).copy(), impulse)
-    return 1.0 / math.sqrt(float(np.sum(response ** 2)))
+    return 1.0 / math.sqrt(float(np.sum(response**2)))
 
 
 class FilteredNoise:
@@ -333,8 +365,14 @@ class Microphone:
     PROFILE_DX_M = 6.25e-6
     """Spatial step of the slope profiles: a 0.1 m/s slide reads them at 16 kHz (the profile's Nyquist maps to 8 kHz)."""
 
-    def __init__(self, world: World, robot: Baxter | None, material_of: Callable[[int, int], str],
-                 config: AudioConfig | None = None, rng: np.random.Generator | int = 0) -> None:
+    def __init__(
+        self,
+        world: World,
+        robot: Baxter | None,
+        material_of: Callable[[int, int], str],
+        config: AudioConfig | None = None,
+        rng: np.random.Generator | int = 0,
+    ) -> None:
         self.world = world
         self.robot = robot
         self.material_of = material_of
@@ -373,7 +411,9 @@ class Microphone:
         # Pending scrape: pair -> list of (tick, speed m/s, level); per pair profile and filter state.
         self._scrape_ticks: dict[tuple, list[tuple[int, float, float]]] = {}
         self._scrapes: dict[tuple, _Scrape] = {}
-        self._scrape_highpass = sps.butter(2, self.config.scrape_highpass_hz, "highpass", fs=self.sample_rate, output="sos")
+        self._scrape_highpass = sps.butter(
+            2, self.config.scrape_highpass_hz, "highpass", fs=self.sample_rate, output="sos"
+        )
         self._touching = set(self._touching_points())  # what touches as the microphone starts is no new contact
         world.on_step(self._on_step)
 
@@ -394,12 +434,12 @@ class Microphone:
     def _reserve(self, end: int) -> None:
         if end > len(self._buffer):
             grown = np.zeros(max(end, 2 * len(self._buffer)))
-            grown[:len(self._buffer)] = self._buffer
+            grown[: len(self._buffer)] = self._buffer
             self._buffer = grown
 
     def _add(self, start: int, sound: np.ndarray) -> None:
         self._reserve(start + len(sound))
-        self._buffer[start:start + len(sound)] += sound
+        self._buffer[start : start + len(sound)] += sound
 
     # --- geometry -----------------------------------------------------------------------------------
     def _mic_position(self) -> np.ndarray:
@@ -426,12 +466,19 @@ class Microphone:
             try:
                 mat = material(name)
             except ValueError as error:
-                raise ValueError(f"material_of(body {body} {self.world.body_name(body)!r}, link {link}): {error}") from None
+                raise ValueError(
+                    f"material_of(body {body} {self.world.body_name(body)!r}, link {link}): {error}"
+                ) from None
             low, high = client.getAABB(body, link)
             fixed = client.getDynamicsInfo(body, -1)[0] == 0.0  # a static body, or a fixed base (the robot)
-            mass = math.inf if fixed else sum(client.getDynamicsInfo(body, j)[0] for j in range(-1, client.getNumJoints(body)))
-            part = self._parts[key] = _Part(mat, float(np.max(np.subtract(high, low))), mass,
-                                            moves=not (fixed and link == -1))
+            mass = (
+                math.inf
+                if fixed
+                else sum(client.getDynamicsInfo(body, j)[0] for j in range(-1, client.getNumJoints(body)))
+            )
+            part = self._parts[key] = _Part(
+                mat, float(np.max(np.subtract(high, low))), mass, moves=not (fixed and link == -1)
+            )
         return part
 
     def _kinematics_of(self, body: int, link: int) -> tuple:
@@ -454,8 +501,9 @@ class Microphone:
         key = (body, link)
         velocity = self._velocities.get(key)
         if velocity is None:
-            velocity = self._velocities[key] = (self.world.client.getBaseVelocity(body) if link == -1
-                                                else self._kinematics_of(body, link)[1:])
+            velocity = self._velocities[key] = (
+                self.world.client.getBaseVelocity(body) if link == -1 else self._kinematics_of(body, link)[1:]
+            )
         return velocity
 
     def _speed_bound(self, body: int, link: int, part: _Part) -> float:
@@ -484,8 +532,10 @@ class Microphone:
     def _on_step(self, world: World) -> None:
         tick = world.steps - self._step0
         if tick != self._ticks + 1:
-            raise RuntimeError(f"the world clock jumped from step {self._step0 + self._ticks} to {world.steps} "
-                               "(restore_state?); a Microphone follows one continuous run, make a new one")
+            raise RuntimeError(
+                f"the world clock jumped from step {self._step0 + self._ticks} to {world.steps} "
+                "(restore_state?); a Microphone follows one continuous run, make a new one"
+            )
         self._ticks = tick
         self._kinematics.clear()
         self._velocities.clear()
@@ -569,8 +619,12 @@ class Microphone:
             if speed < c.min_impact_speed_m_s:
                 continue
             gain, delay = self._propagation(contact.point)
-            amplitude = gain * min(speed, c.max_impact_speed_m_s) / c.reference_speed_m_s * (
-                min(mass, c.max_mass_kg) / c.reference_mass_kg) ** c.impact_mass_exponent
+            amplitude = (
+                gain
+                * min(speed, c.max_impact_speed_m_s)
+                / c.reference_speed_m_s
+                * (min(mass, c.max_mass_kg) / c.reference_mass_kg) ** c.impact_mass_exponent
+            )
             bodies = (key[0][0], key[1][0])
             if grainy:
                 struck = None if (a.grain and b.grain) else (key[1] if a.grain else key[0])
@@ -598,7 +652,7 @@ class Microphone:
             self._grain_hits.append((struck, start + delay + int(offset), amplitude))
         amplitudes = np.array([g[2] for g in grains])
         bodies = tuple(sorted({body for g in grains for body in g[0]}))
-        self.events.append(SoundEvent(t, "grain", bodies, float(np.sqrt(np.sum(amplitudes ** 2)))))
+        self.events.append(SoundEvent(t, "grain", bodies, float(np.sqrt(np.sum(amplitudes**2)))))
 
     def _slide(self, tick: int, key: tuple, a: _Part, b: _Part, speed: float, contact: _Contact, t: float) -> None:
         c = self.config
@@ -607,16 +661,22 @@ class Microphone:
             tilt = 0.5 * (a.material.scrape_tilt_db_per_octave + b.material.scrape_tilt_db_per_octave)
             profile = slope_profile(self._rng_scrape, self.PROFILE_SAMPLES, tilt)
             ring = struck_pair(a, b, self._rng_scrape, self.sample_rate, self.config.max_ring_s)
-            scrape = self._scrapes[key] = _Scrape(profile, ring / np.linalg.norm(ring),
-                                                  math.sqrt(a.material.roughness * b.material.roughness),
-                                                  np.zeros((self._scrape_highpass.shape[0], 2)),
-                                                  self._propagation(contact.point)[1])
+            scrape = self._scrapes[key] = _Scrape(
+                profile,
+                ring / np.linalg.norm(ring),
+                math.sqrt(a.material.roughness * b.material.roughness),
+                np.zeros((self._scrape_highpass.shape[0], 2)),
+                self._propagation(contact.point)[1],
+            )
         gain, _ = self._propagation(contact.point)
         force = min(max(contact.force_n, 0.0), c.max_force_n)
         level = c.scrape_gain * scrape.level * gain * math.sqrt(force / c.reference_force_n)
         self._scrape_ticks.setdefault(key, []).append((tick, speed, level))
-        self.events.append(SoundEvent(t, "scrape", (key[0][0], key[1][0]),
-                                      level * min(speed, c.max_impact_speed_m_s) / c.reference_speed_m_s))
+        self.events.append(
+            SoundEvent(
+                t, "scrape", (key[0][0], key[1][0]), level * min(speed, c.max_impact_speed_m_s) / c.reference_speed_m_s
+            )
+        )
 
     # --- rendering of the continuous sources ------------------------------------------------------------
     def _render(self) -> None:
@@ -656,7 +716,9 @@ class Microphone:
         for h in range(1, c.whine_harmonics + 1):
             audible = h * pitch < 0.45 * self.sample_rate
             whine += np.where(audible, 10 ** (-c.whine_rolloff_db * (h - 1) / 20) * np.sin(h * phase), 0.0)
-        self._buffer[start:end] += speed * (c.whine_gain * whine + c.motor_noise_gain * self._motor_noise.draw(end - start))
+        self._buffer[start:end] += speed * (
+            c.whine_gain * whine + c.motor_noise_gain * self._motor_noise.draw(end - start)
+        )
 
     def _render_scrapes(self) -> None:
         n = self.PROFILE_SAMPLES
@@ -673,17 +735,19 @@ class Microphone:
             rubbing = np.zeros(int(starts[-1] + counts[-1]) + scrape.delay - first)
             offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
             rubbing[np.repeat(starts + scrape.delay - first, counts) + offsets] = (
-                np.repeat(levels, counts) * speed / self.config.reference_speed_m_s * slope)
+                np.repeat(levels, counts) * speed / self.config.reference_speed_m_s * slope
+            )
             gap = first - scrape.next_sample  # silence since the last render: let the filter state decay through it
             if gap > 0:
-                _, scrape.highpass_state = sps.sosfilt(self._scrape_highpass, np.zeros(min(gap, self.sample_rate)),
-                                                       zi=scrape.highpass_state)
+                _, scrape.highpass_state = sps.sosfilt(
+                    self._scrape_highpass, np.zeros(min(gap, self.sample_rate)), zi=scrape.highpass_state
+                )
             scrape.next_sample = first + len(rubbing)
             rubbing, scrape.highpass_state = sps.sosfilt(self._scrape_highpass, rubbing, zi=scrape.highpass_state)
             # Part of the rubbing is heard directly, part through the bodies' modes (their colour).
             resonance = self.config.scrape_resonance
             heard = math.sqrt(resonance) * sps.oaconvolve(rubbing, scrape.ring)
-            heard[:len(rubbing)] += math.sqrt(1.0 - resonance) * rubbing
+            heard[: len(rubbing)] += math.sqrt(1.0 - resonance) * rubbing
             self._add(first, heard)
         self._scrape_ticks.clear()
 
@@ -703,8 +767,14 @@ class Microphone:
     def _grain_kernel(self, struck: tuple[int, int] | None) -> np.ndarray:
         grain = _Part(material("grain"), material("grain").reference_size_m, math.inf)
         surface = grain if struck is None else self._part(*struck)
-        return struck_pair(grain, surface, self._rng_grain, self.sample_rate, self.config.max_ring_s,
-                           weight_b=self.config.grain_surface_weight)
+        return struck_pair(
+            grain,
+            surface,
+            self._rng_grain,
+            self.sample_rate,
+            self.config.max_ring_s,
+            weight_b=self.config.grain_surface_weight,
+        )
 
     # --- reading ------------------------------------------------------------------------------------
     def _output(self, start: int, end: int) -> np.ndarray:
@@ -720,8 +790,9 @@ class Microphone:
         now = self.world.time_s
         tolerance = 0.5 / self.sample_rate
         if not self.audio_t0 - tolerance <= t0 <= t1 <= now + tolerance:
-            raise ValueError(f"read_chunk({t0}, {t1}) outside the recorded span [{self.audio_t0}, {now}] "
-                             "or with t0 > t1")
+            raise ValueError(
+                f"read_chunk({t0}, {t1}) outside the recorded span [{self.audio_t0}, {now}] or with t0 > t1"
+            )
         self._render()
         start = max(0, math.ceil((t0 - self.audio_t0) * self.sample_rate - 1e-6))
         end = min(self.num_samples, math.ceil((t1 - self.audio_t0) * self.sample_rate - 1e-6))

@@ -25,8 +25,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 import pybullet
-from scipy.special import ndtri
 from scipy.spatial.transform import Rotation
+from scipy.special import ndtri
 
 from twin.domain import Domain
 from twin.robot import Baxter
@@ -117,8 +117,10 @@ class CameraConfig:
         if not 0 < self.hfov_deg < 180:
             raise ValueError(f"CameraConfig.hfov_deg must be in (0, 180), got {self.hfov_deg}")
         if not 0 < self.clip_near_m < self.min_range_m < self.max_range_m < self.clip_far_m:
-            raise ValueError("CameraConfig needs 0 < clip_near_m < min_range_m < max_range_m < clip_far_m, got "
-                             f"{self.clip_near_m}, {self.min_range_m}, {self.max_range_m}, {self.clip_far_m}")
+            raise ValueError(
+                "CameraConfig needs 0 < clip_near_m < min_range_m < max_range_m < clip_far_m, got "
+                f"{self.clip_near_m}, {self.min_range_m}, {self.max_range_m}, {self.clip_far_m}"
+            )
         if self.rate_hz <= 0:
             raise ValueError(f"CameraConfig.rate_hz must be positive, got {self.rate_hz}")
 
@@ -203,11 +205,14 @@ class SensorClock:
 
 def frustum_matrix(left: float, right: float, bottom: float, top: float, near: float, far: float) -> np.ndarray:
     """OpenGL's glFrustum matrix (row-major 4x4): an off-centre perspective projection."""
-    return np.array([
-        [2 * near / (right - left), 0, (right + left) / (right - left), 0],
-        [0, 2 * near / (top - bottom), (top + bottom) / (top - bottom), 0],
-        [0, 0, -(far + near) / (far - near), -2 * far * near / (far - near)],
-        [0, 0, -1, 0]])
+    return np.array(
+        [
+            [2 * near / (right - left), 0, (right + left) / (right - left), 0],
+            [0, 2 * near / (top - bottom), (top + bottom) / (top - bottom), 0],
+            [0, 0, -(far + near) / (far - near), -2 * far * near / (far - near)],
+            [0, 0, -1, 0],
+        ]
+    )
 
 
 def linearise_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
@@ -281,8 +286,14 @@ class HeadCamera:
     `domain` supplies the lighting and the mount jitter (nominal when None).
     """
 
-    def __init__(self, world: World, robot: Baxter, config: CameraConfig | None = None,
-                 rng: np.random.Generator | int = 0, domain: Domain | None = None) -> None:
+    def __init__(
+        self,
+        world: World,
+        robot: Baxter,
+        config: CameraConfig | None = None,
+        rng: np.random.Generator | int = 0,
+        domain: Domain | None = None,
+    ) -> None:
         self.world = world
         self.robot = robot
         self.config = config or CameraConfig()
@@ -326,8 +337,9 @@ class HeadCamera:
         x0, y0, x1, y1 = region or self.config.render_region
         n, f = self.config.clip_near_m, self.config.clip_far_m
         focal, (cx, cy) = self.config.focal_px, self.config.principal_point
-        return frustum_matrix(n * (x0 - cx) / focal, n * (x1 - cx) / focal,
-                              n * (cy - y1) / focal, n * (cy - y0) / focal, n, f)
+        return frustum_matrix(
+            n * (x0 - cx) / focal, n * (x1 - cx) / focal, n * (cy - y1) / focal, n * (cy - y0) / focal, n, f
+        )
 
     # --- rendering ---------------------------------------------------------------------------
     def render(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -339,18 +351,27 @@ class HeadCamera:
             hidden += self._culler.never_seen(*pose, self.config, lambda shapes: self._draw(pose, shapes)[:2])
         return self._draw(pose, hidden)
 
-    def _draw(self, pose: tuple[np.ndarray, np.ndarray], hidden: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    def _draw(
+        self, pose: tuple[np.ndarray, np.ndarray], hidden: list[int]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """One TinyRenderer image from `pose` with the culler's shapes `hidden` transparent."""
         cfg, d = self.config, self.domain
         width, height = cfg.render_size
         with self._culler.hidden(hidden) if self._culler else nullcontext():
             _, _, rgba, buffer, seg = self.world.client.getCameraImage(
-                width, height, self.view_matrix(pose).T.ravel().tolist(), self.projection_matrix().T.ravel().tolist(),
-                lightDirection=list(d.light_direction), lightColor=list(d.light_color),
-                lightAmbientCoeff=d.light_ambient, lightDiffuseCoeff=d.light_diffuse,
-                lightSpecularCoeff=d.light_specular, shadow=int(cfg.shadows),
+                width,
+                height,
+                self.view_matrix(pose).T.ravel().tolist(),
+                self.projection_matrix().T.ravel().tolist(),
+                lightDirection=list(d.light_direction),
+                lightColor=list(d.light_color),
+                lightAmbientCoeff=d.light_ambient,
+                lightDiffuseCoeff=d.light_diffuse,
+                lightSpecularCoeff=d.light_specular,
+                shadow=int(cfg.shadows),
                 renderer=pybullet.ER_TINY_RENDERER,
-                flags=0 if cfg.segmentation else pybullet.ER_NO_SEGMENTATION_MASK)
+                flags=0 if cfg.segmentation else pybullet.ER_NO_SEGMENTATION_MASK,
+            )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
         depth = linearise_depth(np.asarray(buffer).reshape(height, width), cfg.clip_near_m, cfg.clip_far_m)
         return rgb, depth, np.asarray(seg).reshape(height, width) if cfg.segmentation else None
@@ -358,8 +379,12 @@ class HeadCamera:
     def capture(self) -> Frame:
         """Render a frame with sensor noise at the current simulation time and advance the clock."""
         rgb, depth, seg = self.render()
-        frame = Frame(t=self.world.time_s, rgb=sense_rgb(rgb, self.config.rgb_noise_std, self.rng),
-                      depth=sense_depth(depth, self.config, self.rng), segmentation=seg)
+        frame = Frame(
+            t=self.world.time_s,
+            rgb=sense_rgb(rgb, self.config.rgb_noise_std, self.rng),
+            depth=sense_depth(depth, self.config, self.rng),
+            segmentation=seg,
+        )
         self.clock.tick(frame.t)
         return frame
 
@@ -416,8 +441,9 @@ class _ShapeCuller:
         self.box_frame = np.array([frame_of[self.shapes[i][0]] for i in owners], dtype=int)  # (B,)
         self.shape_frame = np.array([frame_of[link] for link, _ in self.shapes], dtype=int)  # (S,)
         # One box around each shape's boxes: most shapes lie wholly outside the view, and one test settles them.
-        self.shape_corners = np.array([_box_corners(b.reshape(-1, 3).min(0), b.reshape(-1, 3).max(0)) for b in boxes]
-                                      ).reshape(-1, 8, 3)  # (S, 8, 3)
+        self.shape_corners = np.array(
+            [_box_corners(b.reshape(-1, 3).min(0), b.reshape(-1, 3).max(0)) for b in boxes]
+        ).reshape(-1, 8, 3)  # (S, 8, 3)
         self._never_seen_key: bytes | None = None
         self._never_seen: list[int] = []
 
@@ -447,8 +473,13 @@ class _ShapeCuller:
         seen = np.bincount(self.owner[boxes], weights=(~out).astype(float), minlength=len(self.shapes))
         return np.flatnonzero(seen == 0).tolist()
 
-    def never_seen(self, position: np.ndarray, rotation: np.ndarray, config: CameraConfig,
-                   draw: Callable[[list[int]], tuple[np.ndarray, np.ndarray]]) -> list[int]:
+    def never_seen(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        config: CameraConfig,
+        draw: Callable[[list[int]], tuple[np.ndarray, np.ndarray]],
+    ) -> list[int]:
         """Indices of base shapes inside the frustum that no frame from this camera pose can show.
 
         TinyRenderer pays for every shape it is given, most for triangles near or behind the eye: the head
@@ -460,8 +491,9 @@ class _ShapeCuller:
         """
         base_position, base_orientation = self.world.link_pose(self.body_name, self.base_name)
         base_rotation = Rotation.from_quat(base_orientation).as_matrix()
-        key = np.round(np.concatenate([base_rotation.T @ (position - base_position),
-                                       (base_rotation.T @ rotation).ravel()]), 9).tobytes()
+        key = np.round(
+            np.concatenate([base_rotation.T @ (position - base_position), (base_rotation.T @ rotation).ravel()]), 9
+        ).tobytes()
         if key != self._never_seen_key:
             self._never_seen_key, self._never_seen = key, []
             outside = set(self.outside(position, rotation, config))
@@ -488,8 +520,9 @@ class _ShapeCuller:
             yield
         finally:
             for i in indices:
-                c.changeVisualShape(self.body, self.shapes[i][0], shapeIndex=self.shapes[i][1],
-                                    rgbaColor=self.colours[i])
+                c.changeVisualShape(
+                    self.body, self.shapes[i][0], shapeIndex=self.shapes[i][1], rgbaColor=self.colours[i]
+                )
 
 
 def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -499,6 +532,7 @@ def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 # Corners are numbered as in `_box_corners`; edges join corners one bit apart.
 _BOX_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8) if bin(i ^ j).count("1") == 1])
+
 
 def boxes_outside_view(corners: np.ndarray, config: CameraConfig) -> np.ndarray:
     """Which boxes (B, 8, 3), given by their corners in the optical frame, cannot appear in the rendered region.
@@ -558,8 +592,9 @@ def _shape_boxes(geometry: int, dims: tuple, filename: bytes, pos: tuple, orn: t
             return None
         vertices = vertices * dims  # dims: the mesh scale
         lo, hi = vertices.min(0), vertices.max(0)
-        cell = np.clip(((vertices[faces].mean(1) - lo) / np.maximum(hi - lo, 1e-9) * _MESH_CELLS).astype(int),
-                       0, _MESH_CELLS - 1) @ np.array([_MESH_CELLS**2, _MESH_CELLS, 1])
+        cell = np.clip(
+            ((vertices[faces].mean(1) - lo) / np.maximum(hi - lo, 1e-9) * _MESH_CELLS).astype(int), 0, _MESH_CELLS - 1
+        ) @ np.array([_MESH_CELLS**2, _MESH_CELLS, 1])
         groups = [vertices[faces[cell == k]].reshape(-1, 3) for k in np.unique(cell)]
         ranges = [(group.min(0), group.max(0)) for group in groups]
     elif geometry == pybullet.GEOM_BOX:

@@ -22,19 +22,24 @@ class _ActionChoice(argparse.Action):
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     act = sub.add_parser(
-        "act", help="run one action in the twin and print its outcome",
+        "act",
+        help="run one action in the twin and print its outcome",
         description="Sample a seeded scene, let Baxter execute one scripted action and judge its outcome "
-                    "from the simulation state.")
-    act.add_argument("--action", required=True, action=_ActionChoice, metavar="ACTION",
-                     help=f"one of: {', '.join(ACTIONS)}")
+        "from the simulation state.",
+    )
+    act.add_argument(
+        "--action", required=True, action=_ActionChoice, metavar="ACTION", help=f"one of: {', '.join(ACTIONS)}"
+    )
     act.add_argument("--seed", type=int, default=0, help="scene and execution seed (default 0)")
     act.add_argument("--gui", action="store_true", help="watch it in the PyBullet GUI")
     act.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     act.set_defaults(func=_act)
 
     demo = sub.add_parser(
-        "demo", help="one episode of each action, headless, and the outcome table",
-        description="Run each of the five actions once (seeds --seed ...) and print the outcome table.")
+        "demo",
+        help="one episode of each action, headless, and the outcome table",
+        description="Run each of the five actions once (seeds --seed ...) and print the outcome table.",
+    )
     demo.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     demo.add_argument("--json", action="store_true", help="print one JSON object per action")
     demo.set_defaults(func=_demo)
@@ -49,42 +54,71 @@ def _action(value: str) -> str:
 
 def _add_data_commands(sub: argparse._SubParsersAction) -> None:
     gen = sub.add_parser(
-        "generate", help="generate a labelled episode data set (resumable)",
+        "generate",
+        help="generate a labelled episode data set (resumable)",
         description="Record N episodes (RGB-D frames, audio, joint states, label, onset, cause, seed, config) "
-                    "in parallel into the native format (docs/native-format.md). The plan is fixed by "
-                    "--mix, --actions and --seed: re-running the same command resumes (finished episodes are "
-                    "kept, missing or corrupt ones made again, nothing duplicated) and a larger --episodes "
-                    "extends the data set. Ctrl-C keeps every finished episode. With --json the last line "
-                    "printed is one JSON object: out, episodes, new, counts (action/label), agreement "
-                    "(intended x label), seconds, errors. An episode whose recording fails is reported and listed "
-                    "under errors without ending the run. Exit status: 0, 130 after Ctrl-C, 2 for a bad argument "
-                    "or an unusable output folder.")
+        "in parallel into the native format (docs/native-format.md). The plan is fixed by "
+        "--mix, --actions and --seed: re-running the same command resumes (finished episodes are "
+        "kept, missing or corrupt ones made again, nothing duplicated) and a larger --episodes "
+        "extends the data set. Ctrl-C keeps every finished episode. With --json the last line "
+        "printed is one JSON object: out, episodes, new, counts (action/label), agreement "
+        "(intended x label), seconds, errors. An episode whose recording fails is reported and listed "
+        "under errors without ending the run. Exit status: 0, 130 after Ctrl-C, 2 for a bad argument "
+        "or an unusable output folder.",
+    )
     gen.add_argument("--out", type=Path, required=True, help="data set folder (created, or resumed)")
     gen.add_argument("--episodes", type=int, required=True, help="episodes in the plan")
-    gen.add_argument("--mix", choices=("paper", "balanced"), default="paper",
-                     help="paper (default): Table II's proportions of (action, label); "
-                          "balanced: every pair of Table II equally")
-    gen.add_argument("--actions", nargs="+", type=_action, default=list(ACTIONS), metavar="ACTION",
-                     help=f"actions to draw from (default all): {', '.join(ACTIONS)}")
+    gen.add_argument(
+        "--mix",
+        choices=("paper", "balanced"),
+        default="paper",
+        help="paper (default): Table II's proportions of (action, label); balanced: every pair of Table II equally",
+    )
+    gen.add_argument(
+        "--actions",
+        nargs="+",
+        type=_action,
+        default=list(ACTIONS),
+        metavar="ACTION",
+        help=f"actions to draw from (default all): {', '.join(ACTIONS)}",
+    )
     gen.add_argument("--seed", type=int, default=0, help="plan seed, default 0 (episode i gets seed SEED*1000000+i)")
     gen.add_argument("--workers", type=int, default=None, help="parallel workers (default: the number of CPUs)")
-    gen.add_argument("--backend", choices=("process", "ray"), default="process",
-                     help="process (default): local worker processes; "
-                          "ray: Ray tasks (local, or the cluster at $RAY_ADDRESS)")
-    gen.add_argument("--format", choices=("native", "failure"), default="native",
-                     help="native (default); failure: also export the FAILURE layout to OUT/failure")
-    gen.add_argument("--domain", type=Path, default=None,
-                     help="JSON/TOML file overriding domain-randomisation ranges (twin.domain.DomainConfig fields)")
-    gen.add_argument("--camera-size", type=int, default=None, metavar="PX",
-                     help="stored frame size of the FINO-Net crop, px square (default: the sensors' 64; 224 = paper)")
+    gen.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="process (default): local worker processes; ray: Ray tasks (local, or the cluster at $RAY_ADDRESS)",
+    )
+    gen.add_argument(
+        "--format",
+        choices=("native", "failure"),
+        default="native",
+        help="native (default); failure: also export the FAILURE layout to OUT/failure",
+    )
+    gen.add_argument(
+        "--domain",
+        type=Path,
+        default=None,
+        help="JSON/TOML file overriding domain-randomisation ranges (twin.domain.DomainConfig fields)",
+    )
+    gen.add_argument(
+        "--camera-size",
+        type=int,
+        default=None,
+        metavar="PX",
+        help="stored frame size of the FINO-Net crop, px square (default: the sensors' 64; 224 = paper)",
+    )
     gen.add_argument("--json", action="store_true", help="end with the summary as one JSON line")
     gen.add_argument("--no-progress", action="store_true", help="no progress bar")
     gen.set_defaults(func=_generate)
 
     show = sub.add_parser(
-        "show", help="contact sheet PNG (and GIF/MP4) of one episode",
+        "show",
+        help="contact sheet PNG (and GIF/MP4) of one episode",
         description="Draw an episode: colour and depth frames across the execution with their time and phase, "
-                    "the audio waveform and spectrogram with phase bands and the failure onset, the label.")
+        "the audio waveform and spectrogram with phase bands and the failure onset, the label.",
+    )
     show.add_argument("episode", type=Path, help="an episode .npz, or a data set folder (then give ID)")
     show.add_argument("id", nargs="?", default=None, help="episode id, when EPISODE is a data set folder")
     show.add_argument("--out", type=Path, default=None, help="PNG to write (default: <episode id>.png here)")
@@ -94,11 +128,13 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
     show.set_defaults(func=_show)
 
     export = sub.add_parser(
-        "export-failure", help="write a data set in the real FAILURE layout",
+        "export-failure",
+        help="write a data set in the real FAILURE layout",
         description="Export a native data set to rgb_imgs/, depth_imgs/ (uint16 mm TIFF), audio/ (16 kHz wav) and "
-                    "<action>_annotation.txt (name,label,type,start), with 640x480 frames holding the crop in place, "
-                    "so that tools written for the real FAILURE data read it unchanged. Unchanged recordings "
-                    "are skipped when re-exporting.")
+        "<action>_annotation.txt (name,label,type,start), with 640x480 frames holding the crop in place, "
+        "so that tools written for the real FAILURE data read it unchanged. Unchanged recordings "
+        "are skipped when re-exporting.",
+    )
     export.add_argument("--data", type=Path, required=True, help="native data set folder")
     export.add_argument("--out", type=Path, required=True, help="FAILURE-layout folder to write")
     export.set_defaults(func=_export_failure)
@@ -107,9 +143,19 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
 def _generate(args: argparse.Namespace) -> int:
     from twin.generate import GenerateConfig, generate
 
-    cfg = GenerateConfig(out=args.out, episodes=args.episodes, mix=args.mix, actions=tuple(args.actions),
-                         seed=args.seed, workers=args.workers, backend=args.backend, format=args.format,
-                         domain=args.domain, camera_size=args.camera_size, progress=not args.no_progress)
+    cfg = GenerateConfig(
+        out=args.out,
+        episodes=args.episodes,
+        mix=args.mix,
+        actions=tuple(args.actions),
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+        format=args.format,
+        domain=args.domain,
+        camera_size=args.camera_size,
+        progress=not args.no_progress,
+    )
     summary = generate(cfg)
     print(json.dumps(summary) if args.json else format_summary(summary))
     return 130 if summary["interrupted"] else 0
@@ -185,6 +231,8 @@ def format_table(rows: list[dict]) -> str:
     lines = [header, "-" * len(header)]
     for r in rows:
         outcome = "success" if r["success"] else "failure"
-        lines.append(f"{r['action']:<17} {r['seed']:>5} {outcome:<9} {r['duration_s']:>10.2f} "
-                     f"{r['tracking_max_mm']:>8.1f}  {r['detail']}")
+        lines.append(
+            f"{r['action']:<17} {r['seed']:>5} {outcome:<9} {r['duration_s']:>10.2f} "
+            f"{r['tracking_max_mm']:>8.1f}  {r['detail']}"
+        )
     return "\n".join(lines)

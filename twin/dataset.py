@@ -44,16 +44,33 @@ MANIFEST = "manifest.jsonl"
 INFO = "dataset.json"
 _TMP_PREFIX = ".tmp-"
 
-MANIFEST_FIELDS = ("id", "file", "action", "label", "cause", "intended", "seed", "onset_s", "duration_s",
-                   "n_frames", "sha256")
+MANIFEST_FIELDS = (
+    "id",
+    "file",
+    "action",
+    "label",
+    "cause",
+    "intended",
+    "seed",
+    "onset_s",
+    "duration_s",
+    "n_frames",
+    "sha256",
+)
 EPISODE_SCALARS = ("id", "action", "seed", "label", "cause", "intended", "onset_s", "duration_s")
 """Episode fields kept in `meta["episode"]` (the arrays have their own entries in the npz)."""
 
 # name -> (dtype kind check, number of dimensions) of every array of an episode file.
 ARRAYS: dict[str, tuple[str, int]] = {
-    "rgb": ("uint8", 4), "depth": ("uint16", 3), "frame_t": ("float64", 1), "audio": ("float32", 1),
-    "audio_t0": ("float64", 0), "joint_t": ("float64", 1), "joint_q": ("float32", 2),
-    "phases": ("str", 0), "meta": ("str", 0),
+    "rgb": ("uint8", 4),
+    "depth": ("uint16", 3),
+    "frame_t": ("float64", 1),
+    "audio": ("float32", 1),
+    "audio_t0": ("float64", 0),
+    "joint_t": ("float64", 1),
+    "joint_q": ("float32", 2),
+    "phases": ("str", 0),
+    "meta": ("str", 0),
 }
 
 
@@ -66,6 +83,7 @@ class DatasetError(RuntimeError):
 
 
 # -- one episode file ---------------------------------------------------------------------------
+
 
 @dataclass
 class PackedEpisode:
@@ -82,7 +100,8 @@ class PackedEpisode:
 def pack_episode(episode: Episode) -> PackedEpisode:
     """Validate an Episode and encode it as an npz in memory."""
     arrays = {
-        **{k: getattr(episode, k) for k in _EPISODE_ARRAYS}, "audio_t0": np.float64(episode.audio_t0),
+        **{k: getattr(episode, k) for k in _EPISODE_ARRAYS},
+        "audio_t0": np.float64(episode.audio_t0),
         "phases": np.array(to_json(episode.phases)),
         "meta": np.array(to_json({**episode.meta, "episode": {k: getattr(episode, k) for k in EPISODE_SCALARS}})),
     }
@@ -108,15 +127,20 @@ def check_arrays(arrays: dict[str, np.ndarray], where: str) -> None:
         a = np.asarray(arrays[name])
         kind_ok = a.dtype.kind == "U" if dtype == "str" else a.dtype == np.dtype(dtype)
         if not kind_ok or a.ndim != ndim:
-            raise DatasetError(f"{where}: array {name!r} is {a.dtype} with shape {a.shape}, "
-                               f"expected {dtype} with {ndim} dimension(s)")
+            raise DatasetError(
+                f"{where}: array {name!r} is {a.dtype} with shape {a.shape}, expected {dtype} with {ndim} dimension(s)"
+            )
     rgb, depth, frame_t = arrays["rgb"], arrays["depth"], arrays["frame_t"]
     if rgb.shape[3] != 3 or depth.shape != rgb.shape[:3] or frame_t.shape != rgb.shape[:1]:
-        raise DatasetError(f"{where}: rgb {rgb.shape}, depth {depth.shape} and frame_t {frame_t.shape} do not "
-                           "agree (expected (T, H, W, 3), (T, H, W), (T,))")
+        raise DatasetError(
+            f"{where}: rgb {rgb.shape}, depth {depth.shape} and frame_t {frame_t.shape} do not "
+            "agree (expected (T, H, W, 3), (T, H, W), (T,))"
+        )
     if arrays["joint_q"].shape[0] != arrays["joint_t"].shape[0]:
-        raise DatasetError(f"{where}: joint_q {arrays['joint_q'].shape} and joint_t {arrays['joint_t'].shape} "
-                           "have different numbers of samples")
+        raise DatasetError(
+            f"{where}: joint_q {arrays['joint_q'].shape} and joint_t {arrays['joint_t'].shape} "
+            "have different numbers of samples"
+        )
 
 
 def read_episode(path: str | os.PathLike, sha256: str | None = None) -> Episode:
@@ -127,8 +151,10 @@ def read_episode(path: str | os.PathLike, sha256: str | None = None) -> Episode:
     if not path.is_file():
         raise DatasetError(f"episode file {path} is missing")
     if sha256 is not None and file_sha256(path) != sha256:
-        raise DatasetError(f"episode file {path} does not match the sha256 of its manifest line "
-                           "(truncated, corrupt or changed since it was written)")
+        raise DatasetError(
+            f"episode file {path} does not match the sha256 of its manifest line "
+            "(truncated, corrupt or changed since it was written)"
+        )
     try:
         with np.load(path, allow_pickle=False) as npz:
             present = set(npz.files)
@@ -144,8 +170,12 @@ def read_episode(path: str | os.PathLike, sha256: str | None = None) -> Episode:
     if not isinstance(scalars, dict) or any(k not in scalars for k in EPISODE_SCALARS):
         raise DatasetError(f"episode file {path}: meta lacks the episode fields {list(EPISODE_SCALARS)}")
     return Episode(
-        **{k: scalars[k] for k in EPISODE_SCALARS}, **{k: arrays[k] for k in _EPISODE_ARRAYS},
-        audio_t0=float(arrays["audio_t0"]), phases=phases, meta=meta)
+        **{k: scalars[k] for k in EPISODE_SCALARS},
+        **{k: arrays[k] for k in _EPISODE_ARRAYS},
+        audio_t0=float(arrays["audio_t0"]),
+        phases=phases,
+        meta=meta,
+    )
 
 
 def file_sha256(path: Path) -> str:
@@ -158,6 +188,7 @@ def write_episode(root: str | os.PathLike, episode: Episode | PackedEpisode) -> 
 
 
 # -- the folder -----------------------------------------------------------------------------------
+
 
 class Dataset:
     """A native data set folder: its settings, its manifest, its episode files.
@@ -176,8 +207,10 @@ class Dataset:
             if not create:
                 raise DatasetError(f"{self.root} is not a fino-twin data set (no {INFO})")
             if self.root.is_dir() and any(self.root.iterdir()):
-                raise DatasetError(f"{self.root} is not empty and not a fino-twin data set (no {INFO}); "
-                                   "choose a new or empty output folder")
+                raise DatasetError(
+                    f"{self.root} is not empty and not a fino-twin data set (no {INFO}); "
+                    "choose a new or empty output folder"
+                )
             self._create(settings or {})
         self.info = self._read_info()
         self.entries: dict[str, dict] = {}
@@ -190,8 +223,9 @@ class Dataset:
     def _create(self, settings: dict) -> None:
         try:
             self.episodes_dir.mkdir(parents=True, exist_ok=True)
-            atomic_write(self.info_path, (to_json({"format": FORMAT, "version": VERSION, **settings}, indent=1)
-                                           + "\n").encode())
+            atomic_write(
+                self.info_path, (to_json({"format": FORMAT, "version": VERSION, **settings}, indent=1) + "\n").encode()
+            )
             self.manifest_path.touch()
         except OSError as exc:
             raise _write_error(self.root, exc) from exc
@@ -205,8 +239,9 @@ class Dataset:
         if found != FORMAT:
             raise DatasetError(f"{self.info_path} has format {found!r}, expected {FORMAT!r}")
         if info.get("version") != VERSION:
-            raise DatasetError(f"{self.info_path} is format version {info.get('version')!r}; "
-                               f"this reader knows {VERSION}")
+            raise DatasetError(
+                f"{self.info_path} is format version {info.get('version')!r}; this reader knows {VERSION}"
+            )
         return info
 
     def _read_manifest(self) -> None:
@@ -219,8 +254,11 @@ class Dataset:
                 entry = json.loads(line)
             except json.JSONDecodeError:
                 entry = None
-            if not isinstance(entry, dict) or any(k not in entry for k in MANIFEST_FIELDS) \
-                    or entry["id"] in self.entries:
+            if (
+                not isinstance(entry, dict)
+                or any(k not in entry for k in MANIFEST_FIELDS)
+                or entry["id"] in self.entries
+            ):
                 self.bad_lines.append(line)
                 continue
             self.entries[entry["id"]] = entry
@@ -231,14 +269,21 @@ class Dataset:
         for key, asked in _plain(settings).items():
             held = self.info.get(key)
             if isinstance(held, dict) and isinstance(asked, dict):  # name the fields, not two whole dicts
-                differing.update({f"{key}.{k}": (held.get(k), asked.get(k)) for k in sorted(set(held) | set(asked))
-                                  if held.get(k) != asked.get(k)})
+                differing.update(
+                    {
+                        f"{key}.{k}": (held.get(k), asked.get(k))
+                        for k in sorted(set(held) | set(asked))
+                        if held.get(k) != asked.get(k)
+                    }
+                )
             elif held != asked:
                 differing[key] = (held, asked)
         if differing:
             detail = "; ".join(f"{k}: folder has {old!r}, asked {new!r}" for k, (old, new) in differing.items())
-            raise DatasetError(f"{self.root} was generated with other settings ({detail}); "
-                               "use the same arguments to resume it, or another --out")
+            raise DatasetError(
+                f"{self.root} was generated with other settings ({detail}); "
+                "use the same arguments to resume it, or another --out"
+            )
 
     # -- reading --------------------------------------------------------------------------------
     def finished_ids(self) -> set[str]:
@@ -308,8 +353,11 @@ class Dataset:
         if episode_id in self.entries:
             raise DatasetError(f"{self.manifest_path} already lists episode {episode_id!r}")
         path = self.episodes_dir / f"{episode_id}.npz"
-        entry = {**packed.entry, "file": path.relative_to(self.root).as_posix(),
-                 "sha256": hashlib.sha256(packed.data).hexdigest()}
+        entry = {
+            **packed.entry,
+            "file": path.relative_to(self.root).as_posix(),
+            "sha256": hashlib.sha256(packed.data).hexdigest(),
+        }
         entry = {k: entry[k] for k in MANIFEST_FIELDS}
         # A file without its manifest line would only be made again: on any failure neither stays.
         try:
@@ -356,8 +404,9 @@ class _FolderLock:
             fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self.fh.close()
-            raise DatasetError(f"{self.path.parent} is being written by another process "
-                               f"(it holds {self.path})") from None
+            raise DatasetError(
+                f"{self.path.parent} is being written by another process (it holds {self.path})"
+            ) from None
         return self
 
     def __exit__(self, *exc) -> None:
@@ -366,6 +415,7 @@ class _FolderLock:
 
 
 # -- helpers --------------------------------------------------------------------------------------
+
 
 @contextmanager
 def atomic_path(path: Path, suffix: str = ""):
@@ -414,9 +464,13 @@ def _fsync(path: str | Path) -> None:
 
 
 def _write_error(folder: Path, exc: OSError) -> DatasetError:
-    reason = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exhausted",
-              errno.EACCES: "permission denied", errno.EROFS: "the file system is read-only",
-              errno.ENOTDIR: "a path component is not a folder"}.get(exc.errno, exc.strerror or str(exc))
+    reason = {
+        errno.ENOSPC: "the disk is full",
+        errno.EDQUOT: "the disk quota is exhausted",
+        errno.EACCES: "permission denied",
+        errno.EROFS: "the file system is read-only",
+        errno.ENOTDIR: "a path component is not a folder",
+    }.get(exc.errno, exc.strerror or str(exc))
     return DatasetError(f"cannot write to output folder {folder}: {reason} ({type(exc).__name__}: {exc})")
 
 

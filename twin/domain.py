@@ -104,14 +104,26 @@ class DomainConfig:
 
 # Physical limits of some fields (checked when a file overrides them).
 _LIMITS: dict[str, tuple[float, float]] = {
-    "table_saturation": (0.0, 1.0), "table_value": (0.0, 1.0), "table_texture_contrast": (0.0, 1.0),
-    "table_texture_tiles": (1, 256), "max_objects": (1, 1024),
-    "object_saturation": (0.0, 1.0), "object_value": (0.0, 1.0),
-    "object_size_scale": (1e-3, 1e3), "object_mass_scale": (1e-3, 1e3), "object_friction_scale": (0.0, 1e3),
-    "light_elevation_deg": (-90.0, 90.0), "light_intensity": (0.0, 10.0), "light_tint": (-1.0, 1.0),
-    "light_ambient": (0.0, 10.0), "light_diffuse": (0.0, 10.0), "light_specular": (0.0, 10.0),
-    "camera_position_jitter_mm": (0.0, 1000.0), "camera_angle_jitter_deg": (0.0, 90.0),
-    "room_noise_dbfs": (-200.0, 0.0), "room_noise_exponent": (-2.0, 4.0),
+    "table_saturation": (0.0, 1.0),
+    "table_value": (0.0, 1.0),
+    "table_texture_contrast": (0.0, 1.0),
+    "table_texture_tiles": (1, 256),
+    "max_objects": (1, 1024),
+    "object_saturation": (0.0, 1.0),
+    "object_value": (0.0, 1.0),
+    "object_size_scale": (1e-3, 1e3),
+    "object_mass_scale": (1e-3, 1e3),
+    "object_friction_scale": (0.0, 1e3),
+    "light_elevation_deg": (-90.0, 90.0),
+    "light_intensity": (0.0, 10.0),
+    "light_tint": (-1.0, 1.0),
+    "light_ambient": (0.0, 10.0),
+    "light_diffuse": (0.0, 10.0),
+    "light_specular": (0.0, 10.0),
+    "camera_position_jitter_mm": (0.0, 1000.0),
+    "camera_angle_jitter_deg": (0.0, 90.0),
+    "room_noise_dbfs": (-200.0, 0.0),
+    "room_noise_exponent": (-2.0, 4.0),
 }
 
 RGB = tuple[float, float, float]
@@ -166,8 +178,10 @@ class Domain:
 
     def object_scales(self, i: int) -> tuple[float, float, float]:
         """(size, mass, friction) factors of scene object `i`."""
-        return tuple(lst[i % len(lst)] if lst else 1.0 for lst in (
-            self.object_size_scales, self.object_mass_scales, self.object_friction_scales))
+        return tuple(
+            lst[i % len(lst)] if lst else 1.0
+            for lst in (self.object_size_scales, self.object_mass_scales, self.object_friction_scales)
+        )
 
     def to_dict(self) -> dict:
         """Plain JSON-ready dict (for the episode meta)."""
@@ -206,25 +220,34 @@ def sample_domain(config: DomainConfig, rng: np.random.Generator | int) -> Domai
     tiles = int(rng.integers(config.table_texture_tiles[0], config.table_texture_tiles[1] + 1))
     texture_seed = int(rng.integers(2**31))
     object_rgbs = [hsv(config.object_hue, config.object_saturation, config.object_value) for _ in range(n)]
-    scales = [u(r, n).tolist() for r in (config.object_size_scale, config.object_mass_scale,
-                                        config.object_friction_scale)]
+    scales = [
+        u(r, n).tolist() for r in (config.object_size_scale, config.object_mass_scale, config.object_friction_scale)
+    ]
     az, el = np.radians(u(config.light_azimuth_deg)), np.radians(u(config.light_elevation_deg))
     light_direction = (np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el))
     light_color = np.clip(u(config.light_intensity) * (1.0 + u(config.light_tint, 3)), 0.0, None)
     pos_mm, ang_deg = config.camera_position_jitter_mm, config.camera_angle_jitter_deg
     return Domain(
-        table_rgb=table_rgb, table_texture=texture, table_texture_contrast=contrast,
-        table_texture_tiles=tiles, table_texture_seed=texture_seed,
-        object_rgbs=object_rgbs, object_size_scales=scales[0], object_mass_scales=scales[1],
+        table_rgb=table_rgb,
+        table_texture=texture,
+        table_texture_contrast=contrast,
+        table_texture_tiles=tiles,
+        table_texture_seed=texture_seed,
+        object_rgbs=object_rgbs,
+        object_size_scales=scales[0],
+        object_mass_scales=scales[1],
         object_friction_scales=scales[2],
         light_direction=tuple(float(x) for x in light_direction),
         light_color=tuple(float(x) for x in light_color),
-        light_ambient=float(u(config.light_ambient)), light_diffuse=float(u(config.light_diffuse)),
+        light_ambient=float(u(config.light_ambient)),
+        light_diffuse=float(u(config.light_diffuse)),
         light_specular=float(u(config.light_specular)),
         camera_offset_m=tuple(float(x) for x in rng.uniform(-pos_mm, pos_mm, 3) / 1000.0),
         camera_rotation_deg=tuple(float(x) for x in rng.uniform(-ang_deg, ang_deg, 3)),
-        audio_snr_db=float(u(config.audio_snr_db)), room_noise_dbfs=float(u(config.room_noise_dbfs)),
-        room_noise_exponent=float(u(config.room_noise_exponent)))
+        audio_snr_db=float(u(config.audio_snr_db)),
+        room_noise_dbfs=float(u(config.room_noise_dbfs)),
+        room_noise_exponent=float(u(config.room_noise_exponent)),
+    )
 
 
 # --- configuration files ----------------------------------------------------------------------
@@ -335,8 +358,13 @@ def apply_table_appearance(client, body_id: int, domain: Domain, link: int = -1)
             raise OSError(f"could not write the table texture to {png}")
         texture = client.loadTexture(png)
     corners = [[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0]]  # u along x, v along y
-    visual = client.createVisualShape(pybullet.GEOM_MESH, vertices=corners, indices=[0, 1, 2, 0, 2, 3],
-                                      uvs=[[0, 0], [1, 0], [1, 1], [0, 1]], normals=[[0, 0, 1]] * 4)
+    visual = client.createVisualShape(
+        pybullet.GEOM_MESH,
+        vertices=corners,
+        indices=[0, 1, 2, 0, 2, 3],
+        uvs=[[0, 0], [1, 0], [1, 1], [0, 1]],
+        normals=[[0, 0, 1]] * 4,
+    )
     centre = (lo + hi) / 2
     sheet = client.createMultiBody(0.0, -1, visual, [centre[0], centre[1], hi[2] + SHEET_LIFT_M])
     client.changeVisualShape(sheet, -1, rgbaColor=[1.0, 1.0, 1.0, 1.0], textureUniqueId=texture)

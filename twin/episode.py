@@ -88,8 +88,13 @@ def episode_id(action: str, seed: int, intended: str = "success") -> str:
     return f"{action}-{intended}-{seed:06d}"
 
 
-def record_episode(action: str, seed: int, intended: str = "success", config: EpisodeConfig | None = None,
-                   episode_id_: str | None = None) -> Episode:
+def record_episode(
+    action: str,
+    seed: int,
+    intended: str = "success",
+    config: EpisodeConfig | None = None,
+    episode_id_: str | None = None,
+) -> Episode:
     """Run, perceive and label one episode.
 
     `intended` is the outcome the generator asks for: `success` runs the nominal primitive, a
@@ -99,8 +104,12 @@ def record_episode(action: str, seed: int, intended: str = "success", config: Ep
     check_action(action)
     config = config or EpisodeConfig()
     if config.execution.baxter.visual_detail == "auto" and max(config.sensors.camera.render_size) > 128:
-        config = dataclasses.replace(config, execution=dataclasses.replace(
-            config.execution, baxter=dataclasses.replace(config.execution.baxter, visual_detail="fine")))
+        config = dataclasses.replace(
+            config,
+            execution=dataclasses.replace(
+                config.execution, baxter=dataclasses.replace(config.execution.baxter, visual_detail="fine")
+            ),
+        )
     rng_domain, rng_failure, rng_sensors = (np.random.default_rng([seed, k]) for k in (1, 2, 3))
     domain = sample_domain(config.domain, rng_domain) if config.randomise_domain else Domain()
     failure: FailureSpec = sample_failure(action, intended, rng_failure)
@@ -129,8 +138,11 @@ def record_episode(action: str, seed: int, intended: str = "success", config: Ep
         result = execution.result()
         meta = {
             "format_version": 1,
-            "action": action, "seed": seed, "intended": intended,
-            "label": outcome.label, "cause": failure.cause,
+            "action": action,
+            "seed": seed,
+            "intended": intended,
+            "label": outcome.label,
+            "cause": failure.cause,
             "onset_s": None if outcome.onset_s is None else outcome.onset_s - execution.start_s,
             "evidence": outcome.evidence,
             "failure": failure.to_dict(),
@@ -141,18 +153,28 @@ def record_episode(action: str, seed: int, intended: str = "success", config: Ep
             "camera": sensors.camera.to_meta(),
             "audio": {"sample_rate": microphone.sample_rate, **_plain(dataclasses.asdict(audio_config))},
             "joints": list(robot_joint_names()),
-            "success_detail": result.detail, "tracking": result.tracking,
+            "success_detail": result.detail,
+            "tracking": result.tracking,
         }
         return Episode(
-            id=episode_id_ or episode_id(action, seed, intended), action=action, seed=seed,
-            label=outcome.label, cause=failure.cause, intended=intended,
+            id=episode_id_ or episode_id(action, seed, intended),
+            action=action,
+            seed=seed,
+            label=outcome.label,
+            cause=failure.cause,
+            intended=intended,
             onset_s=None if outcome.onset_s is None else outcome.onset_s - t0,
             duration_s=world.time_s - t0,
-            rgb=np.stack([f.rgb for f in frames]), depth=np.stack([f.depth for f in frames]),
-            frame_t=np.array([f.t - t0 for f in frames]), audio=audio.astype(np.float32),
+            rgb=np.stack([f.rgb for f in frames]),
+            depth=np.stack([f.depth for f in frames]),
+            frame_t=np.array([f.t - t0 for f in frames]),
+            audio=audio.astype(np.float32),
             audio_t0=microphone.audio_t0 - t0,
-            joint_t=np.array(joint_t) - t0, joint_q=np.array(joint_q, dtype=np.float32),
-            phases=result.phases, meta=meta)
+            joint_t=np.array(joint_t) - t0,
+            joint_q=np.array(joint_q, dtype=np.float32),
+            phases=result.phases,
+            meta=meta,
+        )
     finally:
         execution.close()
 

@@ -8,16 +8,15 @@ blocking convenience.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import copy
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from twin.failures import FailureSpec
 from twin.kinematics import ArmKinematics
 from twin.labels import check_action
 from twin.motion import ArmController
-from twin.failures import FailureSpec
 from twin.oracle import Outcome, OutcomeOracle, judge_success
 from twin.primitives import ActionContext, ActionParams, Primitive, Targets, make_primitive
 from twin.robot import Baxter, BaxterConfig
@@ -60,34 +59,51 @@ class ActionResult:
     def summary(self) -> dict:
         """The JSON object `fino-twin act --json` prints."""
         return {
-            "action": self.action, "seed": self.seed, "success": self.success, "detail": self.detail,
-            "phases": self.phases, "duration_s": round(self.duration_s, 4), "stopped": self.stopped,
+            "action": self.action,
+            "seed": self.seed,
+            "success": self.success,
+            "detail": self.detail,
+            "phases": self.phases,
+            "duration_s": round(self.duration_s, 4),
+            "stopped": self.stopped,
             "tracking_max_mm": round(1e3 * self.tracking.get("max_cartesian_error_m", 0.0), 2),
             "tracking_rms_mm": round(1e3 * self.tracking.get("rms_cartesian_error_m", 0.0), 2),
         }
 
     def describe(self) -> str:
         phases = ", ".join(f"{k} {v[0]:.2f}-{v[1]:.2f}s" for k, v in self.phases.items())
-        return (f"{self.action} seed {self.seed}: {'SUCCESS' if self.success else 'FAILURE'} ({self.detail})\n"
-                f"  phases: {phases}\n  duration {self.duration_s:.2f}s sim, tracking error max "
-                f"{1e3 * self.tracking.get('max_cartesian_error_m', 0.0):.1f} mm")
+        return (
+            f"{self.action} seed {self.seed}: {'SUCCESS' if self.success else 'FAILURE'} ({self.detail})\n"
+            f"  phases: {phases}\n  duration {self.duration_s:.2f}s sim, tracking error max "
+            f"{1e3 * self.tracking.get('max_cartesian_error_m', 0.0):.1f} mm"
+        )
 
 
 def perceive(world: World, scene: Scene) -> Targets:
     """Targets as a perfect perception system would report them, read from the simulation."""
     targets = scene.targets(world)
     handled = set(scene.primaries)
-    targets.obstacles = [{"position": world.pose(o.name)[0].tolist(), "radius": o.footprint_radius}
-                         for o in scene.spec.objects if o.name not in handled]
+    targets.obstacles = [
+        {"position": world.pose(o.name)[0].tolist(), "radius": o.footprint_radius}
+        for o in scene.spec.objects
+        if o.name not in handled
+    ]
     return targets
 
 
 class Execution:
     """A seeded action, advanced with `step()`; judge it with `result()` once `done`."""
 
-    def __init__(self, action: str, seed: int, config: ExecutionConfig | None = None,
-                 params: ActionParams | None = None, targets: Targets | None = None,
-                 domain=None, failure: FailureSpec | None = None) -> None:
+    def __init__(
+        self,
+        action: str,
+        seed: int,
+        config: ExecutionConfig | None = None,
+        params: ActionParams | None = None,
+        targets: Targets | None = None,
+        domain=None,
+        failure: FailureSpec | None = None,
+    ) -> None:
         """`domain`: a `twin.domain.Domain` draw (colours, sizes, ...; None: the nominal twin).
         `failure`: the injected cause (None: nominal); it may edit the scene and perturbs the targets
         and parameters the primitive gets; the oracle then judges what really happened."""
@@ -106,9 +122,14 @@ class Execution:
         self.scene.settle(self.world, cfg.settle_before_s)
         self.kinematics = ArmKinematics(self.robot.urdf, "right", cfg.baxter.base_position)
         self.controller = ArmController(self.world, self.robot, self.kinematics)
-        self.context = ActionContext(self.world, self.robot, self.controller,
-                                     np.asarray(cfg.baxter.ready["right"], dtype=float), table_z=spec.table.top_z,
-                                     table_front_x=spec.table.x - 0.5 * spec.table.size[0])
+        self.context = ActionContext(
+            self.world,
+            self.robot,
+            self.controller,
+            np.asarray(cfg.baxter.ready["right"], dtype=float),
+            table_z=spec.table.top_z,
+            table_front_x=spec.table.x - 0.5 * spec.table.size[0],
+        )
         self.true_targets = perceive(self.world, self.scene)
         self.targets = targets if targets is not None else copy.deepcopy(self.true_targets)
         params = copy.deepcopy(params or cfg.params)
@@ -134,8 +155,10 @@ class Execution:
         if self.world.steps % self._health_every == 0:
             self.world.check_health(self.scene.body_names)
             if self.world.time_s - self.start_s > self.config.max_duration_s:
-                raise PhysicsError(f"{self.action} seed {self.seed} still running after "
-                                   f"{self.config.max_duration_s:.0f}s of simulated time")
+                raise PhysicsError(
+                    f"{self.action} seed {self.seed} still running after "
+                    f"{self.config.max_duration_s:.0f}s of simulated time"
+                )
         return True
 
     def retry(self, failure: FailureSpec | None = None) -> None:
@@ -145,8 +168,10 @@ class Execution:
         new primitive of the same action, with its own phases. The oracle is kept, so what earlier attempts
         did (a displaced neighbour, spilled content) still counts in `outcome()`."""
         if not self.primitive.done:
-            raise RuntimeError(f"{self.action} seed {self.seed}: retry() while the primitive is still running; "
-                               "request_stop() it and step until primitive.done first")
+            raise RuntimeError(
+                f"{self.action} seed {self.seed}: retry() while the primitive is still running; "
+                "request_stop() it and step until primitive.done first"
+            )
         self.true_targets = perceive(self.world, self.scene)
         self.targets = copy.deepcopy(self.true_targets)
         params = copy.deepcopy(self.config.params)
@@ -169,13 +194,22 @@ class Execution:
         success, detail = judge_success(self.action, self.world, self.scene, self.true_targets)
         stats = self.controller.stats.summary()
         return ActionResult(
-            action=self.action, seed=self.seed, success=success, detail=detail,
-            phases={k: [round(v[0] - self.start_s, 4), round(v[1] - self.start_s, 4)]
-                    for k, v in self.primitive.phases.items()},
-            duration_s=self.world.time_s - self.start_s, stopped=self.primitive.stopped, tracking=stats,
-            final_poses={name: np.concatenate(self.world.pose(name)).round(6).tolist()
-                         for name in self.scene.body_names},
-            targets=self.targets.to_dict())
+            action=self.action,
+            seed=self.seed,
+            success=success,
+            detail=detail,
+            phases={
+                k: [round(v[0] - self.start_s, 4), round(v[1] - self.start_s, 4)]
+                for k, v in self.primitive.phases.items()
+            },
+            duration_s=self.world.time_s - self.start_s,
+            stopped=self.primitive.stopped,
+            tracking=stats,
+            final_poses={
+                name: np.concatenate(self.world.pose(name)).round(6).tolist() for name in self.scene.body_names
+            },
+            targets=self.targets.to_dict(),
+        )
 
     def close(self) -> None:
         self.world.close()

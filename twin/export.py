@@ -46,8 +46,13 @@ from twin.dataset import Dataset, DatasetError, atomic_write, read_episode, to_j
 if TYPE_CHECKING:
     from twin.episode import Episode
 
-FAILURE_FOLDERS = {"pick_place": "place", "pour": "pour", "push": "push", "put_in_container": "put_in",
-                   "stack_tower": "put_on"}
+FAILURE_FOLDERS = {
+    "pick_place": "place",
+    "pour": "pour",
+    "push": "push",
+    "put_in_container": "put_in",
+    "stack_tower": "put_on",
+}
 """The twin's action -> the real release's action folder."""
 FULL_SIZE = (640, 480)
 """(W, H) of the head camera's whole image."""
@@ -79,8 +84,14 @@ def export_failure(native_root: str | os.PathLike, out_root: str | os.PathLike) 
                 done = exported[episode_id] = {"sha256": entry["sha256"], "frame0_s": float(episode.frame_t[0])}
                 written += 1
             onset = entry["onset_s"]
-            rows[folder].append([episode_id, int(entry["label"] != "success"), entry["label"],
-                                 "" if onset is None else f"{onset - done['frame0_s']:.4f}"])
+            rows[folder].append(
+                [
+                    episode_id,
+                    int(entry["label"] != "success"),
+                    entry["label"],
+                    "" if onset is None else f"{onset - done['frame0_s']:.4f}",
+                ]
+            )
         for folder, folder_rows in rows.items():
             if folder_rows:
                 atomic_write(out / f"{folder}_annotation.txt", _csv([["name", "label", "type", "start"], *folder_rows]))
@@ -132,7 +143,8 @@ def full_frame(image: np.ndarray, region: tuple[int, int, int, int], interpolati
     x0, y0, x1, y1 = region
     canvas = np.zeros((FULL_SIZE[1], FULL_SIZE[0], *image.shape[2:]), image.dtype)
     canvas[y0:y1, x0:x1] = cv2.resize(image, (x1 - x0, y1 - y0), interpolation=interpolation).reshape(
-        y1 - y0, x1 - x0, *image.shape[2:])
+        y1 - y0, x1 - x0, *image.shape[2:]
+    )
     return canvas
 
 

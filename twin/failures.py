@@ -35,34 +35,86 @@ class Cause:
     """Parameter name -> (low, high), drawn uniformly; units in the names."""
 
 
-CAUSES: dict[str, Cause] = {c.name: c for c in (
-    Cause("misaligned_grasp", "the grasp pose is offset along the gripper's jaw so the fingers close beside the object",
-          "miss", ("pick_place", "put_in_container", "stack_tower"),
-          {"offset_m": (0.064, 0.08), "side": (-1.0, 1.0)}),
-    Cause("wrong_position_estimate", "perception places the object several centimetres from where it is",
-          "miss", ("push", "pick_place", "put_in_container", "stack_tower"),
-          {"error_m": (0.055, 0.08), "angle_rad": (-math.pi, math.pi)}),
-    Cause("wrong_size_estimate", "perception overestimates the object's height, so the fingers close above it",
-          "miss", ("pick_place", "put_in_container", "stack_tower"),
-          {"height_error_m": (0.06, 0.09)}),
-    Cause("push_contact_too_high", "the pusher meets a tall object near its top edge and tips it over",
-          "overturn", ("push",),
-          {"contact_fraction": (0.75, 0.88), "height_scale": (1.8, 2.3), "aspect": (2.6, 3.2), "speed_m_s": (0.12, 0.2)}),
-    Cause("release_too_high", "a tall object, held askew (a wrong orientation estimate), is let go above the "
-          "surface and topples", "overturn", ("pick_place", "stack_tower"),
-          {"release_height_m": (0.03, 0.06), "height_scale": (2.0, 2.6), "tilt_deg": (28.0, 38.0)}),
-    Cause("sweep_through_secondary", "the carrying or pushing path runs low through a secondary object",
-          "collision", ("push", "pick_place", "put_in_container", "stack_tower"),
-          {"path_fraction": (0.4, 0.6), "carry_clearance_m": (0.005, 0.015)}),
-    Cause("pour_too_high", "the cup is tilted far above the target, so the stream scatters",
-          "spill", ("pour",), {"pour_height_m": (0.12, 0.20), "offset_m": (0.0, 0.02)}),
-    Cause("pour_too_fast", "the cup is flipped much faster than the content can flow into the target",
-          "spill", ("pour",), {"pour_speed_deg_s": (400.0, 600.0), "offset_m": (0.075, 0.09)}),
-    Cause("pour_misaligned", "the pour pose is offset from the target so the stream lands on its rim and beside it",
-          "spill", ("pour",), {"beyond_rim_m": (0.02, 0.05)}),
-    Cause("contents_underestimated", "the source holds more content than the (narrow) target can take",
-          "overflow", ("pour",), {"fill_ratio": (2.5, 3.0), "particles": (20.0, 25.0), "target_radius_m": (0.026, 0.03)}),
-)}
+CAUSES: dict[str, Cause] = {
+    c.name: c
+    for c in (
+        Cause(
+            "misaligned_grasp",
+            "the grasp pose is offset along the gripper's jaw so the fingers close beside the object",
+            "miss",
+            ("pick_place", "put_in_container", "stack_tower"),
+            {"offset_m": (0.064, 0.08), "side": (-1.0, 1.0)},
+        ),
+        Cause(
+            "wrong_position_estimate",
+            "perception places the object several centimetres from where it is",
+            "miss",
+            ("push", "pick_place", "put_in_container", "stack_tower"),
+            {"error_m": (0.055, 0.08), "angle_rad": (-math.pi, math.pi)},
+        ),
+        Cause(
+            "wrong_size_estimate",
+            "perception overestimates the object's height, so the fingers close above it",
+            "miss",
+            ("pick_place", "put_in_container", "stack_tower"),
+            {"height_error_m": (0.06, 0.09)},
+        ),
+        Cause(
+            "push_contact_too_high",
+            "the pusher meets a tall object near its top edge and tips it over",
+            "overturn",
+            ("push",),
+            {
+                "contact_fraction": (0.75, 0.88),
+                "height_scale": (1.8, 2.3),
+                "aspect": (2.6, 3.2),
+                "speed_m_s": (0.12, 0.2),
+            },
+        ),
+        Cause(
+            "release_too_high",
+            "a tall object, held askew (a wrong orientation estimate), is let go above the surface and topples",
+            "overturn",
+            ("pick_place", "stack_tower"),
+            {"release_height_m": (0.03, 0.06), "height_scale": (2.0, 2.6), "tilt_deg": (28.0, 38.0)},
+        ),
+        Cause(
+            "sweep_through_secondary",
+            "the carrying or pushing path runs low through a secondary object",
+            "collision",
+            ("push", "pick_place", "put_in_container", "stack_tower"),
+            {"path_fraction": (0.4, 0.6), "carry_clearance_m": (0.005, 0.015)},
+        ),
+        Cause(
+            "pour_too_high",
+            "the cup is tilted far above the target, so the stream scatters",
+            "spill",
+            ("pour",),
+            {"pour_height_m": (0.12, 0.20), "offset_m": (0.0, 0.02)},
+        ),
+        Cause(
+            "pour_too_fast",
+            "the cup is flipped much faster than the content can flow into the target",
+            "spill",
+            ("pour",),
+            {"pour_speed_deg_s": (400.0, 600.0), "offset_m": (0.075, 0.09)},
+        ),
+        Cause(
+            "pour_misaligned",
+            "the pour pose is offset from the target so the stream lands on its rim and beside it",
+            "spill",
+            ("pour",),
+            {"beyond_rim_m": (0.02, 0.05)},
+        ),
+        Cause(
+            "contents_underestimated",
+            "the source holds more content than the (narrow) target can take",
+            "overflow",
+            ("pour",),
+            {"fill_ratio": (2.5, 3.0), "particles": (20.0, 25.0), "target_radius_m": (0.026, 0.03)},
+        ),
+    )
+}
 
 
 def causes_for(action: str, failure: str) -> list[Cause]:
@@ -203,8 +255,14 @@ def _block_the_path(spec, fraction: float) -> None:
         if point is None:
             block = _small_block(spec, primary, name=chosen.name.rsplit("_", 1)[0] + "_block")
             # beside the path where it is too short: the carried object's footprint still sweeps into the block
-            point = _clear_point(start, end, fraction, block.footprint_radius, fixed,
-                                 reach=0.7 * (primary.footprint_radius + block.footprint_radius))
+            point = _clear_point(
+                start,
+                end,
+                fraction,
+                block.footprint_radius,
+                fixed,
+                reach=0.7 * (primary.footprint_radius + block.footprint_radius),
+            )
             if point is not None:  # the small block stands in for the secondary
                 spec.objects[spec.objects.index(chosen)] = secondaries[secondaries.index(chosen)] = block
                 chosen = block
@@ -212,13 +270,15 @@ def _block_the_path(spec, fraction: float) -> None:
                 point = np.array((chosen.x, chosen.y))
     chosen.x, chosen.y = round(float(point[0]), 6), round(float(point[1]), 6)
     for other in secondaries:  # the others step aside if the moved one now overlaps them
-        if other is not chosen and np.hypot(other.x - chosen.x, other.y - chosen.y) < \
-                other.footprint_radius + chosen.footprint_radius + 0.01:
+        if (
+            other is not chosen
+            and np.hypot(other.x - chosen.x, other.y - chosen.y)
+            < other.footprint_radius + chosen.footprint_radius + 0.01
+        ):
             spec.objects.remove(other)
 
 
-def _clear_point(start: np.ndarray, end: np.ndarray, fraction: float, radius: float, fixed: list,
-                 reach: float = 0.0):
+def _clear_point(start: np.ndarray, end: np.ndarray, fraction: float, radius: float, fixed: list, reach: float = 0.0):
     """Where a footprint of `radius` stays `BLOCK_CLEARANCE_M` clear of every object of `fixed` and the segment
     start-end still runs through it: on the segment nearest `fraction` of the way, else beside it by up to
     `reach` (least first); None where there is no such point."""
@@ -229,8 +289,10 @@ def _clear_point(start: np.ndarray, end: np.ndarray, fraction: float, radius: fl
     for offset in (0.0, *(sign * k * reach / 4 for k in range(1, 5) for sign in (1.0, -1.0))):
         for f in along:
             point = start + f * (end - start) + offset * normal
-            if all(np.hypot(o.x - point[0], o.y - point[1]) >= o.footprint_radius + radius + BLOCK_CLEARANCE_M
-                   for o in fixed):
+            if all(
+                np.hypot(o.x - point[0], o.y - point[1]) >= o.footprint_radius + radius + BLOCK_CLEARANCE_M
+                for o in fixed
+            ):
                 return point
     return None
 
@@ -238,9 +300,18 @@ def _clear_point(start: np.ndarray, end: np.ndarray, fraction: float, radius: fl
 def _small_block(spec, primary, name: str = "secondary_0_block"):
     """A 3 cm block on the table, the primary's material and friction (a stand-in blocking secondary)."""
     block = 0.03
-    return dataclasses.replace(primary, name=name, kind="block", role="secondary", size=(block, block, block),
-                               wall=0.0, n_walls=0, z=round(spec.table.top_z + block / 2, 6), mass=0.08,
-                               color=(0.85, 0.55, 0.1, 1.0))
+    return dataclasses.replace(
+        primary,
+        name=name,
+        kind="block",
+        role="secondary",
+        size=(block, block, block),
+        wall=0.0,
+        n_walls=0,
+        z=round(spec.table.top_z + block / 2, 6),
+        mass=0.08,
+        color=(0.85, 0.55, 0.1, 1.0),
+    )
 
 
 def _overfill(spec, ratio: float, radius: float, most: float = math.inf) -> None:

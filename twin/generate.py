@@ -82,6 +82,7 @@ class Request:
 
 # -- the plan ----------------------------------------------------------------------------------------
 
+
 def mix_weights(mix: str, actions: tuple[str, ...] = ACTIONS) -> dict[tuple[str, str], float]:
     """Share of each (action, label) pair in a mix, over the selected actions (sums to 1)."""
     if mix not in MIXES:
@@ -121,6 +122,7 @@ def plan(episodes: int, mix: str = "paper", actions: tuple[str, ...] = ACTIONS, 
 
 
 # -- workers -------------------------------------------------------------------------------------------
+
 
 @dataclass
 class EpisodeFailure:
@@ -165,8 +167,9 @@ class ProcessBackend:
 
         self.capacity = workers
         """Episodes that can run at once."""
-        self.pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                           initializer=_init_worker)
+        self.pool = cf.ProcessPoolExecutor(
+            workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+        )
 
     def submit(self, request: Request, config) -> cf.Future:
         return self.pool.submit(make_episode, request, config)
@@ -232,6 +235,7 @@ def make_backend(name: str, workers: int):
 
 # -- a run ---------------------------------------------------------------------------------------------
 
+
 def episode_config(cfg: GenerateConfig):
     """The EpisodeConfig a run records with (domain file and camera size applied)."""
     from twin.domain import load_domain_config
@@ -250,13 +254,21 @@ def episode_config(cfg: GenerateConfig):
 
 def generation_settings(cfg: GenerateConfig, config) -> dict:
     """What decides a data set's content (stored in dataset.json; a resumed run must match it)."""
-    return {"mix": cfg.mix, "actions": list(cfg.actions), "seed": cfg.seed,
-            "camera_size": list(config.sensors.camera.size), "domain": dataclasses.asdict(config.domain)}
+    return {
+        "mix": cfg.mix,
+        "actions": list(cfg.actions),
+        "seed": cfg.seed,
+        "camera_size": list(config.sensors.camera.size),
+        "domain": dataclasses.asdict(config.domain),
+    }
 
 
 def check_config(cfg: GenerateConfig) -> None:
-    for name, value, allowed in (("mix", cfg.mix, MIXES), ("backend", cfg.backend, BACKENDS),
-                                 ("format", cfg.format, FORMATS)):
+    for name, value, allowed in (
+        ("mix", cfg.mix, MIXES),
+        ("backend", cfg.backend, BACKENDS),
+        ("format", cfg.format, FORMATS),
+    ):
         if value not in allowed:
             raise ValueError(f"unknown {name} {value!r}; choose one of {', '.join(allowed)}")
     for action in cfg.actions:
@@ -286,13 +298,21 @@ def generate(cfg: GenerateConfig) -> dict:
         for episode_id, problem in damaged.items():
             print(f"{problem}: dropped from the manifest (made again when planned)", file=sys.stderr)
         todo = [r for r in requests if r.id not in dataset.entries]
-        new, errors, interrupted = _run(todo, config, dataset, cfg.backend, min(workers, max(1, len(todo))),
-                                        cfg.progress)
+        new, errors, interrupted = _run(
+            todo, config, dataset, cfg.backend, min(workers, max(1, len(todo))), cfg.progress
+        )
     summary = {
-        "out": str(cfg.out), "episodes": len(dataset.entries), "new": len(new), "planned": len(requests),
-        "counts": dataset.counts(), "agreement": dataset.agreement(),
-        "errors": errors, "damaged": sorted(damaged), "interrupted": interrupted,
-        "backend": cfg.backend, "workers": workers,
+        "out": str(cfg.out),
+        "episodes": len(dataset.entries),
+        "new": len(new),
+        "planned": len(requests),
+        "counts": dataset.counts(),
+        "agreement": dataset.agreement(),
+        "errors": errors,
+        "damaged": sorted(damaged),
+        "interrupted": interrupted,
+        "backend": cfg.backend,
+        "workers": workers,
     }
     if cfg.format == "failure" and not interrupted:
         from twin.export import export_failure
@@ -322,8 +342,9 @@ class CtrlC:
             signal.signal(signal.SIGINT, self.previous)
 
 
-def _run(todo: list[Request], config, dataset: Dataset, backend_name: str, workers: int,
-         progress: bool) -> tuple[list[str], list[dict], bool]:
+def _run(
+    todo: list[Request], config, dataset: Dataset, backend_name: str, workers: int, progress: bool
+) -> tuple[list[str], list[dict], bool]:
     """Run the requests on a backend; store each episode as it arrives. Returns (new ids, errors, interrupted)."""
     from tqdm import tqdm
 
@@ -380,8 +401,9 @@ def _run(todo: list[Request], config, dataset: Dataset, backend_name: str, worke
                 if interrupted:
                     for future in [f for f in in_flight if f.done() and not f.cancelled() and f.exception() is None]:
                         store(future)  # finished before the interrupt: keep it
-                    bar.write(f"interrupted: kept {len(new)} new episode(s); {len(in_flight)} in flight lost",
-                              file=sys.stderr)
+                    bar.write(
+                        f"interrupted: kept {len(new)} new episode(s); {len(in_flight)} in flight lost", file=sys.stderr
+                    )
             finally:
                 bar.close()
                 backend.close(abort=bool(in_flight))

@@ -21,7 +21,16 @@ import pinocchio as pin
 from scipy.linalg.lapack import dposv
 from scipy.spatial import cKDTree
 
-from twin.robot import ARM_JOINTS, READY_RIGHT, SIDES, TUCKED_LEFT, arm_joint_names, check_side, finger_joint_names, gripper_frame
+from twin.robot import (
+    ARM_JOINTS,
+    READY_RIGHT,
+    SIDES,
+    TUCKED_LEFT,
+    arm_joint_names,
+    check_side,
+    finger_joint_names,
+    gripper_frame,
+)
 
 
 @dataclass
@@ -83,8 +92,9 @@ def rest_configuration(side: str) -> np.ndarray:
 class ArmKinematics:
     """Pinocchio model of one arm's chain, torso to `gripper_frame(side)`, in the world frame."""
 
-    def __init__(self, urdf_path: str | Path, side: str = "right", base_position=(0.0, 0.0, 0.93),
-                 config: IKConfig | None = None) -> None:
+    def __init__(
+        self, urdf_path: str | Path, side: str = "right", base_position=(0.0, 0.0, 0.93), config: IKConfig | None = None
+    ) -> None:
         check_side(side)
         urdf_path = Path(urdf_path)
         if not urdf_path.is_file():
@@ -96,8 +106,10 @@ class ArmKinematics:
         full = pin.buildModelFromUrdf(str(urdf_path))
         self.model = pin.buildReducedModel(full, self._locked_joint_ids(full), self._reference_configuration(full))
         if [self.model.names[i] for i in range(1, self.model.njoints)] != self.joint_names:
-            raise ValueError(f"{urdf_path}: reduced model joints {list(self.model.names)[1:]} "
-                             f"are not the {side} arm's {self.joint_names}")
+            raise ValueError(
+                f"{urdf_path}: reduced model joints {list(self.model.names)[1:]} "
+                f"are not the {side} arm's {self.joint_names}"
+            )
         self.data = self.model.createData()
         self.frame_id = self.model.getFrameId(gripper_frame(side))
         if self.frame_id >= self.model.nframes:
@@ -135,8 +147,9 @@ class ArmKinematics:
         local = self.base.actInv(target)
         mode = "pose" if use_orientation and not free_yaw else "z" if use_orientation else "position"
         rotation = local.rotation[:, 2] if mode == "z" else local.rotation.ravel() if mode == "pose" else ()
-        _, nearest = self._table.trees[mode].query(np.r_[local.translation, _TABLE_ROTATION_WEIGHT * np.asarray(rotation)],
-                                                  k=count, eps=_TABLE_LOOKUP_EPS)
+        _, nearest = self._table.trees[mode].query(
+            np.r_[local.translation, _TABLE_ROTATION_WEIGHT * np.asarray(rotation)], k=count, eps=_TABLE_LOOKUP_EPS
+        )
         return self._table.q[np.atleast_1d(nearest)]
 
     @staticmethod
@@ -169,8 +182,9 @@ class ArmKinematics:
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """6x7 Jacobian of the gripper frame (linear rows first), world-aligned axes."""
-        return pin.computeFrameJacobian(self.model, self.data, self._check_q(q, "q"), self.frame_id,
-                                        pin.LOCAL_WORLD_ALIGNED).copy()
+        return pin.computeFrameJacobian(
+            self.model, self.data, self._check_q(q, "q"), self.frame_id, pin.LOCAL_WORLD_ALIGNED
+        ).copy()
 
     def pose_error(self, q: np.ndarray, position, quaternion_xyzw=None, free_yaw: bool = False) -> tuple[float, float]:
         """(position error m, orientation error rad) of the gripper frame at `q` against a target."""
@@ -180,8 +194,15 @@ class ArmKinematics:
         return float(np.linalg.norm(target.translation - placement.translation)), float(np.linalg.norm(dw))
 
     # --- inverse kinematics --------------------------------------------------------------
-    def ik(self, position, quaternion_xyzw, q0: np.ndarray, rng: np.random.Generator | None = None,
-           free_yaw: bool = False, restarts: int | None = None) -> np.ndarray:
+    def ik(
+        self,
+        position,
+        quaternion_xyzw,
+        q0: np.ndarray,
+        rng: np.random.Generator | None = None,
+        free_yaw: bool = False,
+        restarts: int | None = None,
+    ) -> np.ndarray:
         """Joint configuration (7,) placing the gripper frame at a world pose.
 
         `quaternion_xyzw=None` solves for the position only. `free_yaw=True` leaves the rotation
@@ -217,7 +238,11 @@ class ArmKinematics:
             f"IK for {gripper_frame(self.side)} found no solution within {cfg.accept_position_m * 1e3:.2f} mm / "
             f"{np.rad2deg(cfg.accept_orientation_rad):.2f} deg of position {np.round(target.translation, 4).tolist()}"
             f" after {restarts + 1} starts: the best stayed {pos_err * 1e3:.2f} mm and "
-            f"{np.rad2deg(rot_err):.2f} deg off", pos_err, rot_err, best_q)
+            f"{np.rad2deg(rot_err):.2f} deg off",
+            pos_err,
+            rot_err,
+            best_q,
+        )
 
     def _solve(self, q: np.ndarray, target: pin.SE3, use_orientation: bool, free_yaw: bool, last: bool = False):
         """One damped-least-squares descent from `q`; returns (q, (position error, orientation error)).
@@ -275,7 +300,7 @@ class ArmKinematics:
     def _damped_step(self, jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
         """dq = step_size J^T (J J^T + damping I)^-1 err, capped at `max_step_rad` (LAPACK's Cholesky solve)."""
         gram = jac.dot(jac.T)
-        gram.ravel()[::len(gram) + 1] += damping  # a view: the diagonal, in place
+        gram.ravel()[:: len(gram) + 1] += damping  # a view: the diagonal, in place
         _, x, info = dposv(gram, err)
         if info:
             x = np.linalg.lstsq(gram, err, rcond=None)[0]
@@ -306,7 +331,9 @@ class ArmKinematics:
         quat = np.asarray(quaternion_xyzw, dtype=float)
         norm = math.sqrt(quat.dot(quat)) if quat.shape == (4,) else 0.0
         if not math.isfinite(norm) or norm < 1e-6:
-            raise ValueError(f"target quaternion_xyzw must be 4 finite numbers (x, y, z, w), not all zero; got {quat!r}")
+            raise ValueError(
+                f"target quaternion_xyzw must be 4 finite numbers (x, y, z, w), not all zero; got {quat!r}"
+            )
         return pin.XYZQUATToSE3(np.concatenate((position, quat / norm)))  # x, y, z, qx, qy, qz, qw
 
 
@@ -354,9 +381,11 @@ class _PoseTable:
     def __init__(self, q: np.ndarray, placements: np.ndarray) -> None:
         self.q = q
         position, rotation = placements[:, :, 3], _TABLE_ROTATION_WEIGHT * placements[:, :, :3]
-        self.trees = {"position": cKDTree(position),
-                      "z": cKDTree(np.hstack((position, rotation[:, :, 2]))),
-                      "pose": cKDTree(np.hstack((position, rotation.reshape(len(q), 9))))}
+        self.trees = {
+            "position": cKDTree(position),
+            "z": cKDTree(np.hstack((position, rotation[:, :, 2]))),
+            "pose": cKDTree(np.hstack((position, rotation.reshape(len(q), 9)))),
+        }
 
 
 _POSE_TABLES: dict[tuple, _PoseTable] = {}

@@ -63,13 +63,16 @@ class Material:
     def __post_init__(self) -> None:
         n = len(self.frequencies_hz)
         if n == 0 or len(self.powers_db) != n or len(self.decays_s) != n:
-            raise ValueError(f"material {self.name!r}: frequencies_hz, powers_db and decays_s need the same "
-                             f"non-zero length, got {n}, {len(self.powers_db)}, {len(self.decays_s)}")
+            raise ValueError(
+                f"material {self.name!r}: frequencies_hz, powers_db and decays_s need the same "
+                f"non-zero length, got {n}, {len(self.powers_db)}, {len(self.decays_s)}"
+            )
         if min(self.frequencies_hz) <= 0 or min(self.decays_s) <= 0:
             raise ValueError(f"material {self.name!r}: frequencies and decay times must be positive")
         if self.reference_size_m <= 0 or self.contact_time_s <= 0 or self.roughness < 0:
-            raise ValueError(f"material {self.name!r}: reference_size_m and contact_time_s must be positive, "
-                             "roughness non-negative")
+            raise ValueError(
+                f"material {self.name!r}: reference_size_m and contact_time_s must be positive, roughness non-negative"
+            )
 
 
 @dataclass(frozen=True)
@@ -82,24 +85,73 @@ class Modes:
     decays_s: np.ndarray
 
 
-MATERIALS: dict[str, Material] = {m.name: m for m in (
-    Material("wood", (180, 420, 760, 1150, 1700, 2400, 3300), (0, -3, -6, -8, -11, -14, -18),
-             (0.09, 0.07, 0.05, 0.04, 0.03, 0.02, 0.015), 0.1, 0.4e-3, 1.0, -3.0),
-    Material("plastic", (350, 820, 1450, 2200, 3100, 4300), (0, -2, -5, -8, -12, -16),
-             (0.05, 0.04, 0.03, 0.022, 0.015, 0.01), 0.1, 0.35e-3, 0.5, -2.0),
-    Material("ceramic", (900, 1900, 3100, 4400, 5800), (0, -2, -5, -9, -13),
-             (0.45, 0.35, 0.25, 0.15, 0.1), 0.1, 0.12e-3, 0.6, -1.5),
-    Material("glass", (1200, 2600, 3900, 5200, 6600), (0, -3, -5, -8, -12),
-             (0.6, 0.45, 0.3, 0.2, 0.12), 0.1, 0.1e-3, 0.25, -1.0),
-    Material("metal", (520, 1380, 2460, 3700, 5100, 6400), (0, -1, -4, -6, -9, -12),
-             (1.2, 0.9, 0.6, 0.45, 0.3, 0.2), 0.1, 0.08e-3, 0.5, -1.0),
-    Material("cardboard", (140, 330, 620, 980, 1500), (0, -4, -8, -12, -16),
-             (0.03, 0.025, 0.018, 0.012, 0.008), 0.1, 1.0e-3, 1.2, -4.5),
-    Material("rubber", (90, 230, 480, 900), (0, -6, -12, -18),
-             (0.02, 0.015, 0.01, 0.006), 0.1, 2.5e-3, 0.8, -6.0),
-    Material("grain", (2800, 4300, 5900), (0, -3, -6),
-             (0.008, 0.006, 0.004), 0.01, 0.1e-3, 1.5, -2.0),
-)}
+MATERIALS: dict[str, Material] = {
+    m.name: m
+    for m in (
+        Material(
+            "wood",
+            (180, 420, 760, 1150, 1700, 2400, 3300),
+            (0, -3, -6, -8, -11, -14, -18),
+            (0.09, 0.07, 0.05, 0.04, 0.03, 0.02, 0.015),
+            0.1,
+            0.4e-3,
+            1.0,
+            -3.0,
+        ),
+        Material(
+            "plastic",
+            (350, 820, 1450, 2200, 3100, 4300),
+            (0, -2, -5, -8, -12, -16),
+            (0.05, 0.04, 0.03, 0.022, 0.015, 0.01),
+            0.1,
+            0.35e-3,
+            0.5,
+            -2.0,
+        ),
+        Material(
+            "ceramic",
+            (900, 1900, 3100, 4400, 5800),
+            (0, -2, -5, -9, -13),
+            (0.45, 0.35, 0.25, 0.15, 0.1),
+            0.1,
+            0.12e-3,
+            0.6,
+            -1.5,
+        ),
+        Material(
+            "glass",
+            (1200, 2600, 3900, 5200, 6600),
+            (0, -3, -5, -8, -12),
+            (0.6, 0.45, 0.3, 0.2, 0.12),
+            0.1,
+            0.1e-3,
+            0.25,
+            -1.0,
+        ),
+        Material(
+            "metal",
+            (520, 1380, 2460, 3700, 5100, 6400),
+            (0, -1, -4, -6, -9, -12),
+            (1.2, 0.9, 0.6, 0.45, 0.3, 0.2),
+            0.1,
+            0.08e-3,
+            0.5,
+            -1.0,
+        ),
+        Material(
+            "cardboard",
+            (140, 330, 620, 980, 1500),
+            (0, -4, -8, -12, -16),
+            (0.03, 0.025, 0.018, 0.012, 0.008),
+            0.1,
+            1.0e-3,
+            1.2,
+            -4.5,
+        ),
+        Material("rubber", (90, 230, 480, 900), (0, -6, -12, -18), (0.02, 0.015, 0.01, 0.006), 0.1, 2.5e-3, 0.8, -6.0),
+        Material("grain", (2800, 4300, 5900), (0, -3, -6), (0.008, 0.006, 0.004), 0.01, 0.1e-3, 1.5, -2.0),
+    )
+}
 
 
 def material(name: str) -> Material:
@@ -119,7 +171,11 @@ def size_factor(mat: Material, size_m: float) -> float:
 def sample_modes(mat: Material, size_m: float, rng: np.random.Generator, max_frequency_hz: float) -> Modes:
     """Draw this impact's modes; those above `max_frequency_hz` (near Nyquist) are dropped."""
     n = len(mat.frequencies_hz)
-    freqs = np.asarray(mat.frequencies_hz) * size_factor(mat, size_m) * np.exp(mat.frequency_spread * rng.standard_normal(n))
+    freqs = (
+        np.asarray(mat.frequencies_hz)
+        * size_factor(mat, size_m)
+        * np.exp(mat.frequency_spread * rng.standard_normal(n))
+    )
     powers = np.asarray(mat.powers_db) + mat.power_spread_db * rng.standard_normal(n)
     decays = np.asarray(mat.decays_s) * np.exp(mat.decay_spread * rng.standard_normal(n))
     keep = freqs < max_frequency_hz
@@ -138,8 +194,13 @@ class MaterialMap:
     them it raises, naming the body.
     """
 
-    def __init__(self, world: "World", bodies: dict[str, str] | None = None, default: str | None = None,
-                 fallback: Callable[[int], str] | None = None) -> None:
+    def __init__(
+        self,
+        world: "World",
+        bodies: dict[str, str] | None = None,
+        default: str | None = None,
+        fallback: Callable[[int], str] | None = None,
+    ) -> None:
         self.world = world
         self.default = None if default is None else material(default).name
         self.fallback = fallback
@@ -157,7 +218,9 @@ class MaterialMap:
         else:
             self._by_link[(body, self.world.link(body, link))] = mat
 
-    def assign_robot(self, robot: "Baxter", body_material: str = "metal", finger_material: str = "rubber") -> "MaterialMap":
+    def assign_robot(
+        self, robot: "Baxter", body_material: str = "metal", finger_material: str = "rubber"
+    ) -> "MaterialMap":
         """Baxter is metal, its finger pads rubber; returns self for chaining."""
         self.assign(robot.name, body_material)
         for side in robot.sides:
@@ -179,5 +242,7 @@ class MaterialMap:
                 pass
         if self.default is not None:
             return self.default
-        raise KeyError(f"no material for body {name or body_id!r} (link {link}); assign one with "
-                       f"MaterialMap.assign or give a default")
+        raise KeyError(
+            f"no material for body {name or body_id!r} (link {link}); assign one with "
+            f"MaterialMap.assign or give a default"
+        )

@@ -155,7 +155,9 @@ class PathTrajectory:
         s_grid = np.linspace(0.0, 1.0, 20 * len(waypoints))
         d1, d2, d3 = (np.abs(self.spline(s_grid, k)).max(axis=0) + 1e-9 for k in (1, 2, 3))
         # Rates along s that keep each joint within its limits: |q'| sd <= v, |q''| sd^2 + |q'| sdd <= a, ...
-        sd = min(max_path_speed, float(np.min(limits.velocity / d1)), float(np.min(np.sqrt(0.5 * limits.acceleration / d2))))
+        sd = min(
+            max_path_speed, float(np.min(limits.velocity / d1)), float(np.min(np.sqrt(0.5 * limits.acceleration / d2)))
+        )
         sdd = float(np.min(0.5 * limits.acceleration / d1))
         jerk_left = limits.jerk - d3 * sd**3 - 3 * d2 * sd * sdd
         while np.any(jerk_left <= 0.25 * limits.jerk):  # leave a quarter of the jerk budget for s'''
@@ -201,14 +203,24 @@ def check_limits(trajectory: JointTrajectory, limits: MotionLimits, dt: float = 
     """Velocity and acceleration (sampled) and jerk (finite differences of acceleration) within the limits."""
     _, _, dq, ddq = sample_trajectory(trajectory, dt)
     jerk = np.diff(ddq, axis=0) / dt
-    return bool(np.all(np.abs(dq) <= limits.velocity * (1 + slack))
-                and np.all(np.abs(ddq) <= limits.acceleration * (1 + slack))
-                and np.all(np.abs(jerk) <= limits.jerk * (1 + 0.02)))  # a difference quotient straddles kinks
+    return bool(
+        np.all(np.abs(dq) <= limits.velocity * (1 + slack))
+        and np.all(np.abs(ddq) <= limits.acceleration * (1 + slack))
+        and np.all(np.abs(jerk) <= limits.jerk * (1 + 0.02))
+    )  # a difference quotient straddles kinks
 
 
-def plan_line(kinematics: ArmKinematics, q0, position, quaternion_xyzw, limits: MotionLimits,
-              speed_m_s: float = 0.1, step_m: float = 0.005, step_rad: float = 0.02,
-              free_yaw: bool = False) -> PathTrajectory:
+def plan_line(
+    kinematics: ArmKinematics,
+    q0,
+    position,
+    quaternion_xyzw,
+    limits: MotionLimits,
+    speed_m_s: float = 0.1,
+    step_m: float = 0.005,
+    step_rad: float = 0.02,
+    free_yaw: bool = False,
+) -> PathTrajectory:
     """Straight-line gripper motion from FK(q0) to a pose, at most `speed_m_s` along the line.
 
     Waypoints every `step_m` metres (and `step_rad` of rotation, slerped) are each solved by IK,
@@ -222,7 +234,11 @@ def plan_line(kinematics: ArmKinematics, q0, position, quaternion_xyzw, limits: 
     q0 = _check_joints(q0, "q0")
     start = kinematics.placement(q0)
     goal_position = np.asarray(position, dtype=float)
-    goal_rotation = start.rotation if quaternion_xyzw is None else kinematics.target_placement(goal_position, quaternion_xyzw).rotation
+    goal_rotation = (
+        start.rotation
+        if quaternion_xyzw is None
+        else kinematics.target_placement(goal_position, quaternion_xyzw).rotation
+    )
     length = float(np.linalg.norm(goal_position - start.translation))
     angle = float(np.linalg.norm(pin.log3(start.rotation.T @ goal_rotation)))
     n = max(2, math.ceil(max(length / step_m, angle / step_rad))) + 1
@@ -235,14 +251,21 @@ def plan_line(kinematics: ArmKinematics, q0, position, quaternion_xyzw, limits: 
         try:
             q = kinematics.ik(point, quat, waypoints[-1], restarts=0, free_yaw=free_yaw)
         except IKError as err:
-            raise IKError(f"straight line to {np.round(goal_position, 4).tolist()} leaves the reachable space at "
-                          f"{s:.0%} of the way ({np.round(point, 4).tolist()}): {err}",
-                          err.position_error_m, err.orientation_error_rad, err.q_best) from None
+            raise IKError(
+                f"straight line to {np.round(goal_position, 4).tolist()} leaves the reachable space at "
+                f"{s:.0%} of the way ({np.round(point, 4).tolist()}): {err}",
+                err.position_error_m,
+                err.orientation_error_rad,
+                err.q_best,
+            ) from None
         jump = np.abs(q - waypoints[-1]).max()
         if jump > 0.3:
-            raise IKError(f"straight line to {np.round(goal_position, 4).tolist()} needs a {jump:.2f} rad joint jump "
-                          f"at {s:.0%} of the way (the arm would leave the line)",
-                          *kinematics.pose_error(q, point, quat, free_yaw), q)
+            raise IKError(
+                f"straight line to {np.round(goal_position, 4).tolist()} needs a {jump:.2f} rad joint jump "
+                f"at {s:.0%} of the way (the arm would leave the line)",
+                *kinematics.pose_error(q, point, quat, free_yaw),
+                q,
+            )
         waypoints.append(q)
     path_length = max(length, 0.1 * angle)
     return PathTrajectory(np.array(waypoints), limits, max_path_speed=speed_m_s / max(path_length, 1e-9))
@@ -289,9 +312,14 @@ class TrackingStats:
 
     def summary(self) -> dict:
         """JSON-ready numbers (for episode metadata and reports)."""
-        return {"name": self.name, "ticks": self.ticks, "max_joint_error_rad": self.max_joint_error_rad,
-                "rms_joint_error_rad": self.rms_joint_error_rad, "max_cartesian_error_m": self.max_cartesian_error_m,
-                "rms_cartesian_error_m": self.rms_cartesian_error_m}
+        return {
+            "name": self.name,
+            "ticks": self.ticks,
+            "max_joint_error_rad": self.max_joint_error_rad,
+            "rms_joint_error_rad": self.rms_joint_error_rad,
+            "max_cartesian_error_m": self.max_cartesian_error_m,
+            "rms_cartesian_error_m": self.rms_cartesian_error_m,
+        }
 
 
 @dataclass
@@ -312,8 +340,14 @@ class ControllerConfig:
 class ArmController:
     """Plans and tracks one arm's motions tick by tick; every motion is a generator (see module doc)."""
 
-    def __init__(self, world: World, robot: Baxter, kinematics: ArmKinematics, limits: MotionLimits | None = None,
-                 config: ControllerConfig | None = None) -> None:
+    def __init__(
+        self,
+        world: World,
+        robot: Baxter,
+        kinematics: ArmKinematics,
+        limits: MotionLimits | None = None,
+        config: ControllerConfig | None = None,
+    ) -> None:
         self.world, self.robot, self.kinematics = world, robot, kinematics
         self.side = kinematics.side
         self.limits = limits or MotionLimits.from_urdf(kinematics.velocity_limits)
@@ -383,8 +417,16 @@ class ArmController:
         if self.moving:
             yield from self.stop()
         q0 = self.reference()[0]
-        trajectory = plan_line(self.kinematics, q0, position, quaternion_xyzw, self.limits, speed_m_s,
-                               step_m=self.config.line_step_m, free_yaw=free_yaw)
+        trajectory = plan_line(
+            self.kinematics,
+            q0,
+            position,
+            quaternion_xyzw,
+            self.limits,
+            speed_m_s,
+            step_m=self.config.line_step_m,
+            free_yaw=free_yaw,
+        )
         return (yield from self.follow(trajectory, "move_line"))
 
     def hold(self, duration_s: float) -> Motion:
@@ -424,8 +466,9 @@ class ArmController:
     def _measure(self, stats: TrackingStats) -> None:
         q_ref = self._reference[0]
         q, _ = self.robot.arm_state(self.side)
-        cartesian = float(np.linalg.norm(self.kinematics.placement(q_ref).translation
-                                         - self.kinematics.placement(q).translation))
+        cartesian = float(
+            np.linalg.norm(self.kinematics.placement(q_ref).translation - self.kinematics.placement(q).translation)
+        )
         error = q_ref - q
         stats.add(error, cartesian)
         self.stats.add(error, cartesian)

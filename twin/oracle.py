@@ -260,16 +260,28 @@ class OutcomeOracle:
                 candidates["miss"] = self.closest_pass[1]
         elif self.action != "pour" and self.miss_onset is not None:
             candidates["miss"] = self.miss_onset
-        evidence = {"displaced_secondaries": displaced, "tipped": {k: round(v, 4) for k, v in self.tipped.items()},
-                    "max_rise_m": {k: round(v, 4) for k, v in self.max_rise.items()}, "success_check": detail}
+        evidence = {
+            "displaced_secondaries": displaced,
+            "tipped": {k: round(v, 4) for k, v in self.tipped.items()},
+            "max_rise_m": {k: round(v, 4) for k, v in self.max_rise.items()},
+            "success_check": detail,
+        }
         if self.scene.particles:
             inside = int(self.scene.particles_inside(world, self.scene.target).sum())
             spilled = int(self._spilled().sum())
             full = inside >= cfg.full_fraction * self.capacity
-            evidence.update({"particles_in_target": inside, "particles_spilled": spilled,
-                             "target_capacity": self.capacity, "target_full": bool(full)})
+            evidence.update(
+                {
+                    "particles_in_target": inside,
+                    "particles_spilled": spilled,
+                    "target_capacity": self.capacity,
+                    "target_full": bool(full),
+                }
+            )
             if spilled:
-                candidates["overflow" if full else "spill"] = self.spill_onset if self.spill_onset is not None else world.time_s
+                candidates["overflow" if full else "spill"] = (
+                    self.spill_onset if self.spill_onset is not None else world.time_s
+                )
         candidates = {k: v for k, v in candidates.items() if k in self.possible}
         if candidates:
             label = min(candidates, key=candidates.get)

@@ -203,7 +203,8 @@ class Primitive(abc.ABC):
     # --- building blocks ---------------------------------------------------------------
     def _line(self, position, orientation=None, speed: float | None = None) -> Iterator:
         yield from self.ctx.controller.move_line(
-            np.asarray(position, dtype=float), orientation, speed_m_s=speed or self.params.line_speed_m_s)
+            np.asarray(position, dtype=float), orientation, speed_m_s=speed or self.params.line_speed_m_s
+        )
 
     def _rotate(self, orientation, speed_rad_s: float) -> Iterator:
         """Turn the gripper in place (a pure rotation on `move_line` turns at speed / 0.1 m rad/s)."""
@@ -225,7 +226,8 @@ class Primitive(abc.ABC):
 
     def _move(self, position, orientation) -> Iterator:
         yield from self.ctx.controller.move_pose(
-            np.asarray(position, dtype=float), orientation, speed_scale=self.params.speed_scale)
+            np.asarray(position, dtype=float), orientation, speed_scale=self.params.speed_scale
+        )
 
     def _gripper(self, opening: float) -> Iterator:
         self.ctx.robot.set_gripper(self.ctx.side, opening)
@@ -241,7 +243,9 @@ class Primitive(abc.ABC):
         grasp[2] = max(top - p.grasp_depth_m, bottom + TABLE_CLEARANCE_M)
         heading = self.ctx.closest_heading(yaw + (np.pi / 2 if size[0] <= size[1] else 0.0) + p.grasp_yaw_offset_rad)
         along, across = p.grasp_offset_m  # gripper x, jaw axis (gripper y of a top-down grasp)
-        grasp[:2] += along * np.array([np.cos(heading), np.sin(heading)]) + across * np.array([np.sin(heading), -np.cos(heading)])
+        grasp[:2] += along * np.array([np.cos(heading), np.sin(heading)]) + across * np.array(
+            [np.sin(heading), -np.cos(heading)]
+        )
         return grasp, down_orientation(heading)
 
     def _pick(self, position, size, yaw, first: bool = True) -> Iterator:
@@ -265,8 +269,9 @@ class Primitive(abc.ABC):
             return self.ctx.safe_height
         return self.ctx.table_z + self.params.carry_clearance_m + held_above_bottom
 
-    def _carry_and_release(self, grasp, orientation, obj_bottom_z, obj_yaw, dest_xy, dest_yaw, surface_z,
-                           rise_within_m: float = 0.0) -> Iterator:
+    def _carry_and_release(
+        self, grasp, orientation, obj_bottom_z, obj_yaw, dest_xy, dest_yaw, surface_z, rise_within_m: float = 0.0
+    ) -> Iterator:
         """Carry a held object above `dest_xy`, lower its bottom to `surface_z` + release height, open.
 
         A low carry (`carry_clearance_m`) stays low until `rise_within_m` (horizontally) from the
@@ -294,7 +299,9 @@ class Primitive(abc.ABC):
         if p.release_tilt_deg:  # about the jaw axis, to whichever side the wrist can reach
             upright_q = place_q
             for sign in (1.0, -1.0):
-                place_q = (Rotation.from_quat(upright_q) * Rotation.from_euler("y", sign * p.release_tilt_deg, degrees=True)).as_quat()
+                place_q = (
+                    Rotation.from_quat(upright_q) * Rotation.from_euler("y", sign * p.release_tilt_deg, degrees=True)
+                ).as_quat()
                 if self.ctx.reachable(dest, place_q) and self.ctx.reachable(dest + [0, 0, 0.05], place_q):
                     break
         yield from self._line(dest, place_q, speed=p.line_speed_m_s * 0.7)
@@ -355,7 +362,8 @@ class PickPlace(Primitive):
         grasp, orientation = yield from self._pick(t.object_position, t.object_size, t.object_yaw)
         table_z = t.object_position[2] - t.object_size[2] / 2
         _, place_q = yield from self._carry_and_release(
-            grasp, orientation, table_z, t.object_yaw, t.goal_position[:2], t.goal_yaw, table_z)
+            grasp, orientation, table_z, t.object_yaw, t.goal_position[:2], t.goal_yaw, table_z
+        )
         yield from self._retreat()
 
 
@@ -372,7 +380,8 @@ class PutInContainer(Primitive):
         bottom_z = t.object_position[2] - t.object_size[2] / 2
         clear = 0.5 * max(t.goal_size[:2]) + 0.5 * float(np.hypot(*t.object_size[:2])) + 0.02  # rim to held edge
         _, place_q = yield from self._carry_and_release(
-            grasp, orientation, bottom_z, t.object_yaw, t.goal_position[:2], t.object_yaw, rim_z + 0.015, clear)
+            grasp, orientation, bottom_z, t.object_yaw, t.goal_position[:2], t.object_yaw, rim_z + 0.015, clear
+        )
         yield from self._retreat()
 
 
@@ -388,12 +397,16 @@ class StackTower(Primitive):
         self._mark("approach")
         place_q = None
         for i, block in enumerate(blocks):
-            position, size, yaw = (np.asarray(block["position"], float), np.asarray(block["size"], float),
-                                   float(block["yaw"]))
+            position, size, yaw = (
+                np.asarray(block["position"], float),
+                np.asarray(block["size"], float),
+                float(block["yaw"]),
+            )
             grasp, orientation = yield from self._pick(position, size, yaw, first=i == 0)
             clear = 0.5 * float(np.hypot(*t.goal_size[:2])) + 0.5 * float(np.hypot(*size[:2])) + 0.02
             _, place_q = yield from self._carry_and_release(
-                grasp, orientation, position[2] - size[2] / 2, yaw, t.goal_position[:2], t.goal_yaw, top_z, clear)
+                grasp, orientation, position[2] - size[2] / 2, yaw, t.goal_position[:2], t.goal_yaw, top_z, clear
+            )
             top_z += size[2]
             if i + 1 < len(blocks):
                 up = self.ctx.robot.gripper_pose(self.ctx.side)[0] + [0, 0, self.params.approach_height_m]
@@ -501,8 +514,22 @@ class Pour(Primitive):
     """
 
     action = "pour"
-    ROUTE = ("unpark", "approach", "descend", "lift", "carry", "lower", "tilt", "untilt", "raise", "back", "put_down",
-             "clear", "home", "park")
+    ROUTE = (
+        "unpark",
+        "approach",
+        "descend",
+        "lift",
+        "carry",
+        "lower",
+        "tilt",
+        "untilt",
+        "raise",
+        "back",
+        "put_down",
+        "clear",
+        "home",
+        "park",
+    )
     """The planned motions in order; the gripper closes after `descend`, the cup is held tilted after `tilt`,
     the gripper opens after `put_down`."""
     JOINT_MOVES = ("approach", "tilt", "untilt", "home", "park")
@@ -549,8 +576,16 @@ class Pour(Primitive):
         yield from go("home")
         yield from go("park")
 
-    HOMEWARD = {"lift": "put_down", "carry": "back", "lower": "raise", "tilt": "raise", "untilt": "raise",
-                "raise": "raise", "back": "back", "put_down": "put_down"}
+    HOMEWARD = {
+        "lift": "put_down",
+        "carry": "back",
+        "lower": "raise",
+        "tilt": "raise",
+        "untilt": "raise",
+        "raise": "raise",
+        "back": "back",
+        "put_down": "put_down",
+    }
     """While the cup is held: the first motion of the way back to its place from each motion (the way out, mirrored)."""
 
     def _follow(self, name: str) -> Iterator:
@@ -584,9 +619,14 @@ class Pour(Primitive):
                 if self._clean(plan):
                     break
         if best is None:
-            raise IKError(f"pour: no arm posture reaches the side grasp at {np.round(g.grasp, 3).tolist()} and pours "
-                          f"beside {np.round(self.targets.goal_position, 3).tolist()} with its free moves, carry and "
-                          f"tilt clear of the objects", np.inf, np.inf, self.ctx.controller.reference()[0])
+            raise IKError(
+                f"pour: no arm posture reaches the side grasp at {np.round(g.grasp, 3).tolist()} and pours "
+                f"beside {np.round(self.targets.goal_position, 3).tolist()} with its free moves, carry and "
+                f"tilt clear of the objects",
+                np.inf,
+                np.inf,
+                self.ctx.controller.reference()[0],
+            )
         return best
 
     def _clean(self, plan: _PourPlan) -> bool:
@@ -594,8 +634,10 @@ class Pour(Primitive):
         length (angle) at its speed, plus 1 s of ramps."""
         k, p = self.ctx.controller.kinematics, self.params
         angle = np.radians(p.pour_tilt_deg)
-        nominal = {"tilt": angle / min(np.radians(p.pour_speed_deg_s), k.velocity_limits[6]),
-                   "untilt": angle / np.radians(self.untilt_speed_deg_s)}
+        nominal = {
+            "tilt": angle / min(np.radians(p.pour_speed_deg_s), k.velocity_limits[6]),
+            "untilt": angle / np.radians(self.untilt_speed_deg_s),
+        }
         for name, motion in plan.motions.items():
             line = motion.trajectory if isinstance(motion, _Reversed) else motion
             if isinstance(line, PathTrajectory):
@@ -630,12 +672,20 @@ class Pour(Primitive):
         hang = grasp_z - bottom
         tallest = max([top for _, _, top, _ in self._obstacles()] + [rim])
         return _PourGeometry(
-            grasp=grasp, grasp_orientation=side_orientation(np.arctan2(toward[1], toward[0])),
-            above_z=bottom + height + self.above_rim_m, target_xy=target[:2], u=u,
+            grasp=grasp,
+            grasp_orientation=side_orientation(np.arctan2(toward[1], toward[0])),
+            above_z=bottom + height + self.above_rim_m,
+            target_xy=target[:2],
+            u=u,
             pour_orientation=side_orientation(np.arctan2(u[1], u[0])),
-            axis_offset=lip_reach + self.stream_throw_m + p.pour_offset_m, pour_z=max(rim + p.pour_height_m, bottom) + hang,
-            over_all_z=tallest + self.sweep_margin_m + 0.01 + hang, hang=(hang, radius), centre_below=hang - height / 2,
-            unpark=self._raised(self.ctx.controller.reference()[0]), ready_up=self._raised(self.ctx.ready_q))
+            axis_offset=lip_reach + self.stream_throw_m + p.pour_offset_m,
+            pour_z=max(rim + p.pour_height_m, bottom) + hang,
+            over_all_z=tallest + self.sweep_margin_m + 0.01 + hang,
+            hang=(hang, radius),
+            centre_below=hang - height / 2,
+            unpark=self._raised(self.ctx.controller.reference()[0]),
+            ready_up=self._raised(self.ctx.ready_q),
+        )
 
     def _route(self, g: _PourGeometry, q_grasp: np.ndarray, bound_s: float) -> _PourPlan | None:
         """The fastest route through one grasp branch, if it beats `bound_s`; None where no free move in or
@@ -649,8 +699,9 @@ class Pour(Primitive):
         if inbound is None:
             return None
         descend = line(end_of(inbound["approach"]), g.grasp, g.grasp_orientation)
-        if (sum(m.duration_s for m in inbound.values()) + descend.duration_s >= bound_s
-                or not self._sweep_clear(descend, self._obstacles(), table=False)):
+        if sum(m.duration_s for m in inbound.values()) + descend.duration_s >= bound_s or not self._sweep_clear(
+            descend, self._obstacles(), table=False
+        ):
             return None
         best: _PourPlan | None = None
         for carry_z in (g.pour_z, g.over_all_z)[: 1 if g.over_all_z <= g.pour_z else 2]:  # as low as is clear
@@ -660,8 +711,14 @@ class Pour(Primitive):
             outbound: list = []  # put down and out, the same for either side: planned once, when first needed
             for direction in (1.0, -1.0):
                 try:
-                    plan = self._pour_leg(g, {**inbound, "descend": descend, "lift": lift}, direction, carry_z,
-                                          min(bound_s, np.inf if best is None else best.duration_s), outbound)
+                    plan = self._pour_leg(
+                        g,
+                        {**inbound, "descend": descend, "lift": lift},
+                        direction,
+                        carry_z,
+                        min(bound_s, np.inf if best is None else best.duration_s),
+                        outbound,
+                    )
                 except IKError:  # the carry, the tilt or the way back leaves the reach on this side
                     continue
                 if plan is not None:
@@ -670,8 +727,9 @@ class Pour(Primitive):
                 break
         return best
 
-    def _pour_leg(self, g: _PourGeometry, motions: dict, direction: float, carry_z: float, bound_s: float,
-                  outbound: list):
+    def _pour_leg(
+        self, g: _PourGeometry, motions: dict, direction: float, carry_z: float, bound_s: float, outbound: list
+    ):
         """`motions` (in to the lift) continued: carry to the `direction` side of the target, tilt, back, out
         (`outbound` caches the way out from the lift). None where the carry, every tilt or the way out is not
         clear, or where the route is not faster than `bound_s`."""
@@ -723,9 +781,14 @@ class Pour(Primitive):
         `carry_tilt_deg` of upright (the fastest way), else a straight line; None where neither sweeps clear."""
         ctl, obstacles = self.ctx.controller, self._obstacles()
         try:
-            move = plan_joint(q, ctl.kinematics.ik(position, orientation, q, restarts=0), ctl.limits.scaled(self.params.speed_scale))
+            move = plan_joint(
+                q, ctl.kinematics.ik(position, orientation, q, restarts=0), ctl.limits.scaled(self.params.speed_scale)
+            )
             times = np.r_[np.arange(0.0, move.duration_s, 0.04), move.duration_s]
-            tilts = [np.degrees(np.arccos(min(1.0, -ctl.kinematics.placement(qt).rotation[2, 0]))) for qt in move.samples(times)[0]]
+            tilts = [
+                np.degrees(np.arccos(min(1.0, -ctl.kinematics.placement(qt).rotation[2, 0])))
+                for qt in move.samples(times)[0]
+            ]
             if max(tilts) <= self.carry_tilt_deg and self._sweep_clear(move, obstacles, hang=g.hang):
                 return move
         except IKError:
@@ -753,8 +816,14 @@ class Pour(Primitive):
         ctl = self.ctx.controller
         ready = self.ctx.ready_q
         for z in (g.above_z, max(g.above_z, self.ctx.transit_height)):
-            clear = plan_line(ctl.kinematics, q_down, np.r_[g.grasp[:2], z], g.grasp_orientation, ctl.limits,
-                              self.params.line_speed_m_s)
+            clear = plan_line(
+                ctl.kinematics,
+                q_down,
+                np.r_[g.grasp[:2], z],
+                g.grasp_orientation,
+                ctl.limits,
+                self.params.line_speed_m_s,
+            )
             for raised_ready in (None, g.ready_up):
                 home = self._free_move(end_of(clear), ready if raised_ready is None else end_of(raised_ready))
                 if home is not None and raised_ready is None:
@@ -769,8 +838,14 @@ class Pour(Primitive):
         position = ctl.kinematics.fk(q)[0]
         if position[2] >= self.ctx.transit_height - 1e-3:
             return None
-        return plan_line(ctl.kinematics, q, np.r_[position[:2], self.ctx.transit_height], None, ctl.limits,
-                         self.params.line_speed_m_s)
+        return plan_line(
+            ctl.kinematics,
+            q,
+            np.r_[position[:2], self.ctx.transit_height],
+            None,
+            ctl.limits,
+            self.params.line_speed_m_s,
+        )
 
     def _free_move(self, q_from: np.ndarray, q_to: np.ndarray):
         """A joint move (at `speed_scale`) if it sweeps clear of the table, the objects and the cup; else None."""
@@ -782,8 +857,11 @@ class Pour(Primitive):
         fastest routes (`SIDE_GRASP_POSTURES`), the current arm, then seeded random starts."""
         k = self.ctx.controller.kinematics
         rng = np.random.default_rng(0)  # a fixed draw: the same scene gives the same plan
-        starts = itertools.chain(SIDE_GRASP_POSTURES, [self.ctx.controller.reference()[0]],
-                                 rng.uniform(k.lower, k.upper, (self.branch_starts, 7)))
+        starts = itertools.chain(
+            SIDE_GRASP_POSTURES,
+            [self.ctx.controller.reference()[0]],
+            rng.uniform(k.lower, k.upper, (self.branch_starts, 7)),
+        )
         branches: list[np.ndarray] = []
         for start in starts:
             try:
@@ -805,8 +883,12 @@ class Pour(Primitive):
             goal = pivot + turn.apply(position - pivot)
             q = k.ik(goal, (turn * Rotation.from_quat(orientation)).as_quat(), waypoints[-1], restarts=0)
             if np.abs(q - waypoints[-1]).max() > 0.3:
-                raise IKError(f"turning about {np.round(pivot, 3).tolist()} needs a joint jump at {np.degrees(a):.0f} deg",
-                              0.0, 0.0, q)
+                raise IKError(
+                    f"turning about {np.round(pivot, 3).tolist()} needs a joint jump at {np.degrees(a):.0f} deg",
+                    0.0,
+                    0.0,
+                    q,
+                )
             waypoints.append(q)
         return np.array(waypoints)
 
@@ -819,14 +901,20 @@ class Pour(Primitive):
         # possible (the arm itself moves little: the gripper circles the cup's centre a few cm away).
         velocity = np.asarray(ctl.kinematics.velocity_limits, dtype=float)
         acceleration = np.maximum(limits.acceleration, 10.0 * velocity)
-        tilt = PathTrajectory(waypoints, MotionLimits(tuple(velocity), tuple(acceleration), tuple(10.0 * acceleration)),
-                              max_path_speed=np.radians(p.pour_speed_deg_s) / abs(angle))
-        untilt = PathTrajectory(waypoints[::-1], limits, max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(angle))
+        tilt = PathTrajectory(
+            waypoints,
+            MotionLimits(tuple(velocity), tuple(acceleration), tuple(10.0 * acceleration)),
+            max_path_speed=np.radians(p.pour_speed_deg_s) / abs(angle),
+        )
+        untilt = PathTrajectory(
+            waypoints[::-1], limits, max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(angle)
+        )
         return tilt, untilt
 
     # --- clearance -------------------------------------------------------------------------
-    def _sweep_clear(self, trajectory, obstacles, hang: tuple[float, float] | None = None, table: bool = True,
-                     dt: float = 0.04) -> bool:
+    def _sweep_clear(
+        self, trajectory, obstacles, hang: tuple[float, float] | None = None, table: bool = True, dt: float = 0.04
+    ) -> bool:
         """Whether the hand, the wrist and (with `hang` = (depth, radius)) the held upright cup's bottom stay
         `sweep_margin_m` above the table (unless `table` is False: the lines at the grasp, where the wrist
         clears it by design) and above every obstacle (xy, radius, top, opening) they pass over (a point may
@@ -872,7 +960,10 @@ class Pour(Primitive):
         placement = k.placement(q)  # also runs the forward kinematics for the joint placement below
         tip, rotation = placement.translation, placement.rotation  # columns: the gripper's x, y, z axes
         # The fingers: a flat box, as wide as the open fingers or (holding) as the cup between them.
-        half_x, half_y = FINGER_HALF_EXTENT_M[0], FINGER_HALF_EXTENT_M[1] if hang is None else min(FINGER_HALF_EXTENT_M[1], hang[1] + 0.012)
+        half_x, half_y = (
+            FINGER_HALF_EXTENT_M[0],
+            FINGER_HALF_EXTENT_M[1] if hang is None else min(FINGER_HALF_EXTENT_M[1], hang[1] + 0.012),
+        )
         finger_z = abs(rotation[2, 0]) * half_x + abs(rotation[2, 1]) * half_y
         finger_xy = np.hypot(*rotation[:2, 0]) * half_x + np.hypot(*rotation[:2, 1]) * half_y
         points = [(tip - d * rotation[:, 2], finger_xy, finger_z) for d in FINGERS_BEHIND_TIP_M]
@@ -918,8 +1009,11 @@ class Pour(Primitive):
             if abs(roll) > np.radians(5.0) and abs(z_axis[2]) < 0.3:
                 pivot = position - PAD_CENTRE_M * z_axis + plan.cup_centre_below_m * x_axis
                 try:
-                    back = PathTrajectory(self._arc(q, z_axis, pivot, -roll), ctl.limits,
-                                          max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(roll))
+                    back = PathTrajectory(
+                        self._arc(q, z_axis, pivot, -roll),
+                        ctl.limits,
+                        max_path_speed=np.radians(self.untilt_speed_deg_s) / abs(roll),
+                    )
                 except IKError:
                     yield from self._rotate(level_orientation(orientation), np.radians(45.0))
                 else:
@@ -927,7 +1021,7 @@ class Pour(Primitive):
         if plan is not None and self.holding:
             way_back = ("raise", "back", "put_down")
             first = self.HOMEWARD.get(self._leg, "put_down")
-            for name in way_back[way_back.index(first):]:
+            for name in way_back[way_back.index(first) :]:
                 yield from self._follow(name)
             yield from self._gripper(1.0)
             for name in ("clear", "home", "park"):
@@ -956,8 +1050,9 @@ class Pour(Primitive):
                 pass
         yield from ctl.move_joints(self.ctx.ready_q, speed_scale=self.params.speed_scale)
 
-    def _clear_heading(self, cup: np.ndarray, radius: float, corridor_m: float = 0.30,
-                       half_width_m: float = 0.06) -> np.ndarray:
+    def _clear_heading(
+        self, cup: np.ndarray, radius: float, corridor_m: float = 0.30, half_width_m: float = 0.06
+    ) -> np.ndarray:
         """Unit approach direction for the side grasp: the radial one, or the nearest that keeps the
         gripper-and-wrist corridor (`corridor_m` behind the cup, `half_width_m` wide) clear."""
         radial = self.ctx.radial(cup)
@@ -978,10 +1073,13 @@ class Pour(Primitive):
 
 
 PRIMITIVES: dict[str, type[Primitive]] = {
-    cls.action: cls for cls in (Push, PickPlace, Pour, PutInContainer, StackTower)}
+    cls.action: cls for cls in (Push, PickPlace, Pour, PutInContainer, StackTower)
+}
 
 
-def make_primitive(action: str, ctx: "ActionContext", targets: Targets, params: ActionParams | None = None) -> Primitive:
+def make_primitive(
+    action: str, ctx: "ActionContext", targets: Targets, params: ActionParams | None = None
+) -> Primitive:
     return PRIMITIVES[check_action(action)](ctx, targets, params)
 
 

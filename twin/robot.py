@@ -62,8 +62,7 @@ class BaxterConfig:
     """Torsional friction of the finger pads, m: real pads touch over ~1 cm^2 of rubber, PyBullet's point
     contacts alone let a cup held near its rim pivot between the fingers while it is tilted (measured over
     50 pours: at 0.005 m two cups came back pivoted by ~20 deg and fell over when set down)."""
-    ready: dict[str, tuple[float, ...]] = field(
-        default_factory=lambda: {"right": READY_RIGHT, "left": TUCKED_LEFT})
+    ready: dict[str, tuple[float, ...]] = field(default_factory=lambda: {"right": READY_RIGHT, "left": TUCKED_LEFT})
     """Initial arm configurations."""
     visual_detail: str = "auto"
     """Visual meshes: `fine` (~37k triangles), `coarse` (~14k; what small head-camera frames are rendered
@@ -96,21 +95,34 @@ class Baxter:
         self.physics_urdf = frozen_urdf(self.urdf, self._frozen_joints(), coarse_visuals=coarse)
         # Fixed links are merged into their parents: 10 links instead of 56 (19 with both arms active).
         self.id = world.load_urdf(
-            self.name, self.physics_urdf, self.config.base_position, useFixedBase=True,
-            flags=pybullet.URDF_USE_MATERIAL_COLORS_FROM_MTL | pybullet.URDF_USE_INERTIA_FROM_FILE
-            | pybullet.URDF_MERGE_FIXED_LINKS)
+            self.name,
+            self.physics_urdf,
+            self.config.base_position,
+            useFixedBase=True,
+            flags=pybullet.URDF_USE_MATERIAL_COLORS_FROM_MTL
+            | pybullet.URDF_USE_INERTIA_FROM_FILE
+            | pybullet.URDF_MERGE_FIXED_LINKS,
+        )
         self._name_merged_frames()
         c = world.client
         self.arm_ids = {s: [world.joint(self.name, j) for j in arm_joint_names(s)] for s in self.sides}
         self.finger_ids = {s: [world.joint(self.name, j) for j in finger_joint_names(s)] for s in self.sides}
-        self.velocity_limits = {s: np.array([c.getJointInfo(self.id, j)[11] for j in self.arm_ids[s]]) for s in self.sides}
-        self.effort_limits = {s: np.array([c.getJointInfo(self.id, j)[10] for j in self.arm_ids[s]]) for s in self.sides}
+        self.velocity_limits = {
+            s: np.array([c.getJointInfo(self.id, j)[11] for j in self.arm_ids[s]]) for s in self.sides
+        }
+        self.effort_limits = {
+            s: np.array([c.getJointInfo(self.id, j)[10] for j in self.arm_ids[s]]) for s in self.sides
+        }
         self.lower = {s: np.array([c.getJointInfo(self.id, j)[8] for j in self.arm_ids[s]]) for s in self.sides}
         self.upper = {s: np.array([c.getJointInfo(self.id, j)[9] for j in self.arm_ids[s]]) for s in self.sides}
         for side in self.sides:
             for j in self.finger_ids[side]:
-                c.changeDynamics(self.id, j, lateralFriction=self.config.finger_friction,
-                                 spinningFriction=self.config.finger_spinning_friction)
+                c.changeDynamics(
+                    self.id,
+                    j,
+                    lateralFriction=self.config.finger_friction,
+                    spinningFriction=self.config.finger_spinning_friction,
+                )
         self._grip_target = {s: FINGER_STROKE_M for s in self.sides}
         self._arm_forces = {s: (self.effort_limits[s] * self.config.arm_force_scale).tolist() for s in self.sides}
         self._arm_gains = [self.config.position_gain] * len(ARM_JOINTS)
@@ -129,8 +141,9 @@ class Baxter:
     def _check_active(self, side: str) -> None:
         check_side(side)
         if side not in self.sides:
-            raise ValueError(f"the {side} arm is frozen in this twin; active arms: {self.sides} "
-                             "(BaxterConfig.active_sides)")
+            raise ValueError(
+                f"the {side} arm is frozen in this twin; active arms: {self.sides} (BaxterConfig.active_sides)"
+            )
 
     def _name_merged_frames(self) -> None:
         """Register every URDF link PyBullet merged away as a named frame on the link it was merged into.
@@ -176,9 +189,14 @@ class Baxter:
         q = np.asarray(q, dtype=float)
         dq = np.zeros_like(q) if dq is None else np.asarray(dq, dtype=float)
         self.world.client.setJointMotorControlArray(
-            self.id, self.arm_ids[side], pybullet.POSITION_CONTROL,
-            targetPositions=q.tolist(), targetVelocities=dq.tolist(),
-            forces=self._arm_forces[side], positionGains=self._arm_gains)
+            self.id,
+            self.arm_ids[side],
+            pybullet.POSITION_CONTROL,
+            targetPositions=q.tolist(),
+            targetVelocities=dq.tolist(),
+            forces=self._arm_forces[side],
+            positionGains=self._arm_gains,
+        )
 
     # --- gripper ------------------------------------------------------------------------
     def set_gripper(self, side: str, opening: float, teleport: bool = False) -> None:
@@ -197,8 +215,12 @@ class Baxter:
             self.world.client.resetJointState(self.id, leader, stroke)
             self.world.client.resetJointState(self.id, follower, -stroke)
         self.world.client.setJointMotorControlArray(
-            self.id, [leader, follower], pybullet.POSITION_CONTROL,
-            targetPositions=[stroke, -stroke], forces=[self.config.gripper_force_n] * 2)
+            self.id,
+            [leader, follower],
+            pybullet.POSITION_CONTROL,
+            targetPositions=[stroke, -stroke],
+            forces=[self.config.gripper_force_n] * 2,
+        )
 
     def gripper_opening(self, side: str) -> float:
         """Measured opening in [0, 1] (mean of both fingers)."""
@@ -216,8 +238,7 @@ class Baxter:
         """Every link from the shoulder to the finger tips of one arm."""
         self._check_active(side)
         first = self.arm_ids[side][0]
-        return [j for j in range(self.world.client.getNumJoints(self.id))
-                if j >= first and self._belongs_to(side, j)]
+        return [j for j in range(self.world.client.getNumJoints(self.id)) if j >= first and self._belongs_to(side, j)]
 
     def _belongs_to(self, side: str, link: int) -> bool:
         name = self.world.client.getJointInfo(self.id, link)[12].decode()

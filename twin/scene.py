@@ -136,17 +136,27 @@ class SceneConfig:
     restitution: Range = (0.0, 0.2)
     """Restitution of objects."""
     object_colors: tuple[RGB, ...] = (
-        (0.80, 0.15, 0.15), (0.15, 0.55, 0.20), (0.15, 0.30, 0.80), (0.90, 0.75, 0.10),
-        (0.55, 0.20, 0.65), (0.95, 0.50, 0.10), (0.10, 0.65, 0.70), (0.90, 0.90, 0.90), (0.20, 0.20, 0.22))
+        (0.80, 0.15, 0.15),
+        (0.15, 0.55, 0.20),
+        (0.15, 0.30, 0.80),
+        (0.90, 0.75, 0.10),
+        (0.55, 0.20, 0.65),
+        (0.95, 0.50, 0.10),
+        (0.10, 0.65, 0.70),
+        (0.90, 0.90, 0.90),
+        (0.20, 0.20, 0.22),
+    )
     """Palette of object colours; each object gets one, jittered by `color_jitter`."""
     color_jitter: float = 0.05
     """Uniform per-channel jitter added to a palette colour."""
-    materials: dict[str, tuple[str, ...]] = field(default_factory=lambda: {
-        "block": ("wood", "plastic", "rubber"),
-        "box": ("cardboard", "wood", "plastic"),
-        "cup": ("ceramic", "glass", "plastic", "metal"),
-        "container": ("plastic", "metal", "ceramic", "glass"),
-    })
+    materials: dict[str, tuple[str, ...]] = field(
+        default_factory=lambda: {
+            "block": ("wood", "plastic", "rubber"),
+            "box": ("cardboard", "wood", "plastic"),
+            "cup": ("ceramic", "glass", "plastic", "metal"),
+            "container": ("plastic", "metal", "ceramic", "glass"),
+        }
+    )
     """Materials (for sound) each kind of object is drawn from."""
 
     # --- layout ----------------------------------------------------------------------
@@ -243,9 +253,13 @@ class TableSpec:
 
     def appearance(self) -> Domain:
         """The table part of a `Domain`, for `twin.domain.apply_table_appearance`."""
-        return Domain(table_rgb=tuple(self.color[:3]), table_texture=self.texture,
-                      table_texture_contrast=self.texture_contrast, table_texture_tiles=self.texture_tiles,
-                      table_texture_seed=self.texture_seed)
+        return Domain(
+            table_rgb=tuple(self.color[:3]),
+            table_texture=self.texture,
+            table_texture_contrast=self.texture_contrast,
+            table_texture_tiles=self.texture_tiles,
+            table_texture_seed=self.texture_seed,
+        )
 
 
 @dataclass
@@ -368,10 +382,13 @@ class SceneSpec:
     def from_dict(cls, data: dict) -> "SceneSpec":
         try:
             return cls(
-                action=data["action"], seed=data["seed"], table=_from_dict(TableSpec, data["table"]),
+                action=data["action"],
+                seed=data["seed"],
+                table=_from_dict(TableSpec, data["table"]),
                 objects=[_from_dict(ObjectSpec, o) for o in data["objects"]],
                 goal=_from_dict(GoalSpec, data["goal"]) if data.get("goal") else None,
-                particles=_from_dict(ParticleSpec, data["particles"]) if data.get("particles") else None)
+                particles=_from_dict(ParticleSpec, data["particles"]) if data.get("particles") else None,
+            )
         except (KeyError, TypeError) as error:
             raise ValueError(f"scene spec dict is malformed: {error}") from error
 
@@ -410,8 +427,9 @@ def nominal_path(spec: SceneSpec) -> list[tuple[np.ndarray, np.ndarray, float]]:
 
 
 # ============================================================================= sampler
-def sample_scene(action: str, config: SceneConfig | None, rng_or_seed: int | np.random.Generator,
-                 domain: Domain | None = None) -> SceneSpec:
+def sample_scene(
+    action: str, config: SceneConfig | None, rng_or_seed: int | np.random.Generator, domain: Domain | None = None
+) -> SceneSpec:
     """Draw the scene of one `action` from `config` (None: the defaults); the same seed gives the same spec.
 
     `rng_or_seed`: an int seed (stored in `SceneSpec.seed`) or a numpy Generator the caller
@@ -445,7 +463,8 @@ def sample_scene(action: str, config: SceneConfig | None, rng_or_seed: int | np.
     culprits = [f for f, n in sorted(rejections.items(), key=lambda kv: -kv[1]) if n >= 0.5 * top] or ["workspace_x_m"]
     raise SceneError(
         f"{' / '.join(f'SceneConfig.{f}' for f in culprits)} leave no room for the {action} scene after "
-        f"{config.scene_tries} redraws ({last}); rejections by field: {rejections}")
+        f"{config.scene_tries} redraws ({last}); rejections by field: {rejections}"
+    )
 
 
 class _Retry(Exception):
@@ -460,19 +479,28 @@ def _validate(config: SceneConfig) -> None:
         if isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value):
             if value[0] > value[1]:
                 raise SceneError(f"SceneConfig.{f.name} = {value}: lower bound above upper bound")
-            if f.name.endswith(("_m", "_kg")) and f.name not in ("table_center_y_m", "workspace_y_m", "workspace_x_m") \
-                    and value[0] <= 0:
+            if (
+                f.name.endswith(("_m", "_kg"))
+                and f.name not in ("table_center_y_m", "workspace_y_m", "workspace_x_m")
+                and value[0] <= 0
+            ):
                 raise SceneError(f"SceneConfig.{f.name} = {value} must be positive")
-    graspable = {"block_side_m": config.block_side_m[1], "box_width_m": config.box_width_m[1],
-                 "source_cup_radius_m": 2 * shapes.polygon_circumradius(config.source_cup_radius_m[1], config.cup_walls)}
+    graspable = {
+        "block_side_m": config.block_side_m[1],
+        "box_width_m": config.box_width_m[1],
+        "source_cup_radius_m": 2 * shapes.polygon_circumradius(config.source_cup_radius_m[1], config.cup_walls),
+    }
     for name, width in graspable.items():
         if width > config.max_grasp_width_m:
             raise SceneError(
                 f"SceneConfig.{name} allows objects {width * 1000:.1f} mm wide, above max_grasp_width_m "
-                f"({config.max_grasp_width_m * 1000:.1f} mm; the gripper opens {GRIPPER_GAP_OPEN_M * 1000:.1f} mm)")
+                f"({config.max_grasp_width_m * 1000:.1f} mm; the gripper opens {GRIPPER_GAP_OPEN_M * 1000:.1f} mm)"
+            )
     if config.max_grasp_width_m >= GRIPPER_GAP_OPEN_M:
-        raise SceneError(f"SceneConfig.max_grasp_width_m = {config.max_grasp_width_m} is not below the "
-                         f"gripper's open finger gap {GRIPPER_GAP_OPEN_M} m")
+        raise SceneError(
+            f"SceneConfig.max_grasp_width_m = {config.max_grasp_width_m} is not below the "
+            f"gripper's open finger gap {GRIPPER_GAP_OPEN_M} m"
+        )
     if config.cup_walls < 8 or config.cup_walls % 4:
         raise SceneError(f"SceneConfig.cup_walls = {config.cup_walls} must be a multiple of 4, >= 8")
     if config.wall_m[0] < 0.004:
@@ -496,21 +524,26 @@ def _validate(config: SceneConfig) -> None:
     front = config.table_front_x_m[1]
     back = config.table_front_x_m[0] + config.table_depth_m[0]
     if config.workspace_x_m[0] < front or config.workspace_x_m[1] > back:
-        raise SceneError(f"the table (SceneConfig.table_front_x_m, SceneConfig.table_depth_m) does not cover "
-                         f"SceneConfig.workspace_x_m = {config.workspace_x_m}: it surely spans x in [{front:.3f}, {back:.3f}]")
+        raise SceneError(
+            f"the table (SceneConfig.table_front_x_m, SceneConfig.table_depth_m) does not cover "
+            f"SceneConfig.workspace_x_m = {config.workspace_x_m}: it surely spans x in [{front:.3f}, {back:.3f}]"
+        )
     half_w = 0.5 * config.table_width_m[0]
     y_lo = config.table_center_y_m[1] - half_w
     y_hi = config.table_center_y_m[0] + half_w
     if config.workspace_y_m[0] < y_lo or config.workspace_y_m[1] > y_hi:
-        raise SceneError(f"the table (SceneConfig.table_center_y_m, SceneConfig.table_width_m) does not cover "
-                         f"SceneConfig.workspace_y_m = {config.workspace_y_m}: it surely spans y in [{y_lo:.3f}, {y_hi:.3f}]")
+        raise SceneError(
+            f"the table (SceneConfig.table_center_y_m, SceneConfig.table_width_m) does not cover "
+            f"SceneConfig.workspace_y_m = {config.workspace_y_m}: it surely spans y in [{y_lo:.3f}, {y_hi:.3f}]"
+        )
 
 
 class _Sampler:
     """One attempt at a scene; raises `_Retry` when an object finds no place."""
 
-    def __init__(self, action: str, config: SceneConfig, rng: np.random.Generator, seed, rejections: dict,
-                 domain: Domain | None) -> None:
+    def __init__(
+        self, action: str, config: SceneConfig, rng: np.random.Generator, seed, rejections: dict, domain: Domain | None
+    ) -> None:
         self.action, self.c, self.rng, self.seed, self.rejections = action, config, rng, seed, rejections
         self.domain = domain
         self.made = 0  # objects drawn so far: the index `domain` draws are looked up by
@@ -539,11 +572,16 @@ class _Sampler:
             mass = self.u(c.box_mass_kg)
         else:
             if kind == "cup":
-                radius_range, height_range = ((c.source_cup_radius_m, c.source_cup_height_m) if source_cup
-                                              else (c.cup_radius_m, c.cup_height_m))
+                radius_range, height_range = (
+                    (c.source_cup_radius_m, c.source_cup_height_m) if source_cup else (c.cup_radius_m, c.cup_height_m)
+                )
                 mass = self.u(c.cup_mass_kg)
             else:
-                radius_range, height_range, mass = c.container_radius_m, c.container_height_m, self.u(c.container_mass_kg)
+                radius_range, height_range, mass = (
+                    c.container_radius_m,
+                    c.container_height_m,
+                    self.u(c.container_mass_kg),
+                )
             radius, height = self.u(radius_range), self.u(height_range)
             size, wall, n_walls = (2 * radius, 2 * radius, height), self.u(c.wall_m), c.cup_walls
         lateral_friction, color = self.u(c.lateral_friction), self.color(c.object_colors)
@@ -556,12 +594,24 @@ class _Sampler:
         self.made += 1
         materials = c.materials[kind]
         return ObjectSpec(
-            name=name, kind=kind, role=role, size=tuple(round(s, 6) for s in size), wall=round(wall, 6),
-            x=0.0, y=0.0, z=0.0, yaw=0.0, mass=round(mass, 6),
-            lateral_friction=round(lateral_friction, 6), rolling_friction=self.u(c.rolling_friction),
-            spinning_friction=self.u(c.spinning_friction), restitution=self.u(c.restitution),
-            color=tuple(round(v, 6) for v in color), material=materials[int(self.rng.integers(len(materials)))],
-            n_walls=n_walls)
+            name=name,
+            kind=kind,
+            role=role,
+            size=tuple(round(s, 6) for s in size),
+            wall=round(wall, 6),
+            x=0.0,
+            y=0.0,
+            z=0.0,
+            yaw=0.0,
+            mass=round(mass, 6),
+            lateral_friction=round(lateral_friction, 6),
+            rolling_friction=self.u(c.rolling_friction),
+            spinning_friction=self.u(c.spinning_friction),
+            restitution=self.u(c.restitution),
+            color=tuple(round(v, 6) for v in color),
+            material=materials[int(self.rng.integers(len(materials)))],
+            n_walls=n_walls,
+        )
 
     def cap_grasp_width(self, kind: str, size: tuple, source_cup: bool, base: bool) -> tuple:
         """Shrink a scaled graspable object back under `max_grasp_width_m` (keeping its proportions)."""
@@ -598,8 +648,9 @@ class _Sampler:
     def fits_workspace(self, r: float, what: str) -> None:
         for name, (lo, hi) in (("workspace_x_m", self.c.workspace_x_m), ("workspace_y_m", self.c.workspace_y_m)):
             if hi - lo < 2 * r:
-                raise SceneError(f"SceneConfig.{name} = {(lo, hi)} is too small for {what} "
-                                 f"{2 * r * 1000:.0f} mm across")
+                raise SceneError(
+                    f"SceneConfig.{name} = {(lo, hi)} is too small for {what} {2 * r * 1000:.0f} mm across"
+                )
 
     def keepout(self, obj: ObjectSpec) -> float:
         return keepout_radius(self.action, obj)
@@ -617,13 +668,22 @@ class _Sampler:
         self.fits_workspace(r, f"a {obj.kind}")
         c = self.c
         for _ in range(c.tries_per_object):
-            x, y = self.u((c.workspace_x_m[0] + r, c.workspace_x_m[1] - r)), self.u((c.workspace_y_m[0] + r, c.workspace_y_m[1] - r))
+            x, y = (
+                self.u((c.workspace_x_m[0] + r, c.workspace_x_m[1] - r)),
+                self.u((c.workspace_y_m[0] + r, c.workspace_y_m[1] - r)),
+            )
             if self.free(x, y, self.keepout(obj)):
                 return x, y
         raise _Retry(f"no free spot for {obj.name}")
 
-    def near(self, anchor: tuple[float, float], distance: tuple[float, float], obj: ObjectSpec, what: str,
-             check=lambda x, y: True) -> tuple[float, float]:
+    def near(
+        self,
+        anchor: tuple[float, float],
+        distance: tuple[float, float],
+        obj: ObjectSpec,
+        what: str,
+        check=lambda x, y: True,
+    ) -> tuple[float, float]:
         """A free spot for `obj` at a distance in `distance` from `anchor`, inside the workspace."""
         for _ in range(self.c.tries_per_object):
             d, a = self.u(distance), self.u((-math.pi, math.pi))
@@ -639,8 +699,12 @@ class _Sampler:
         top = self.u(c.table_top_z_m)
         self.table = TableSpec(
             size=(round(depth, 6), round(width, 6), c.table_thickness_m),
-            x=round(self.u(c.table_front_x_m) + 0.5 * depth, 6), y=round(self.u(c.table_center_y_m), 6),
-            top_z=round(top, 6), color=self.color(c.table_colors), lateral_friction=self.u(c.table_friction))
+            x=round(self.u(c.table_front_x_m) + 0.5 * depth, 6),
+            y=round(self.u(c.table_center_y_m), 6),
+            top_z=round(top, 6),
+            color=self.color(c.table_colors),
+            lateral_friction=self.u(c.table_friction),
+        )
         if self.domain is not None:
             d = self.domain
             self.table.color = (*(round(float(v), 6) for v in d.table_rgb), 1.0)
@@ -670,9 +734,15 @@ class _Sampler:
                 yaw = heading + self.u((-c.push_yaw_jitter_rad, c.push_yaw_jitter_rad))
                 self.place(obj, x, y, yaw)
                 self.occupied.append((float(goal[0]), float(goal[1]), r))
-                return GoalSpec(x=round(float(goal[0]), 6), y=round(float(goal[1]), 6), z=obj.z, yaw=round(yaw, 6),
-                                radius=c.goal_radius_m, start_x=round(float(start[0]), 6),
-                                start_y=round(float(start[1]), 6)), None
+                return GoalSpec(
+                    x=round(float(goal[0]), 6),
+                    y=round(float(goal[1]), 6),
+                    z=obj.z,
+                    yaw=round(yaw, 6),
+                    radius=c.goal_radius_m,
+                    start_x=round(float(start[0]), 6),
+                    start_y=round(float(start[1]), 6),
+                ), None
         raise _Retry("no room to push")
 
     def _pick_place(self):
@@ -693,6 +763,7 @@ class _Sampler:
         x, y = self.anywhere(target)
         self.place(target, x, y, 0.0 if target.hollow else self.yaw())
         for obj in moved:
+
             def check(px, py, o=obj):
                 return self.off_paths(px, py, self.keepout(o)) and (not side_grasp or self.beside(px, py, x, y))
 
@@ -728,13 +799,17 @@ class _Sampler:
         count = int(self.rng.integers(c.particle_count[0], c.particle_count[1] + 1))
         holds = len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, radius))
         if count > holds:
-            raise SceneError(f"SceneConfig.particle_count = {c.particle_count}: {count} particles of radius "
-                             f"{radius} m do not fit the pouring cup (it holds {holds}; see source_cup_radius_m, "
-                             f"source_cup_height_m, particle_radius_m)")
+            raise SceneError(
+                f"SceneConfig.particle_count = {c.particle_count}: {count} particles of radius "
+                f"{radius} m do not fit the pouring cup (it holds {holds}; see source_cup_radius_m, "
+                f"source_cup_height_m, particle_radius_m)"
+            )
         capacity = len(shapes.pack_spheres_in_cylinder(target.inner_radius, target.inner_depth, radius))
         if count > c.target_fill_max * capacity:
-            raise SceneError(f"SceneConfig.container_radius_m / container_height_m: the pour target holds {capacity} "
-                             f"particles, under {count} / target_fill_max ({c.target_fill_max})")
+            raise SceneError(
+                f"SceneConfig.container_radius_m / container_height_m: the pour target holds {capacity} "
+                f"particles, under {count} / target_fill_max ({c.target_fill_max})"
+            )
         self._transfer([source], target, side_grasp=True)
         # The wrist's corridor behind the cup, as circles the secondaries (placed next) keep clear of.
         radial = np.array((source.x - c.shoulder_x_m, source.y - c.shoulder_y_m))
@@ -743,10 +818,16 @@ class _Sampler:
         for d in np.linspace(near, far, max(2, math.ceil((far - near) / c.side_grasp_corridor_radius_m) + 1)):
             self.occupied.append((source.x - d * radial[0], source.y - d * radial[1], c.side_grasp_corridor_radius_m))
         particles = ParticleSpec(
-            container=source.name, count=count, radius=round(radius, 6), mass=round(self.u(c.particle_mass_kg), 7),
-            lateral_friction=self.u(c.particle_friction), rolling_friction=self.u(c.particle_rolling_friction),
-            spinning_friction=0.0, restitution=self.u(c.particle_restitution),
-            color=self.color(c.particle_colors))
+            container=source.name,
+            count=count,
+            radius=round(radius, 6),
+            mass=round(self.u(c.particle_mass_kg), 7),
+            lateral_friction=self.u(c.particle_friction),
+            rolling_friction=self.u(c.particle_rolling_friction),
+            spinning_friction=0.0,
+            restitution=self.u(c.particle_restitution),
+            color=self.color(c.particle_colors),
+        )
         return None, particles
 
     def _put_in_container(self):
@@ -754,9 +835,11 @@ class _Sampler:
         obj = self.make("block", "primary", "object")
         container = self.make("container", "target", "container")
         if obj.footprint_radius + c.release_margin_m > container.inner_radius:
-            raise SceneError(f"SceneConfig.container_radius_m = {c.container_radius_m}: a container of inner radius "
-                             f"{container.inner_radius:.3f} m cannot take a block {obj.size[0]:.3f} m wide "
-                             f"(release_margin_m {c.release_margin_m})")
+            raise SceneError(
+                f"SceneConfig.container_radius_m = {c.container_radius_m}: a container of inner radius "
+                f"{container.inner_radius:.3f} m cannot take a block {obj.size[0]:.3f} m wide "
+                f"(release_margin_m {c.release_margin_m})"
+            )
         self._transfer([obj], container)
         return None, None
 
@@ -846,20 +929,30 @@ class Scene:
         position, size, yaw = observed(self.primary)
         if self.target is None:  # push, pick_place: the goal of the spec
             goal = self.spec.goal
-            return Targets(position, size, yaw, np.array((goal.x, goal.y, goal.z)),
-                           np.array((2 * goal.radius, 2 * goal.radius, size[2])), goal.yaw)
+            return Targets(
+                position,
+                size,
+                yaw,
+                np.array((goal.x, goal.y, goal.z)),
+                np.array((2 * goal.radius, 2 * goal.radius, size[2])),
+                goal.yaw,
+            )
         goal_position, goal_size, goal_yaw = observed(self.target)
         if self.spec.object(self.target).hollow:  # pour, put_in_container: the container's bottom centre
             goal_position = goal_position - np.array((0.0, 0.0, 0.5 * goal_size[2]))
-        extra = [{"position": p.tolist(), "size": z.tolist(), "yaw": w}
-                 for p, z, w in (observed(name) for name in self.primaries[1:])]
+        extra = [
+            {"position": p.tolist(), "size": z.tolist(), "yaw": w}
+            for p, z, w in (observed(name) for name in self.primaries[1:])
+        ]
         return Targets(position, size, yaw, goal_position, goal_size, goal_yaw, extra)
 
     def material_of(self, body_id: int) -> str:
         try:
             return self._materials[body_id]
         except KeyError:
-            raise KeyError(f"body id {body_id} is not part of the scene (the robot's materials are the robot's)") from None
+            raise KeyError(
+                f"body id {body_id} is not part of the scene (the robot's materials are the robot's)"
+            ) from None
 
     def particle_positions(self, world: World) -> np.ndarray:
         """(N, 3) world positions of the particles."""
@@ -919,23 +1012,39 @@ def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
     client = world.client
     # The floor collides as an infinite plane but is drawn as a 10 m slab: TinyRenderer draws the two
     # alike (same pixels) but pays ~1.5 ms of a 64x64 frame for the plane.
-    slab = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=[5.0, 5.0, 0.005], visualFramePosition=[0, 0, -0.005],
-                                    rgbaColor=[1.0, 1.0, 1.0, 1.0])
-    floor = client.createMultiBody(0.0, client.createCollisionShape(pybullet.GEOM_PLANE), slab, [0.0, 0.0, 0.0],
-                                   useMaximalCoordinates=True)
+    slab = client.createVisualShape(
+        pybullet.GEOM_BOX,
+        halfExtents=[5.0, 5.0, 0.005],
+        visualFramePosition=[0, 0, -0.005],
+        rgbaColor=[1.0, 1.0, 1.0, 1.0],
+    )
+    floor = client.createMultiBody(
+        0.0, client.createCollisionShape(pybullet.GEOM_PLANE), slab, [0.0, 0.0, 0.0], useMaximalCoordinates=True
+    )
     ids = {"floor": world.add_body("floor", floor)}
     table = spec.table
     parts = shapes.table_parts(table.size, table.top_z)
-    table_id = shapes.create_compound(client, parts, 0.0, (table.x, table.y, table.top_z - 0.5 * table.size[2]), 0.0, table.color)
+    table_id = shapes.create_compound(
+        client, parts, 0.0, (table.x, table.y, table.top_z - 0.5 * table.size[2]), 0.0, table.color
+    )
     client.changeDynamics(table_id, -1, lateralFriction=table.lateral_friction, restitution=table.restitution)
     sheet = apply_table_appearance(client, table_id, table.appearance())
     ids["table"] = world.add_body("table", table_id)
     for obj in spec.objects:
-        parts = (shapes.hollow_cylinder_parts(0.5 * obj.size[0], obj.size[2], obj.wall, obj.n_walls) if obj.hollow
-                 else shapes.solid_box_parts(obj.size))
+        parts = (
+            shapes.hollow_cylinder_parts(0.5 * obj.size[0], obj.size[2], obj.wall, obj.n_walls)
+            if obj.hollow
+            else shapes.solid_box_parts(obj.size)
+        )
         body = shapes.create_compound(client, parts, obj.mass, obj.position, obj.yaw, obj.color)
-        client.changeDynamics(body, -1, lateralFriction=obj.lateral_friction, rollingFriction=obj.rolling_friction,
-                              spinningFriction=obj.spinning_friction, restitution=obj.restitution)
+        client.changeDynamics(
+            body,
+            -1,
+            lateralFriction=obj.lateral_friction,
+            rollingFriction=obj.rolling_friction,
+            spinningFriction=obj.spinning_friction,
+            restitution=obj.restitution,
+        )
         ids[obj.name] = world.add_body(obj.name, body)
     particles = _build_particles(world, spec) if spec.particles is not None else []
     scene = Scene(spec, ids, particles)
@@ -953,15 +1062,28 @@ def _build_particles(world: World, spec: SceneSpec) -> list[int]:
         raise SceneError(f"{p.count} particles do not fit {cup.name} (it holds {len(local)})")
     c, s = math.cos(cup.yaw), math.sin(cup.yaw)
     bottom = cup.z - 0.5 * cup.size[2] + cup.wall
-    points = np.column_stack((cup.x + c * local[:, 0] - s * local[:, 1], cup.y + s * local[:, 0] + c * local[:, 1],
-                              bottom + local[:, 2]))
+    points = np.column_stack(
+        (cup.x + c * local[:, 0] - s * local[:, 1], cup.y + s * local[:, 0] + c * local[:, 1], bottom + local[:, 2])
+    )
     client = world.client
     sphere = client.createCollisionShape(pybullet.GEOM_SPHERE, radius=p.radius)
     visual = client.createVisualShape(pybullet.GEOM_SPHERE, radius=p.radius, rgbaColor=list(p.color))
-    ids = client.createMultiBody(baseMass=p.mass, baseCollisionShapeIndex=sphere, baseVisualShapeIndex=visual,
-                                 basePosition=[0.0, 0.0, 0.0], batchPositions=points.tolist(), useMaximalCoordinates=True)
+    ids = client.createMultiBody(
+        baseMass=p.mass,
+        baseCollisionShapeIndex=sphere,
+        baseVisualShapeIndex=visual,
+        basePosition=[0.0, 0.0, 0.0],
+        batchPositions=points.tolist(),
+        useMaximalCoordinates=True,
+    )
     ids = list(ids) if isinstance(ids, (list, tuple)) else [ids]
     for pid in ids:
-        client.changeDynamics(pid, -1, lateralFriction=p.lateral_friction, rollingFriction=p.rolling_friction,
-                              spinningFriction=p.spinning_friction, restitution=p.restitution)
+        client.changeDynamics(
+            pid,
+            -1,
+            lateralFriction=p.lateral_friction,
+            rollingFriction=p.rolling_friction,
+            spinningFriction=p.spinning_friction,
+            restitution=p.restitution,
+        )
     return ids

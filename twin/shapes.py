@@ -83,8 +83,9 @@ def table_parts(size: tuple[float, float, float], height: float, leg_side: float
     return parts
 
 
-def create_compound(client, parts: list[Part], mass: float, position, yaw: float,
-                    color: tuple[float, float, float, float]) -> int:
+def create_compound(
+    client, parts: list[Part], mass: float, position, yaw: float, color: tuple[float, float, float, float]
+) -> int:
     """One rigid body (maximal coordinates) made of `parts`; returns its body id."""
     kwargs = dict(
         shapeTypes=[pybullet.GEOM_CYLINDER if p.cylinder else pybullet.GEOM_BOX for p in parts],
@@ -95,13 +96,17 @@ def create_compound(client, parts: list[Part], mass: float, position, yaw: float
     frames = [list(p.position) for p in parts]
     orientations = [list(pybullet.getQuaternionFromEuler((0.0, 0.0, p.yaw))) for p in parts]
     collision = client.createCollisionShapeArray(
-        **kwargs, collisionFramePositions=frames, collisionFrameOrientations=orientations)
-    visual = client.createVisualShapeArray(
-        **kwargs, visualFramePositions=frames, visualFrameOrientations=orientations)
+        **kwargs, collisionFramePositions=frames, collisionFrameOrientations=orientations
+    )
+    visual = client.createVisualShapeArray(**kwargs, visualFramePositions=frames, visualFrameOrientations=orientations)
     body = client.createMultiBody(
-        baseMass=mass, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual,
-        basePosition=list(position), baseOrientation=pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
-        useMaximalCoordinates=True)
+        baseMass=mass,
+        baseCollisionShapeIndex=collision,
+        baseVisualShapeIndex=visual,
+        basePosition=list(position),
+        baseOrientation=pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
+        useMaximalCoordinates=True,
+    )
     client.changeVisualShape(body, -1, rgbaColor=list(color))
     return body
 

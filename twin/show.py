@@ -28,8 +28,9 @@ def load_episode(episode: str | os.PathLike, episode_id: str | None = None) -> E
         dataset = Dataset(path)
         if episode_id is None:
             some = ", ".join(list(dataset.entries)[:5])
-            raise DatasetError(f"{path} is a data set: name an episode id too "
-                               f"(it has {len(dataset.entries)}: {some}, ...)")
+            raise DatasetError(
+                f"{path} is a data set: name an episode id too (it has {len(dataset.entries)}: {some}, ...)"
+            )
         return dataset.read(episode_id)
     return read_episode(path)
 
@@ -43,8 +44,13 @@ def phase_at(t: float, phases: dict[str, list[float]]) -> str:
     return last[0] if last and t == last[1][1] else "-"
 
 
-def show(episode: Episode | str | os.PathLike, out_png: str | os.PathLike, gif: str | os.PathLike | None = None,
-         mp4: str | os.PathLike | None = None, frames: int = SHEET_FRAMES) -> dict:
+def show(
+    episode: Episode | str | os.PathLike,
+    out_png: str | os.PathLike,
+    gif: str | os.PathLike | None = None,
+    mp4: str | os.PathLike | None = None,
+    frames: int = SHEET_FRAMES,
+) -> dict:
     """Write the contact sheet (and a GIF / MP4 if asked); returns {"png", "gif", "mp4"} paths written."""
     if not isinstance(episode, Episode):
         episode = load_episode(episode)
@@ -58,8 +64,10 @@ def show(episode: Episode | str | os.PathLike, out_png: str | os.PathLike, gif: 
 
 def title_of(ep: Episode) -> str:
     onset = "none" if ep.onset_s is None else f"{ep.onset_s:.2f} s"
-    return (f"{ep.id}: {ep.action} -> {ep.label.upper()}  (intended {ep.intended}, cause {ep.cause}, "
-            f"onset {onset}, seed {ep.seed}, {ep.duration_s:.1f} s)")
+    return (
+        f"{ep.id}: {ep.action} -> {ep.label.upper()}  (intended {ep.intended}, cause {ep.cause}, "
+        f"onset {onset}, seed {ep.seed}, {ep.duration_s:.1f} s)"
+    )
 
 
 def contact_sheet(ep: Episode, out_png: Path, n_frames: int = SHEET_FRAMES) -> Path:
@@ -77,13 +85,20 @@ def contact_sheet(ep: Episode, out_png: Path, n_frames: int = SHEET_FRAMES) -> P
         t = ep.frame_t[i]
         ax = fig.add_subplot(grid[0, col])
         ax.imshow(ep.rgb[i])
-        ax.set_title(f"t={t:.2f} s\n{phase_at(t, ep.phases)}", fontsize=9,
-                     color=PHASE_COLOURS.get(phase_at(t, ep.phases), "black"))
+        ax.set_title(
+            f"t={t:.2f} s\n{phase_at(t, ep.phases)}",
+            fontsize=9,
+            color=PHASE_COLOURS.get(phase_at(t, ep.phases), "black"),
+        )
         ax.axis("off")
         ax = fig.add_subplot(grid[1, col])
         depth = np.ma.masked_equal(ep.depth[i], 0)  # 0 = no reading: shown as the background colour
-        im = ax.imshow(depth, cmap=matplotlib.colormaps["viridis"].with_extremes(bad="black"),
-                       vmin=depth_range[0], vmax=depth_range[1])
+        im = ax.imshow(
+            depth,
+            cmap=matplotlib.colormaps["viridis"].with_extremes(bad="black"),
+            vmin=depth_range[0],
+            vmax=depth_range[1],
+        )
         ax.axis("off")
     fig.colorbar(im, ax=fig.axes[-1], label="depth, mm", shrink=0.8)
     rate = int(ep.meta["audio"]["sample_rate"])
@@ -125,14 +140,20 @@ def movie_frames(ep: Episode) -> list[np.ndarray]:
         scaled = np.clip((depth.astype(np.float32) - lo) / max(hi - lo, 1.0) * 255, 0, 255).astype(np.uint8)
         depth_rgb = cv2.cvtColor(cv2.applyColorMap(scaled, cv2.COLORMAP_VIRIDIS), cv2.COLOR_BGR2RGB)
         depth_rgb[depth == 0] = 0
-        view = np.concatenate([cv2.resize(rgb, size, interpolation=cv2.INTER_NEAREST),
-                               cv2.resize(depth_rgb, size, interpolation=cv2.INTER_NEAREST)], axis=1)
+        view = np.concatenate(
+            [
+                cv2.resize(rgb, size, interpolation=cv2.INTER_NEAREST),
+                cv2.resize(depth_rgb, size, interpolation=cv2.INTER_NEAREST),
+            ],
+            axis=1,
+        )
         failed = ep.onset_s is not None and t >= ep.onset_s
         lines = [f"t={t:5.2f}s {phase_at(t, ep.phases)}", f"{ep.action}: {ep.label}" + (" (now)" if failed else "")]
         for k, text in enumerate(lines):
             for colour, thickness in (((0, 0, 0), 3), ((255, 80, 80) if failed and k == 1 else (255, 255, 255), 1)):
-                cv2.putText(view, text, (6, 20 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.55, colour, thickness,
-                            cv2.LINE_AA)
+                cv2.putText(
+                    view, text, (6, 20 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.55, colour, thickness, cv2.LINE_AA
+                )
         frames.append(view)
     return frames
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+
 @contextlib.contextmanager
 def _native_output_silenced():
     """Send what native code writes to the process's stdout/stderr to /dev/null for a moment."""
@@ -36,7 +37,6 @@ def _native_output_silenced():
 with _native_output_silenced():  # pybullet prints its build time on import
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
-
 
 
 class _Client(BulletClient):
@@ -216,7 +216,8 @@ class World:
                 raise PhysicsError(f"body {name!r} has a non-finite pose at t={self.time_s:.3f}s")
             if np.any(np.abs(pos) > self.config.bounds_m):
                 raise PhysicsError(
-                    f"body {name!r} left the world at t={self.time_s:.3f}s (position {np.round(pos, 2).tolist()})")
+                    f"body {name!r} left the world at t={self.time_s:.3f}s (position {np.round(pos, 2).tolist()})"
+                )
 
     def close(self) -> None:
         try:

@@ -22,10 +22,27 @@ from monitor.labels import CLASSES
 SR = 16000
 DURATION_S = 2.0
 PHASES = {"approach": [0.0, 0.6], "manipulate": [0.6, 1.4], "retreat": [1.4, DURATION_S]}
-ACTION_OF = {"success": "push", "collision": "pick_place", "miss": "push", "overflow": "pour",
-             "spill": "pour", "overturn": "stack_tower"}
-TINY = dict(image_size=16, filters=(4, 8, 8), padded=True, pooled=True, audio_windows=64, audio_filters=8,
-            audio_kernel=4, fc=32, audio_fc=16, block_dropout=0.0, dropout=0.0)
+ACTION_OF = {
+    "success": "push",
+    "collision": "pick_place",
+    "miss": "push",
+    "overflow": "pour",
+    "spill": "pour",
+    "overturn": "stack_tower",
+}
+TINY = dict(
+    image_size=16,
+    filters=(4, 8, 8),
+    padded=True,
+    pooled=True,
+    audio_windows=64,
+    audio_filters=8,
+    audio_kernel=4,
+    fc=32,
+    audio_fc=16,
+    block_dropout=0.0,
+    dropout=0.0,
+)
 """A model small enough to train in a second on one thread."""
 PATCH_RGB = [(40, 200, 40), (220, 30, 30), (30, 30, 220), (230, 230, 20), (220, 20, 220), (20, 220, 220)]
 
@@ -35,7 +52,9 @@ def _one_thread():
     torch.set_num_threads(1)
 
 
-def synth_episode(label: str, rng: np.random.Generator, *, n_frames: int = 12, size: tuple[int, int] = (24, 24)) -> dict:
+def synth_episode(
+    label: str, rng: np.random.Generator, *, n_frames: int = 12, size: tuple[int, int] = (24, 24)
+) -> dict:
     """Frames (T, H, W, 3) uint8, depth (T, H, W) uint16 mm, frame_t, audio (N,) float32 of one execution."""
     k = CLASSES.index(label)
     w, h = size
@@ -48,11 +67,13 @@ def synth_episode(label: str, rng: np.random.Generator, *, n_frames: int = 12, s
             depth[i] = 300
         elif ti >= PHASES["retreat"][0]:
             px, py = w // 4 + rng.integers(0, 3), h // 4 + rng.integers(0, 3)
-            rgb[i, py:py + h // 2, px:px + w // 2] = PATCH_RGB[k]
-            depth[i, py:py + h // 2, px:px + w // 2] = 1250 - 150 * k
+            rgb[i, py : py + h // 2, px : px + w // 2] = PATCH_RGB[k]
+            depth[i, py : py + h // 2, px : px + w // 2] = 1250 - 150 * k
     n = int(DURATION_S * SR)
     ts = np.arange(n) / SR
-    tone = 0.3 * np.sin(2 * np.pi * 300 * (k + 1) * ts) * ((ts > PHASES["manipulate"][0]) & (ts < PHASES["manipulate"][1]))
+    tone = (
+        0.3 * np.sin(2 * np.pi * 300 * (k + 1) * ts) * ((ts > PHASES["manipulate"][0]) & (ts < PHASES["manipulate"][1]))
+    )
     audio = (tone + 0.01 * rng.standard_normal(n)).astype(np.float32)
     return {"rgb": rgb, "depth": depth, "frame_t": t, "audio": audio}
 
@@ -79,24 +100,56 @@ def write_native(root: Path, labels: list[str], seed: int = 0) -> Path:
     for i, label in enumerate(labels):
         ep = synth_episode(label, rng)
         ep_id = f"{ACTION_OF[label]}-{i:04d}"
-        meta = {"camera": {"region": [220, 160, 444, 384], "size": [24, 24]}, "audio": {"sample_rate": SR},
-                "label": label, "seed": i}
+        meta = {
+            "camera": {"region": [220, 160, 444, 384], "size": [24, 24]},
+            "audio": {"sample_rate": SR},
+            "label": label,
+            "seed": i,
+        }
         path = root / "episodes" / f"{ep_id}.npz"
-        np.savez_compressed(path, rgb=ep["rgb"], depth=ep["depth"], frame_t=ep["frame_t"], audio=ep["audio"],
-                            audio_t0=np.float64(0.0), joint_t=np.zeros(0), joint_q=np.zeros((0, 7), np.float32),
-                            phases=np.array(json.dumps(PHASES)), meta=np.array(json.dumps(meta)))
-        lines.append(json.dumps({
-            "id": ep_id, "file": f"episodes/{ep_id}.npz", "action": ACTION_OF[label], "label": label,
-            "cause": "none" if label == "success" else label, "intended": label, "seed": i,
-            "onset_s": None if label == "success" else 0.8, "duration_s": DURATION_S,
-            "n_frames": len(ep["frame_t"]), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        }))
+        np.savez_compressed(
+            path,
+            rgb=ep["rgb"],
+            depth=ep["depth"],
+            frame_t=ep["frame_t"],
+            audio=ep["audio"],
+            audio_t0=np.float64(0.0),
+            joint_t=np.zeros(0),
+            joint_q=np.zeros((0, 7), np.float32),
+            phases=np.array(json.dumps(PHASES)),
+            meta=np.array(json.dumps(meta)),
+        )
+        lines.append(
+            json.dumps(
+                {
+                    "id": ep_id,
+                    "file": f"episodes/{ep_id}.npz",
+                    "action": ACTION_OF[label],
+                    "label": label,
+                    "cause": "none" if label == "success" else label,
+                    "intended": label,
+                    "seed": i,
+                    "onset_s": None if label == "success" else 0.8,
+                    "duration_s": DURATION_S,
+                    "n_frames": len(ep["frame_t"]),
+                    "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                }
+            )
+        )
     (root / "manifest.jsonl").write_text("\n".join(lines) + "\n")
     return root
 
 
-def write_failure(root: Path, rows: dict[str, list[tuple[str, str]]], *, header: str = "name,label,type,start",
-                  no_wav: tuple[str, ...] = (), stereo_44k: tuple[str, ...] = (), n_frames: int = 6, seed: int = 0) -> Path:
+def write_failure(
+    root: Path,
+    rows: dict[str, list[tuple[str, str]]],
+    *,
+    header: str = "name,label,type,start",
+    no_wav: tuple[str, ...] = (),
+    stereo_44k: tuple[str, ...] = (),
+    n_frames: int = 6,
+    seed: int = 0,
+) -> Path:
     """A FAILURE-layout folder: rows[action folder] = [(name, class label), ...], 640x480 frames with the
     class patch inside the FINO-Net crop, ROS-style timestamps, wavs (some stereo at 44.1 kHz, some missing)."""
     import cv2
@@ -112,8 +165,11 @@ def write_failure(root: Path, rows: dict[str, list[tuple[str, str]]], *, header:
             rgb_dir.mkdir(parents=True)
             depth_dir.mkdir(parents=True)
             for i in range(n_frames):
-                cv2.imwrite(str(rgb_dir / f"frame{i:07d}.png"), cv2.cvtColor(ep["rgb"][i], cv2.COLOR_RGB2BGR),
-                            [cv2.IMWRITE_PNG_COMPRESSION, 0])
+                cv2.imwrite(
+                    str(rgb_dir / f"frame{i:07d}.png"),
+                    cv2.cvtColor(ep["rgb"][i], cv2.COLOR_RGB2BGR),
+                    [cv2.IMWRITE_PNG_COMPRESSION, 0],
+                )
                 cv2.imwrite(str(depth_dir / f"frame{i:07d}.tiff"), ep["depth"][i], [cv2.IMWRITE_TIFF_COMPRESSION, 1])
                 (rgb_dir / f"frame{i:07d}.txt").write_text(f"{1_600_000_000 + ep['frame_t'][i]:.6f}\n")
             if name not in no_wav:
@@ -125,9 +181,13 @@ def write_failure(root: Path, rows: dict[str, list[tuple[str, str]]], *, header:
                     audio = librosa.resample(audio, orig_sr=SR, target_sr=44100)
                     audio, sr = np.stack([audio, audio], axis=1), 44100
                 soundfile.write(root / "audio" / folder / f"{name}.wav", audio, sr)
-            values = {"name": name, "label": "0" if label == "success" else "1",
-                      "type": "" if label == "success" else label, "failure_type": "" if label == "success" else label,
-                      "start": "" if label == "success" else "0.8"}
+            values = {
+                "name": name,
+                "label": "0" if label == "success" else "1",
+                "type": "" if label == "success" else label,
+                "failure_type": "" if label == "success" else label,
+                "start": "" if label == "success" else "0.8",
+            }
             lines.append(",".join(values.get(c, "x") for c in columns))
         (root / f"{folder}_annotation.txt").write_text("\n".join(lines) + "\n")
     return root
@@ -151,16 +211,22 @@ def failure_dir(tmp_path_factory) -> Path:
         "pour": [("rec_a", "success"), ("rec_b", "overflow"), ("rec_c", "spill"), ("rec_d", "success")],
         "push": [("rec_a", "success"), ("rec_b", "collision"), ("rec_c", "miss"), ("rec_d", "overturn")],
     }
-    return write_failure(tmp_path_factory.mktemp("failure"), rows, header="label,start,name,type",
-                         no_wav=("rec_c",), stereo_44k=("rec_b",))
+    return write_failure(
+        tmp_path_factory.mktemp("failure"),
+        rows,
+        header="label,start,name,type",
+        no_wav=("rec_c",),
+        stereo_44k=("rec_b",),
+    )
 
 
 def tiny_train_config(data: Path, out: Path, **kw):
     """A TrainConfig of the tiny model (quiet; the data folder's default feature cache, shared by the tests)."""
     from monitor.train import TrainConfig
 
-    settings = dict(task="classify", modalities="rgbda", epochs=6, lr=3e-3, batch_size=8, progress=False,
-                    model_overrides=TINY)
+    settings = dict(
+        task="classify", modalities="rgbda", epochs=6, lr=3e-3, batch_size=8, progress=False, model_overrides=TINY
+    )
     return TrainConfig(data=data, out=out, **{**settings, **kw})
 
 

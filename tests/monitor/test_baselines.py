@@ -1,12 +1,11 @@
 import json
 
+import numpy as np
+import pytest
 from conftest import TINY
 
 from monitor import data as D
 from monitor.ablate import AblateConfig, ablate
-import numpy as np
-import pytest
-
 from monitor.baselines import frame_change, majority, mfcc_stats, run_baselines
 from monitor.features import FeatureConfig
 
@@ -47,8 +46,17 @@ def test_frame_change_statistics_see_what_changed():
 
 
 def test_ablate_writes_table_iii_beside_the_paper(native_dir, tmp_path):
-    table = ablate(AblateConfig(data=native_dir, out=tmp_path / "ablate", epochs=1, samplings=2,
-                                modalities=("depth", "rgbda"), model_overrides=TINY, progress=False))
+    table = ablate(
+        AblateConfig(
+            data=native_dir,
+            out=tmp_path / "ablate",
+            epochs=1,
+            samplings=2,
+            modalities=("depth", "rgbda"),
+            model_overrides=TINY,
+            progress=False,
+        )
+    )
     md = (tmp_path / "ablate" / "table3.md").read_text()
     assert "| FINO-Net-RGB-D-A |" in md and "0.8656" in md and "0.7959" in md and "MFCC statistics + SVM" in md
     on_disk = json.loads((tmp_path / "ablate" / "table3.json").read_text())
@@ -57,11 +65,19 @@ def test_ablate_writes_table_iii_beside_the_paper(native_dir, tmp_path):
     assert 0.0 <= table["ours"]["rgbda"]["classify"]["as_detection_f1"] <= 1.0
     assert "as_detection_f1" not in table["ours"]["rgbda"]["detect"]  # a detector is scored as such already
     row = next(line for line in md.splitlines() if line.startswith("| FINO-Net-RGB-D-A |"))
-    assert "| Cls. read as Det. F1 |" in md and row.endswith(f"| {table['ours']['rgbda']['classify']['as_detection_f1']:.4f} |")
+    assert "| Cls. read as Det. F1 |" in md and row.endswith(
+        f"| {table['ours']['rgbda']['classify']['as_detection_f1']:.4f} |"
+    )
     for task in ("detect", "classify"):
         assert 0.0 <= table["ours"]["rgbda"][task]["f1"] <= 1.0
         assert (tmp_path / "ablate" / f"{task}-depth" / "metrics.json").exists()
-    assert json.loads((tmp_path / "ablate" / "detect-depth" / "train_config.json").read_text())["class_weights"] == "balanced"
+    assert (
+        json.loads((tmp_path / "ablate" / "detect-depth" / "train_config.json").read_text())["class_weights"]
+        == "balanced"
+    )
     split = D.load_split(tmp_path / "ablate" / "split.json")
-    assert all(D.load_split(tmp_path / "ablate" / f"{t}-{m}" / "split.json") == split
-               for t in ("detect", "classify") for m in ("depth", "rgbda"))
+    assert all(
+        D.load_split(tmp_path / "ablate" / f"{t}-{m}" / "split.json") == split
+        for t in ("detect", "classify")
+        for m in ("depth", "rgbda")
+    )

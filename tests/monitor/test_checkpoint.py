@@ -80,8 +80,11 @@ def test_weights_from_another_config_give_a_message(tmp_path):
     payload = torch.load(path, weights_only=True)
     payload["config"]["filters"] = (8, 16, 16)
     torch.save(payload, path)
-    with pytest.raises(ValueError, match=r"best.pt: its weights do not match its config .*another model configuration: "
-                                         r"blocks.0.convs.0.weight \(32, 8, 3, 3\) in the file vs \(8, 8, 3, 3\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"best.pt: its weights do not match its config .*another model configuration: "
+        r"blocks.0.convs.0.weight \(32, 8, 3, 3\) in the file vs \(8, 8, 3, 3\)",
+    ):
         load_checkpoint(path)
     payload["config"]["width"] = 3
     torch.save(payload, path)

@@ -15,8 +15,19 @@ def parser() -> argparse.ArgumentParser:
 
 def test_help_names_every_flag(capsys):
     for command, flags in {
-        "train": ["--data", "--task", "--modalities", "--config", "--epochs", "--out", "--seed", "--prefixes",
-                  "--anticipate", "--init", "--no-calibrate"],
+        "train": [
+            "--data",
+            "--task",
+            "--modalities",
+            "--config",
+            "--epochs",
+            "--out",
+            "--seed",
+            "--prefixes",
+            "--anticipate",
+            "--init",
+            "--no-calibrate",
+        ],
         "evaluate": ["--run", "--data", "--split", "--out", "--json"],
         "calibrate": ["--run", "--data", "--cuts", "--json"],
         "split": ["--data", "--out", "--extend", "--seed", "--json"],
@@ -33,12 +44,36 @@ def test_help_names_every_flag(capsys):
 def test_train_parses_into_a_train_config(monkeypatch):
     seen = {}
     monkeypatch.setattr("monitor.train.train", lambda cfg: seen.setdefault("cfg", cfg) and Path("runs/x"))
-    args = parser().parse_args(["train", "--data", "d", "--task", "cascade", "--modalities", "audio", "--epochs", "3",
-                                "--seed", "4", "--config", "paper", "--out", "r"])
+    args = parser().parse_args(
+        [
+            "train",
+            "--data",
+            "d",
+            "--task",
+            "cascade",
+            "--modalities",
+            "audio",
+            "--epochs",
+            "3",
+            "--seed",
+            "4",
+            "--config",
+            "paper",
+            "--out",
+            "r",
+        ]
+    )
     assert args.func(args) == 0
     cfg = seen["cfg"]
     assert (cfg.data, cfg.task, cfg.modalities, cfg.epochs, cfg.seed, cfg.config, cfg.out) == (
-        Path("d"), "cascade", "audio", 3, 4, "paper", Path("r"))
+        Path("d"),
+        "cascade",
+        "audio",
+        3,
+        4,
+        "paper",
+        Path("r"),
+    )
     assert cfg.learning_rate == 1e-5  # the paper's
     with pytest.raises(SystemExit):
         parser().parse_args(["train", "--data", "d", "--task", "segment", "--modalities", "audio"])
@@ -54,7 +89,10 @@ def test_ablate_parses_its_variants_and_tasks(monkeypatch, capsys):
     args = parser().parse_args(["ablate", "--data", "d"])
     args.func(args)
     assert seen["cfg"].modalities == ("rgb", "depth", "rgbd", "audio", "rgbda")  # the whole table by default
-    for flag, value, named in (("--modalities", "rgb,sonar", "unknown variant sonar"), ("--tasks", "segment", "unknown task segment")):
+    for flag, value, named in (
+        ("--modalities", "rgb,sonar", "unknown variant sonar"),
+        ("--tasks", "segment", "unknown task segment"),
+    ):
         with pytest.raises(SystemExit):
             parser().parse_args(["ablate", "--data", "d", flag, value])
         assert named in capsys.readouterr().err
@@ -68,13 +106,17 @@ def test_evaluate_json_prints_the_metrics_last(trained_run, capsys):
     lines = captured.out.strip().splitlines()
     metrics = json.loads(lines[-1])
     assert metrics["task"] == "classify" and metrics == json.loads((trained_run / "metrics.json").read_text())
-    summary = lines.index(next(line for line in lines if line.startswith("classify / rgbda")))  # the summary comes first
+    summary = lines.index(
+        next(line for line in lines if line.startswith("classify / rgbda"))
+    )  # the summary comes first
     assert any(line.startswith("  read as detection") for line in lines[summary:-1])
 
 
 def test_evaluate_on_a_folder_of_another_kind(trained_run, failure_dir, capsys):
     # a model trained on native episodes, scored on a FAILURE-layout folder (told apart by its contents)
-    args = parser().parse_args(["evaluate", "--run", str(trained_run), "--data", str(failure_dir), "--samplings", "1", "--json"])
+    args = parser().parse_args(
+        ["evaluate", "--run", str(trained_run), "--data", str(failure_dir), "--samplings", "1", "--json"]
+    )
     args.func(args)
     metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert metrics["test_set"]["n"] == 6 and metrics["test_set"]["skipped_no_audio"] == 2

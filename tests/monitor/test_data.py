@@ -31,7 +31,9 @@ def test_a_corrupt_native_episode_is_named(tmp_path):
     rec.path.write_bytes(rec.path.read_bytes()[:-10])
     with pytest.raises(ValueError, match=rec.path.name):
         D.read_episode(rec)
-    (root / "manifest.jsonl").write_text('{"id": "x", "file": "episodes/none.npz", "action": "push", "label": "miss"}\n')
+    (root / "manifest.jsonl").write_text(
+        '{"id": "x", "file": "episodes/none.npz", "action": "push", "label": "miss"}\n'
+    )
     with pytest.raises(ValueError, match="none.npz"):
         D.load_records(root)
 
@@ -93,9 +95,11 @@ def test_kind_is_told_from_the_contents(tmp_path, native_dir, failure_dir):
 
 
 def test_split_is_stratified_seeded_and_70_10_20():
-    records = [D.Recording(id=f"{a}-{l}-{i}", action=a, label=l, source="native", path=None)
-               for a, l, n in (("push", "success", 40), ("push", "miss", 20), ("pour", "spill", 30), ("pour", "success", 10))
-               for i in range(n)]
+    records = [
+        D.Recording(id=f"{a}-{l}-{i}", action=a, label=l, source="native", path=None)
+        for a, l, n in (("push", "success", 40), ("push", "miss", 20), ("pour", "spill", 30), ("pour", "success", 10))
+        for i in range(n)
+    ]
     split = D.make_split(records, seed=3)
     assert sorted(sum(split.values(), [])) == sorted(r.id for r in records)
     assert [len(split[s]) for s in D.SPLITS] == [70, 10, 20]
@@ -108,8 +112,10 @@ def test_split_is_stratified_seeded_and_70_10_20():
 
 def test_an_extended_split_keeps_every_part_and_deals_only_the_new_recordings():
     def recs(action, label, start, n):
-        return [D.Recording(id=f"{action}-{label}-{i}", action=action, label=label, source="native", path=None)
-                for i in range(start, start + n)]
+        return [
+            D.Recording(id=f"{action}-{label}-{i}", action=action, label=label, source="native", path=None)
+            for i in range(start, start + n)
+        ]
 
     old_records = recs("push", "success", 0, 40) + recs("pour", "spill", 0, 30)
     new_records = recs("push", "success", 40, 20) + recs("pour", "spill", 30, 10) + recs("pour", "success", 0, 30)
@@ -140,8 +146,19 @@ def test_split_command_writes_extends_and_refuses(tmp_path, capsys):
     first = D.load_split(tmp_path / "a.json")
     assert sorted(sum(first.values(), [])) == sorted(r.id for r in D.load_records(small).records)
     capsys.readouterr()
-    assert run("split", "--data", str(grown), "--extend", str(tmp_path / "a.json"), "--out", str(tmp_path / "b.json"),
-               "--json") == 0
+    assert (
+        run(
+            "split",
+            "--data",
+            str(grown),
+            "--extend",
+            str(tmp_path / "a.json"),
+            "--out",
+            str(tmp_path / "b.json"),
+            "--json",
+        )
+        == 0
+    )
     counts = json.loads(capsys.readouterr().out.splitlines()[-1])
     old_ids = {r.id for r in D.load_records(small).records}
     new_records = [r for r in D.load_records(grown).records if r.id not in old_ids]
@@ -196,8 +213,7 @@ def test_anticipating_prefix_items_name_a_failure_before_its_onset(tmp_path, nat
     records = D.load_records(native_dir).records
     cache = D.FeatureCache(tmp_path / "cache", CFG)
     plain = D.SequenceDataset(records, "classify", "rgbda", cache, train=True, seed=1, prefixes=1.0)
-    ahead = D.SequenceDataset(records, "classify", "rgbda", cache, train=True, seed=1, prefixes=1.0,
-                              anticipation_s=0.5)
+    ahead = D.SequenceDataset(records, "classify", "rgbda", cache, train=True, seed=1, prefixes=1.0, anticipation_s=0.5)
     warned = 0
     for i, rec in enumerate(ahead.records):
         a, b = ahead[i], plain[i]

@@ -30,8 +30,10 @@ def random_ensemble(members: int = 3) -> FinoNetEnsemble:
 def inputs(config, batch: int = 4):
     g = torch.Generator().manual_seed(1)
     S = config.image_size
-    return (torch.rand(batch, config.n_frames, config.vision_channels, S, S, generator=g),
-            torch.randn(batch, config.audio_windows, config.n_mfcc, generator=g))
+    return (
+        torch.rand(batch, config.n_frames, config.vision_channels, S, S, generator=g),
+        torch.randn(batch, config.audio_windows, config.n_mfcc, generator=g),
+    )
 
 
 @torch.no_grad()
@@ -50,8 +52,7 @@ def test_an_ensemble_predicts_the_mean_of_its_members_probabilities():
     torch.testing.assert_close(ensemble.forward_from_stem(stems, mfcc), ensemble(frames, mfcc))
 
     ensemble.temperature.fill_(2.0)  # the ensemble's own temperature divides the log of the mean
-    torch.testing.assert_close(torch.softmax(ensemble(frames, mfcc), dim=1),
-                               torch.softmax(mean.log() / 2.0, dim=1))
+    torch.testing.assert_close(torch.softmax(ensemble(frames, mfcc), dim=1), torch.softmax(mean.log() / 2.0, dim=1))
     with pytest.raises(ValueError, match="at least 2 members"):
         FinoNetEnsemble(ensemble.config, 1)
 
@@ -103,7 +104,9 @@ def test_the_ensemble_command_writes_a_run_that_evaluates_and_calibrates(trained
     assert [m["seed"] for m in ckpt.extra["members"]] == [0, 1] and "calibration" in ckpt.extra
     assert (out / "split.json").read_text() == (trained_run / "split.json").read_text()
     assert json.loads((out / "train_config.json").read_text())["members"] == [
-        str(trained_run / "best.pt"), str(second_run / "best.pt")]
+        str(trained_run / "best.pt"),
+        str(second_run / "best.pt"),
+    ]
     frames, mfcc = inputs(ckpt.config, 3)
     with torch.no_grad():
         ckpt.model.temperature.fill_(1.0)

@@ -35,8 +35,10 @@ def test_evaluate_writes_metrics_and_plots(trained_run):
     manifest = {e["id"]: e for e in map(json.loads, (Path(m["data"]) / "manifest.jsonl").read_text().splitlines())}
     test_ids = json.loads((trained_run / "split.json").read_text())["test"]
     for action, part in by_action.items():  # each action's rows hold that action's test recordings, by true label
-        truth = [sum(manifest[i]["action"] == action and manifest[i]["label"] == label for i in test_ids)
-                 for label in m["labels"]]
+        truth = [
+            sum(manifest[i]["action"] == action and manifest[i]["label"] == label for i in test_ids)
+            for label in m["labels"]
+        ]
         assert np.array(part["confusion_matrix"]).sum(axis=1).tolist() == truth
     for name in PLOTS:
         path = trained_run / f"{name}.png"
@@ -45,8 +47,12 @@ def test_evaluate_writes_metrics_and_plots(trained_run):
 
 def test_cascade_is_evaluated_with_its_detector(native_dir, trained_run, tmp_path):
     split = trained_run / "split.json"
-    detector = train(tiny_train_config(native_dir, tmp_path / "det", task="detect", modalities="audio", epochs=2, split=split))
-    cascade = train(tiny_train_config(native_dir, tmp_path / "cas", task="cascade", modalities="audio", epochs=2, split=split))
+    detector = train(
+        tiny_train_config(native_dir, tmp_path / "det", task="detect", modalities="audio", epochs=2, split=split)
+    )
+    cascade = train(
+        tiny_train_config(native_dir, tmp_path / "cas", task="cascade", modalities="audio", epochs=2, split=split)
+    )
     m = evaluate(cascade, detector=detector, samplings=1)
     assert m["labels"] == ["collision", "miss", "overflow", "spill", "overturn"] and m["test_set"]["n"] == 10
     pipeline = m["cascade_pipeline"]
@@ -88,8 +94,13 @@ def test_a_checkpoint_without_its_split_is_evaluated_on_a_split_with_a_caveat(tr
     alone = tmp_path / "alone"
     alone.mkdir()
     (alone / "best.pt").write_bytes((trained_run / "best.pt").read_bytes())
-    m = evaluate(alone / "best.pt", data=json.loads((trained_run / "train_config.json").read_text())["data"],
-                 split=trained_run / "split.json", out=tmp_path / "eval", samplings=1)
+    m = evaluate(
+        alone / "best.pt",
+        data=json.loads((trained_run / "train_config.json").read_text())["data"],
+        split=trained_run / "split.json",
+        out=tmp_path / "eval",
+        samplings=1,
+    )
     assert m["test_set"]["n"] == 12 and "not checked against the training of" in m["test_set"]["source"]
     assert not (alone / "metrics.json").exists()
 

@@ -49,8 +49,9 @@ def test_onnx_matches_pytorch(tmp_path):
 
     # an ONNX file of another variant is refused by its inputs, before any comparison
     audio_ckpt = tmp_path / "audio.pt"
-    save_checkpoint(audio_ckpt, FinoNet(preset("compact", "audio", 2)).eval(), task="detect", labels=LABELS,
-                    features={}, seed=0)
+    save_checkpoint(
+        audio_ckpt, FinoNet(preset("compact", "audio", 2)).eval(), task="detect", labels=LABELS, features={}, seed=0
+    )
     with pytest.raises(ValueError, match="model.onnx does not fit checkpoint .*audio.pt"):
         check_onnx(audio_ckpt, out)
 

@@ -11,8 +11,11 @@ CFG = FeatureConfig()
 def known_signal(seconds: float = 3.0, sr: int = 16000) -> np.ndarray:
     t = np.arange(int(seconds * sr)) / sr
     rng = np.random.default_rng(1)
-    return (0.3 * np.sin(2 * np.pi * 440 * t) + 0.2 * np.sin(2 * np.pi * 2500 * t * (1 + t / 10))
-            + 0.05 * rng.standard_normal(t.size)).astype(np.float32)
+    return (
+        0.3 * np.sin(2 * np.pi * 440 * t)
+        + 0.2 * np.sin(2 * np.pi * 2500 * t * (1 + t / 10))
+        + 0.05 * rng.standard_normal(t.size)
+    ).astype(np.float32)
 
 
 def test_mfcc_matches_librosa_on_a_known_signal():
@@ -29,7 +32,7 @@ def test_mfcc_is_padded_or_clipped_to_the_window_count():
     short = F.mfcc(y, 16000, FeatureConfig(audio_windows=200))
     assert short.shape == (200, 20) and short.dtype == np.float32
     np.testing.assert_array_equal(short[: len(raw)], raw)
-    assert not short[len(raw):].any()  # zeros after the clip
+    assert not short[len(raw) :].any()  # zeros after the clip
     clipped = F.mfcc(y, 16000, FeatureConfig(audio_windows=10))
     np.testing.assert_array_equal(clipped, raw[:10])
 

@@ -79,9 +79,11 @@ def test_paper_dropout_placement():
     with torch.device("meta"):
         model = FinoNet(preset("paper", "rgbda", 2))
     b1, b2, b3 = model.blocks
+
     def rates(block):
         c = block.convs
         return [getattr(c[3], "p", 0.0), getattr(c[7], "p", 0.0), getattr(block.lstm_dropout, "p", 0.0)]
+
     assert rates(b1) == [0.0, 0.4, 0.4] and rates(b2) == [0.4, 0.4, 0.4] and rates(b3) == [0.4, 0.4, 0.0]
     assert [m.p for m in model.audio if isinstance(m, nn.Dropout)] == [0.4, 0.4]
     assert [m.p for m in model.head if isinstance(m, nn.Dropout)] == [0.4]
@@ -146,7 +148,7 @@ def test_stem_shortcut_feeds_the_last_frames_pooled_stem_to_the_fusion():
         model(frames, mfcc)
         stem = model.frame_stem(frames[:, -1], frames[:, 0])  # (B, f1, s1, s1) of the last frame
     f1 = cfg.filters[0]
-    shortcut = fused[0][:, cfg.filters[2]:cfg.filters[2] + 2 * f1]  # after the recurrent features, before audio
+    shortcut = fused[0][:, cfg.filters[2] : cfg.filters[2] + 2 * f1]  # after the recurrent features, before audio
     torch.testing.assert_close(shortcut, torch.cat([stem.mean(dim=(2, 3)), stem.amax(dim=(2, 3))], dim=1))
     plain = replace(cfg, stem_shortcut=False, input_norm=False)
     assert plain.vision_features == cfg.vision_features - 2 * f1

@@ -17,7 +17,9 @@ def batch_predict(ckpt, ep, upto: int, phases) -> np.ndarray:
     cfg = F.FeatureConfig.from_dict(ckpt.features)
     frames = F.preprocess_frames(ep["rgb"][: upto + 1], ep["depth"][: upto + 1], cfg)
     times = ep["frame_t"][: upto + 1]
-    idx = F.sample_indices(times, F.visible(F.mean_depth_m(frames, cfg), cfg), cfg.n_frames, phases=phases, until=times[-1])
+    idx = F.sample_indices(
+        times, F.visible(F.mean_depth_m(frames, cfg), cfg), cfg.n_frames, phases=phases, until=times[-1]
+    )
     audio = ep["audio"][: F.samples_until(times[-1], 0.0, SR)]
     x = torch.from_numpy(frames[idx][None])[:, :, ckpt.config.vision_slice]
     m = torch.from_numpy(F.mfcc(audio, SR, cfg)[None])
@@ -25,8 +27,10 @@ def batch_predict(ckpt, ep, upto: int, phases) -> np.ndarray:
         return torch.softmax(ckpt.model(x, m), dim=1)[0].numpy()
 
 
-@pytest.mark.parametrize("phases, frame_delta, ensemble",
-                         [(PHASES, True, False), (None, True, False), (PHASES, False, False), (PHASES, True, True)])
+@pytest.mark.parametrize(
+    "phases, frame_delta, ensemble",
+    [(PHASES, True, False), (None, True, False), (PHASES, False, False), (PHASES, True, True)],
+)
 def test_streaming_predictions_equal_the_batch_model(trained_run, phases, frame_delta, ensemble):
     ckpt = load_checkpoint(trained_run / "best.pt")
     if not frame_delta:  # the paper's way: a frame's stem is its own (random weights: equality needs no training)
@@ -54,7 +58,9 @@ def test_streaming_predictions_equal_the_batch_model(trained_run, phases, frame_
             np.testing.assert_allclose(list(streamed.values()), batch_predict(ckpt, ep, i, phases), atol=1e-5)
             checked += 1
     assert checked == len(ep["frame_t"]) - 3
-    assert set(stems) == {1} and len(stems) == int((ep["depth"].mean(axis=(1, 2)) >= 600).sum())  # one stem per visible frame
+    assert set(stems) == {1} and len(stems) == int(
+        (ep["depth"].mean(axis=(1, 2)) >= 600).sum()
+    )  # one stem per visible frame
 
 
 def test_streaming_rejects_bad_input(trained_run):

@@ -87,9 +87,21 @@ def test_a_stalled_run_cuts_its_learning_rate_and_stops_only_after_min_epochs(sm
     # A learning rate this small changes no prediction: validation F1 never improves after epoch 1 (in the
     # model without the input BatchNorm and the stem shortcut, through which the batch statistics, still
     # settling, would move the predictions).
-    run = train(tiny_train_config(small_dir, tmp_path / "stalled", epochs=12, lr=1e-7, patience=2, min_epochs=5,
-                                  lr_patience=2, lr_decay=0.5, task="detect", modalities="rgbd",
-                                  model_overrides={**TINY, "input_norm": False, "stem_shortcut": False}))
+    run = train(
+        tiny_train_config(
+            small_dir,
+            tmp_path / "stalled",
+            epochs=12,
+            lr=1e-7,
+            patience=2,
+            min_epochs=5,
+            lr_patience=2,
+            lr_decay=0.5,
+            task="detect",
+            modalities="rgbd",
+            model_overrides={**TINY, "input_norm": False, "stem_shortcut": False},
+        )
+    )
     log = read_metrics(run)
     assert [e["epoch"] for e in log] == [1, 2, 3, 4, 5]  # 2 epochs without progress, but min_epochs is 5
     rates = [e["lr"] for e in log]
@@ -100,8 +112,9 @@ def test_a_stalled_run_cuts_its_learning_rate_and_stops_only_after_min_epochs(sm
 def test_a_cosine_run_anneals_its_rate_over_its_epochs_and_resumes_on_the_same_curve(small_dir, tmp_path):
     import math
 
-    settings = dict(lr=1e-3, lr_schedule="cosine", patience=10, min_epochs=1, task="detect", modalities="rgbd",
-                    calibrate=False)
+    settings = dict(
+        lr=1e-3, lr_schedule="cosine", patience=10, min_epochs=1, task="detect", modalities="rgbd", calibrate=False
+    )
     train(tiny_train_config(small_dir, tmp_path / "cosine", epochs=2, **settings))
     run = train(tiny_train_config(small_dir, tmp_path / "cosine", epochs=4, **settings))  # resumed, raised
     rates = [e["lr"] for e in read_metrics(run)]
@@ -136,8 +149,18 @@ def test_prefix_training_teaches_the_verdict_so_far(small_dir, tmp_path):
 def test_init_starts_from_a_checkpoints_weights_and_features(small_dir, tmp_path):
     base = train(tiny_train_config(small_dir, tmp_path / "base", epochs=2, task="detect", modalities="rgbd"))
     start = load_checkpoint(base / "best.pt")
-    tuned = train(tiny_train_config(small_dir, tmp_path / "tuned", epochs=1, task="detect", modalities="rgbd",
-                                    init=base / "best.pt", lr=1e-12, calibrate=False))
+    tuned = train(
+        tiny_train_config(
+            small_dir,
+            tmp_path / "tuned",
+            epochs=1,
+            task="detect",
+            modalities="rgbd",
+            init=base / "best.pt",
+            lr=1e-12,
+            calibrate=False,
+        )
+    )
     after = load_checkpoint(tuned / "last.pt")
     assert after.features == start.features
     weights, ref = after.model.state_dict(), start.model.state_dict()
@@ -145,7 +168,10 @@ def test_init_starts_from_a_checkpoints_weights_and_features(small_dir, tmp_path
     assert all(torch.allclose(weights[k], ref[k], atol=1e-6) for k in learned)  # lr ~0: the init's weights
     assert float(after.model.temperature) == 1.0  # trained on raw logits, whatever the init's temperature
     with pytest.raises(ValueError, match="another config"):
-        train(tiny_train_config(small_dir, tmp_path / "wrong", epochs=1, task="detect", modalities="rgb",
-                                init=base / "best.pt"))
+        train(
+            tiny_train_config(
+                small_dir, tmp_path / "wrong", epochs=1, task="detect", modalities="rgb", init=base / "best.pt"
+            )
+        )
     with pytest.raises(ValueError, match="prefixes"):
         tiny_train_config(small_dir, tmp_path / "ahead", anticipation_s=1.0)

@@ -8,8 +8,19 @@ from dataclasses import replace
 import pytest
 import torch
 
-TINY = dict(image_size=16, filters=(4, 8, 8), padded=True, pooled=True, audio_windows=64, audio_filters=8,
-            audio_kernel=4, fc=32, audio_fc=16, block_dropout=0.0, dropout=0.0)
+TINY = dict(
+    image_size=16,
+    filters=(4, 8, 8),
+    padded=True,
+    pooled=True,
+    audio_windows=64,
+    audio_filters=8,
+    audio_kernel=4,
+    fc=32,
+    audio_fc=16,
+    block_dropout=0.0,
+    dropout=0.0,
+)
 """A model small enough that a decision costs about a millisecond."""
 
 
@@ -18,8 +29,9 @@ def _one_thread():
     torch.set_num_threads(1)
 
 
-def save_tiny_checkpoint(path, modalities: str = "rgbda", task: str = "classify", image_size: int = 16,
-                         source_size: int | None = None):
+def save_tiny_checkpoint(
+    path, modalities: str = "rgbda", task: str = "classify", image_size: int = 16, source_size: int | None = None
+):
     from monitor.checkpoint import save_checkpoint
     from monitor.features import FeatureConfig
     from monitor.labels import task_labels
@@ -29,7 +41,14 @@ def save_tiny_checkpoint(path, modalities: str = "rgbda", task: str = "classify"
     config = replace(preset("compact", modalities, len(labels)), **{**TINY, "image_size": image_size})
     torch.manual_seed(0)
     model = FinoNet(config)
-    save_checkpoint(path, model, task=task, labels=labels, features=FeatureConfig.from_model(config, source_size=source_size).to_dict(), seed=0)
+    save_checkpoint(
+        path,
+        model,
+        task=task,
+        labels=labels,
+        features=FeatureConfig.from_model(config, source_size=source_size).to_dict(),
+        seed=0,
+    )
     return path
 
 

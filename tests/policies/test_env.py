@@ -26,8 +26,9 @@ def run_episode(env, actions, seed, options=None):
 
 
 def test_check_env_with_sensors_and_monitor(tiny_monitor, fast):
-    env = BaxterRecoveryEnv(monitor=str(tiny_monitor), obs_mode="sensors", render_mode="rgb_array",
-                            render_size=(40, 30), **fast)
+    env = BaxterRecoveryEnv(
+        monitor=str(tiny_monitor), obs_mode="sensors", render_mode="rgb_array", render_size=(40, 30), **fast
+    )
     check_env(env, skip_close_check=True)
     obs, _ = env.reset(seed=3)
     assert obs["rgb"].shape == (16, 16, 3) and obs["depth"].shape == (16, 16)
@@ -116,8 +117,9 @@ def test_retry_executes_the_action_again(fast):
 
 def test_a_retried_missed_grasp_can_succeed():
     """The retry starts with the gripper still closed on nothing: that is the old attempt's miss, not the new one's."""
-    env = BaxterRecoveryEnv(task="pick_place", sensors="rgbd", randomise_domain=False, camera_size=16,
-                            fault_persist_prob=0.0)
+    env = BaxterRecoveryEnv(
+        task="pick_place", sensors="rgbd", randomise_domain=False, camera_size=16, fault_persist_prob=0.0
+    )
     env.reset(seed=0, options={"intended": "miss"})
     while not env.unwrapped.peek()["missed"]:
         env.step(CONTINUE)
@@ -131,8 +133,7 @@ def test_a_retried_missed_grasp_can_succeed():
 def test_a_push_that_ended_short_of_its_goal_is_missed_and_can_be_retried():
     """A glancing stroke moves the object a little: the stroke is over, the object short of the goal (the
     oracle's fallback miss). The oracle's view says so while the arm retreats, so that a retry can mend it."""
-    env = BaxterRecoveryEnv(task="push", sensors="rgbd", randomise_domain=False, camera_size=16,
-                            fault_persist_prob=0.0)
+    env = BaxterRecoveryEnv(task="push", sensors="rgbd", randomise_domain=False, camera_size=16, fault_persist_prob=0.0)
     env.reset(seed=6, options={"intended": "miss"})
     terminated = False
     while not env.unwrapped.peek()["missed"] and not terminated:
@@ -170,8 +171,14 @@ def test_retry_puts_a_held_object_back_first():
 
 
 def test_vector_env_runs_in_subprocesses():
-    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("fino_twin/BaxterRecovery-v0", task="push", sensors="rgbd",
-                                                       camera_size=16, decision_interval_s=1.0)] * 2)
+    envs = gym.vector.AsyncVectorEnv(
+        [
+            lambda: gym.make(
+                "fino_twin/BaxterRecovery-v0", task="push", sensors="rgbd", camera_size=16, decision_interval_s=1.0
+            )
+        ]
+        * 2
+    )
     obs, info = envs.reset(seed=[1, 2])
     assert obs["probs"].shape == (2, 6)
     for _ in range(2):

@@ -45,9 +45,14 @@ def obs_with(action: str, can_retry: int = 1, progress: float = 0.5, phase: str 
     for label, value in probs.items():
         p[LABELS.index(label)] = value
     p[0] = 1.0 - p[1:].sum()
-    return {"probs": p, "action_id": ACTIONS.index(action), "phase": PHASES.index(phase),
-            "progress": np.array([progress], np.float32),
-            "retries": 0, "can_retry": can_retry}
+    return {
+        "probs": p,
+        "action_id": ACTIONS.index(action),
+        "phase": PHASES.index(phase),
+        "progress": np.array([progress], np.float32),
+        "retries": 0,
+        "can_retry": can_retry,
+    }
 
 
 def test_rule_maps_each_failure_type_to_its_recovery():
@@ -74,9 +79,21 @@ def test_no_policy_stops_an_arm_that_is_already_retreating():
     assert rule.act(obs_with("push", overturn=0.9, can_retry=0, phase="retreat")) == CONTINUE
     assert rule.act(obs_with("push", miss=0.9, phase="retreat")) == RETRY
     assert rule.act(obs_with("pour", spill=0.9, phase="manipulate")) == STOP
-    evidence = {"action": "pour", "phase": "retreat", "hit": [], "tilting": [], "tipped": [], "missed": False,
-                "spilled": 3, "spilling": 0, "in_target": 10, "particles": 13, "target_full": False, "holding": True,
-                "can_retry": False}
+    evidence = {
+        "action": "pour",
+        "phase": "retreat",
+        "hit": [],
+        "tilting": [],
+        "tipped": [],
+        "missed": False,
+        "spilled": 3,
+        "spilling": 0,
+        "in_target": 10,
+        "particles": 13,
+        "target_full": False,
+        "holding": True,
+        "can_retry": False,
+    }
     oracle = Oracle(lambda: evidence)
     assert oracle.act({}) == CONTINUE
     evidence["phase"] = "manipulate"
@@ -84,9 +101,21 @@ def test_no_policy_stops_an_arm_that_is_already_retreating():
 
 
 def test_oracle_reads_the_live_evidence():
-    evidence = {"action": "pour", "phase": "manipulate", "hit": [], "tilting": [], "tipped": [], "missed": False,
-                "spilled": 0, "spilling": 0, "in_target": 10, "particles": 20, "target_full": False, "holding": True,
-                "can_retry": False}
+    evidence = {
+        "action": "pour",
+        "phase": "manipulate",
+        "hit": [],
+        "tilting": [],
+        "tipped": [],
+        "missed": False,
+        "spilled": 0,
+        "spilling": 0,
+        "in_target": 10,
+        "particles": 20,
+        "target_full": False,
+        "holding": True,
+        "can_retry": False,
+    }
     oracle = Oracle(lambda: evidence)
     assert oracle.act({}) == CONTINUE
     evidence["target_full"] = True  # the target can take no more: stop before it overflows
@@ -159,7 +188,9 @@ def test_a_confident_table_overrules_its_base_only_on_consistent_returns(tmp_pat
     path = tmp_path / "q.json"
     policy.save(path)
     loaded = QPolicy.load(path)
-    assert loaded.confidence == 1.0 and loaded.m2[key] == pytest.approx(policy.m2[key]) and loaded.best(key, RETRY) == STOP
+    assert (
+        loaded.confidence == 1.0 and loaded.m2[key] == pytest.approx(policy.m2[key]) and loaded.best(key, RETRY) == STOP
+    )
     old = json.loads(path.read_text())
     old["version"] = 1
     path.write_text(json.dumps(old))
@@ -191,5 +222,7 @@ def test_the_shipped_learned_policy_was_learned_with_the_shipped_monitor():
 
     table = QPolicy.load(DEFAULT_LEARNED)
     assert table.q and table.meta["monitor"] == {
-        "file": DEFAULT_MONITOR.name, "sha256": hashlib.sha256(DEFAULT_MONITOR.read_bytes()).hexdigest()}
+        "file": DEFAULT_MONITOR.name,
+        "sha256": hashlib.sha256(DEFAULT_MONITOR.read_bytes()).hexdigest(),
+    }
     assert learned_with(table, DEFAULT_MONITOR) is True and learned_with(QPolicy(), DEFAULT_MONITOR) is None

@@ -13,23 +13,66 @@ from policies.cli import main
 
 def test_train_then_recover_writes_the_report(tiny_monitor, tmp_path, capsys):
     table = tmp_path / "q.json"
-    assert main(["train-policy", "--out", str(table), "--monitor", str(tiny_monitor), "--task", "push",
-                 "--episodes", "1", "--workers", "1", "--no-progress", "--json"]) == 0
+    assert (
+        main(
+            [
+                "train-policy",
+                "--out",
+                str(table),
+                "--monitor",
+                str(tiny_monitor),
+                "--task",
+                "push",
+                "--episodes",
+                "1",
+                "--workers",
+                "1",
+                "--no-progress",
+                "--json",
+            ]
+        )
+        == 0
+    )
     trained = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert table.is_file() and trained["states"] >= 1
     out = tmp_path / "report"
-    assert main(["recover", "--compare", "open_loop,rule,learned", "--monitor", str(tiny_monitor), "--learned",
-                 str(table), "--task", "push", "--episodes", "1", "--workers", "1", "--out", str(out), "--gifs", "1",
-                 "--no-progress", "--json"]) == 0
+    assert (
+        main(
+            [
+                "recover",
+                "--compare",
+                "open_loop,rule,learned",
+                "--monitor",
+                str(tiny_monitor),
+                "--learned",
+                str(table),
+                "--task",
+                "push",
+                "--episodes",
+                "1",
+                "--workers",
+                "1",
+                "--out",
+                str(out),
+                "--gifs",
+                "1",
+                "--no-progress",
+                "--json",
+            ]
+        )
+        == 0
+    )
     lines = capsys.readouterr().out.strip().splitlines()
     figures = json.loads(lines[-1])
     assert set(figures["policies"]) == {"open_loop", "rule", "learned"}
     for name, f in figures["policies"].items():
         assert f["episodes"] == 1 and f["errors"] == 0, (name, f)
-        assert f["success"]["value"] in (0.0, 1.0) and f["success"]["low"] <= f["success"]["value"] <= f["success"]["high"]
+        assert (
+            f["success"]["value"] in (0.0, 1.0) and f["success"]["low"] <= f["success"]["value"] <= f["success"]["high"]
+        )
         assert set(f) >= {"damage", "time_to_detection_s", "false_stops", "retries", "reward"}
     assert any(line.startswith("| open_loop |") for line in lines)
-    (task, cells), = figures["by_fault"].items()  # one push episode per policy
+    ((task, cells),) = figures["by_fault"].items()  # one push episode per policy
     assert task.startswith("push:") and set(cells) == {"open_loop", "rule", "learned"}
     for name, cell in cells.items():
         assert cell["episodes"] == 1 and cell["successes"] == figures["policies"][name]["success"]["value"]
@@ -57,33 +100,56 @@ def test_recover_refuses_bad_input(tiny_monitor, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["recover", "--policy", "rule", "--env", "fino_twin/Nope-v0"])
     assert "fino_twin/BaxterRecovery-v0" in capsys.readouterr().err
+
     def refused(argv: list[str], message: str) -> None:  # one line naming the fault, exit status 2
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.startswith("fino-twin recover: ") and re.search(message, err) and "Traceback" not in err
 
-    refused(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--sensors", "rgbd", "--out",
-             str(tmp_path / "never")], r"tiny\.pt is FinoNet-rgbda, which needs audio")  # before any episode
+    refused(
+        [
+            "recover",
+            "--policy",
+            "rule",
+            "--monitor",
+            str(tiny_monitor),
+            "--sensors",
+            "rgbd",
+            "--out",
+            str(tmp_path / "never"),
+        ],
+        r"tiny\.pt is FinoNet-rgbda, which needs audio",
+    )  # before any episode
     assert not (tmp_path / "never").exists()
     refused(["recover", "--policy", "rule", "--monitor", str(tmp_path / "missing.pt")], "missing.pt does not exist")
     refused(["recover", "--policy", "rule", "--monitor", "none"], "act on the monitor")
-    refused(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "threshold=0.7"],
-            "FIELD one of pour_stop, failure, patience, min_progress")
-    refused(["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "failure=2"],
-            r"RuleConfig.failure is a probability or a fraction in \[0, 1\], got 2.0")
+    refused(
+        ["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "threshold=0.7"],
+        "FIELD one of pour_stop, failure, patience, min_progress",
+    )
+    refused(
+        ["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--rule", "failure=2"],
+        r"RuleConfig.failure is a probability or a fraction in \[0, 1\], got 2.0",
+    )
     run = tmp_path / "run"  # a run folder stands for its best.pt
     run.mkdir()
     shutil.copy(tiny_monitor, run / "best.pt")
-    refused(["recover", "--policy", "rule", "--monitor", str(run), "--sensors", "rgbd"],
-            r"run/best\.pt is FinoNet-rgbda, which needs audio")
-    refused(["recover", "--policy", "learned", "--monitor", str(tiny_monitor), "--learned", str(tmp_path / "missing.json")],
-            "learned policy .*missing.json does not exist")
+    refused(
+        ["recover", "--policy", "rule", "--monitor", str(run), "--sensors", "rgbd"],
+        r"run/best\.pt is FinoNet-rgbda, which needs audio",
+    )
+    refused(
+        ["recover", "--policy", "learned", "--monitor", str(tiny_monitor), "--learned", str(tmp_path / "missing.json")],
+        "learned policy .*missing.json does not exist",
+    )
 
 
 def test_every_command_names_bad_input_in_one_line(tmp_path, capsys, monkeypatch):
     for argv, message in (
-        (["train", "--data", str(tmp_path / "nowhere"), "--task", "classify", "--modalities", "rgbda"],
-         "data folder .*nowhere does not exist"),
+        (
+            ["train", "--data", str(tmp_path / "nowhere"), "--task", "classify", "--modalities", "rgbda"],
+            "data folder .*nowhere does not exist",
+        ),
         (["evaluate", "--run", str(tmp_path / "norun")], "norun is neither a checkpoint nor a run folder"),
         (["export-failure", "--data", str(tmp_path), "--out", str(tmp_path / "x")], "is not a fino-twin data set"),
     ):

@@ -46,11 +46,15 @@ class Scene:
         for i in range(n):
             layer, k = divmod(i, 16)
             xy = np.array(centre) + 0.016 * (np.array([k % 4, k // 4]) - 1.5)
-            self.world.add_body(f"grain{i}", c.createMultiBody(0.002, shape, -1, [*xy, TABLE_TOP + height + 0.016 * layer]))
+            self.world.add_body(
+                f"grain{i}", c.createMultiBody(0.002, shape, -1, [*xy, TABLE_TOP + height + 0.016 * layer])
+            )
             self.materials.assign(f"grain{i}", "grain")
 
     def listen(self, seed: int = 0, **config) -> Microphone:
-        self.mic = Microphone(self.world, self.robot, self.materials, AudioConfig(**config), np.random.default_rng(seed))
+        self.mic = Microphone(
+            self.world, self.robot, self.materials, AudioConfig(**config), np.random.default_rng(seed)
+        )
         return self.mic
 
     def close(self) -> None:
@@ -67,11 +71,11 @@ def scene():
 def envelope(audio: np.ndarray) -> np.ndarray:
     """RMS per 5 ms frame."""
     n = len(audio) // FRAME
-    return np.sqrt(np.mean(audio[:n * FRAME].reshape(n, FRAME).astype(float) ** 2, axis=1))
+    return np.sqrt(np.mean(audio[: n * FRAME].reshape(n, FRAME).astype(float) ** 2, axis=1))
 
 
 def rms(audio: np.ndarray, mic: Microphone, t0: float, t1: float) -> float:
-    segment = audio[round((t0 - mic.audio_t0) * SR):round((t1 - mic.audio_t0) * SR)]
+    segment = audio[round((t0 - mic.audio_t0) * SR) : round((t1 - mic.audio_t0) * SR)]
     return float(np.sqrt(np.mean(segment.astype(float) ** 2)))
 
 
@@ -140,7 +144,7 @@ def test_domain_sets_room_noise_level_and_colour(scene):
     mic = scene.listen(**{k: getattr(config, k) for k in ("snr_db", "room_noise_dbfs", "room_noise_exponent")})
     scene.world.step(240)
     audio = mic.read_all().astype(float)
-    assert 20 * np.log10(np.sqrt(np.mean(audio ** 2))) == pytest.approx(-45.0, abs=1.5)
+    assert 20 * np.log10(np.sqrt(np.mean(audio**2))) == pytest.approx(-45.0, abs=1.5)
     # Brown noise: about 6 dB less power per octave.
     f, power = scipy.signal.welch(audio, fs=SR, nperseg=2048)
     octave = lambda lo: power[(f >= lo) & (f < 2 * lo)].mean()
@@ -157,7 +161,9 @@ def test_drop_bursts_within_10_ms_of_first_contact(scene):
     before = env[frame_t < t_contact - 0.02]
     loud = np.flatnonzero(env > 10 * np.median(before))
     assert loud.size and abs(frame_t[loud[0]] - t_contact) <= 0.010
-    assert rms(audio, mic, t_contact - 0.005, t_contact + 0.010) >= 10 * rms(audio, mic, t_contact - 0.1, t_contact - 0.01)
+    assert rms(audio, mic, t_contact - 0.005, t_contact + 0.010) >= 10 * rms(
+        audio, mic, t_contact - 0.1, t_contact - 0.01
+    )
 
 
 def test_higher_drop_is_louder():
@@ -225,8 +231,8 @@ def test_falling_particles_make_grain_sound(scene):
         box_mic, t_contact, box_audio = drop(box_scene, 0.1)
     finally:
         box_scene.close()
-    grain_segment = audio[round((first - mic.audio_t0) * SR):][:SR // 5]
-    box_segment = box_audio[round((t_contact - box_mic.audio_t0) * SR):][:SR // 5]
+    grain_segment = audio[round((first - mic.audio_t0) * SR) :][: SR // 5]
+    box_segment = box_audio[round((t_contact - box_mic.audio_t0) * SR) :][: SR // 5]
     assert spectral_centroid(grain_segment) > 1.5 * spectral_centroid(box_segment)
     # ... and quiet: even merged over a tick, grains are softer than one box landing from a similar height.
     box_impact = next(e for e in box_mic.events if e.kind == "impact")

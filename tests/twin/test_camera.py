@@ -9,8 +9,17 @@ import pybullet
 import pytest
 from scipy import ndimage
 
-from twin.camera import (CameraConfig, DepthNoiseConfig, HeadCamera, SensorClock, axial_sigma,
-                         boxes_outside_view, pixel_normal, sense_depth, sense_rgb)
+from twin.camera import (
+    CameraConfig,
+    DepthNoiseConfig,
+    HeadCamera,
+    SensorClock,
+    axial_sigma,
+    boxes_outside_view,
+    pixel_normal,
+    sense_depth,
+    sense_rgb,
+)
 from twin.domain import Domain
 from twin.robot import READY_RIGHT, Baxter, BaxterConfig
 from twin.world import World
@@ -273,6 +282,7 @@ def test_domain_lighting_and_mount_jitter_reach_the_camera(scene):
 
 def test_the_config_round_trips_through_the_episode_meta():
     import json
+
     config = CameraConfig(size=(64, 64), rate_hz=5.0, noise=DepthNoiseConfig(dropout=0.01))
     meta = json.loads(json.dumps(config.to_meta()))
     assert meta["region"] == [220, 160, 444, 384] and meta["size"] == [64, 64]

@@ -20,24 +20,50 @@ from twin.export import FAILURE_FOLDERS, export_failure
 REGION = [220, 160, 444, 384]
 
 
-def fake_episode(action: str = "push", seed: int = 0, label: str = "success", *, frames: int = 6, size: int = 8,
-                 onset_s: float | None = None, rng_seed: int | None = None) -> Episode:
+def fake_episode(
+    action: str = "push",
+    seed: int = 0,
+    label: str = "success",
+    *,
+    frames: int = 6,
+    size: int = 8,
+    onset_s: float | None = None,
+    rng_seed: int | None = None,
+) -> Episode:
     """A small episode of random arrays with the meta fields readers rely on."""
     rng = np.random.default_rng(seed if rng_seed is None else rng_seed)
     rate, duration = 16_000, frames / 10
     n_joints = int(duration * 50)
     return Episode(
-        id=f"{action}-{label}-{seed:06d}", action=action, seed=seed, label=label,
-        cause="none" if label == "success" else "misaligned_grasp", intended=label, onset_s=onset_s,
+        id=f"{action}-{label}-{seed:06d}",
+        action=action,
+        seed=seed,
+        label=label,
+        cause="none" if label == "success" else "misaligned_grasp",
+        intended=label,
+        onset_s=onset_s,
         duration_s=duration,
         rgb=rng.integers(0, 256, (frames, size, size, 3), dtype=np.uint8),
         depth=rng.integers(0, 2000, (frames, size, size), dtype=np.uint16),
-        frame_t=np.arange(frames) / 10.0, audio=rng.uniform(-0.5, 0.5, int(duration * rate)).astype(np.float32),
-        audio_t0=0.0, joint_t=np.arange(n_joints) / 50.0, joint_q=rng.normal(size=(n_joints, 7)).astype(np.float32),
-        phases={"approach": [0.0, duration / 3], "manipulate": [duration / 3, 2 * duration / 3],
-                "retreat": [2 * duration / 3, duration]},
-        meta={"action": action, "seed": seed, "label": label, "camera": {"region": REGION, "size": [size, size]},
-              "audio": {"sample_rate": rate}, "scene": {"objects": [("cube", 0.05)]}})
+        frame_t=np.arange(frames) / 10.0,
+        audio=rng.uniform(-0.5, 0.5, int(duration * rate)).astype(np.float32),
+        audio_t0=0.0,
+        joint_t=np.arange(n_joints) / 50.0,
+        joint_q=rng.normal(size=(n_joints, 7)).astype(np.float32),
+        phases={
+            "approach": [0.0, duration / 3],
+            "manipulate": [duration / 3, 2 * duration / 3],
+            "retreat": [2 * duration / 3, duration],
+        },
+        meta={
+            "action": action,
+            "seed": seed,
+            "label": label,
+            "camera": {"region": REGION, "size": [size, size]},
+            "audio": {"sample_rate": rate},
+            "scene": {"objects": [("cube", 0.05)]},
+        },
+    )
 
 
 def same_episode(a: Episode, b: Episode) -> None:
@@ -205,8 +231,11 @@ def test_one_writer_at_a_time(tmp_path):
 
 def test_failure_export_is_read_back_by_the_monitor(tmp_path):
     native, out = tmp_path / "native", tmp_path / "failure"
-    episodes = [fake_episode("pick_place", 1), fake_episode("pour", 2, "overflow", frames=5, onset_s=0.25),
-                fake_episode("stack_tower", 3, "collision", frames=4, onset_s=0.1)]
+    episodes = [
+        fake_episode("pick_place", 1),
+        fake_episode("pour", 2, "overflow", frames=5, onset_s=0.25),
+        fake_episode("stack_tower", 3, "collision", frames=4, onset_s=0.1),
+    ]
     episodes[1].audio_t0 = 0.05  # the microphone started after the first frame: the wav is padded to it
     for ep in episodes:
         write_episode(native, ep)
@@ -229,7 +258,7 @@ def test_failure_export_is_read_back_by_the_monitor(tmp_path):
         assert loaded.rgb[:, :y0].max() == 0 and loaded.depth[:, :, :x0].max() == 0
         block = (x1 - x0) // ep.rgb.shape[2]  # 8 px stored -> 28 px blocks (nearest for depth)
         assert np.array_equal(loaded.depth[:, y0:y1:block, x0:x1:block], ep.depth)
-        corner = loaded.rgb[0, y0: y0 + block // 2, x0: x0 + block // 2]
+        corner = loaded.rgb[0, y0 : y0 + block // 2, x0 : x0 + block // 2]
         assert np.abs(corner.astype(int) - ep.rgb[0, 0, 0]).max() <= 1
     header = (out / "pour_annotation.txt").read_text().splitlines()
     assert header == ["name,label,type,start", "pour-overflow-000002,1,overflow,0.2500"]

@@ -10,8 +10,16 @@ import pybullet
 import pytest
 from pybullet_utils.bullet_client import BulletClient
 
-from twin.domain import (TEXTURES, Domain, DomainConfig, apply_table_appearance, domain_config_from_dict,
-                         load_domain_config, sample_domain, table_texture_image)
+from twin.domain import (
+    TEXTURES,
+    Domain,
+    DomainConfig,
+    apply_table_appearance,
+    domain_config_from_dict,
+    load_domain_config,
+    sample_domain,
+    table_texture_image,
+)
 
 
 def test_same_seed_same_domain_and_draws_stay_in_their_ranges():
@@ -45,8 +53,14 @@ def test_a_domain_survives_json_and_feeds_the_scene_per_object():
 
 
 def test_a_fixed_range_fixes_the_value():
-    config = domain_config_from_dict({"audio_snr_db": [20, 20], "table_textures": ["checker"],
-                                      "camera_position_jitter_mm": 0, "light_elevation_deg": [90, 90]})
+    config = domain_config_from_dict(
+        {
+            "audio_snr_db": [20, 20],
+            "table_textures": ["checker"],
+            "camera_position_jitter_mm": 0,
+            "light_elevation_deg": [90, 90],
+        }
+    )
     for seed in range(5):
         d = sample_domain(config, seed)
         assert d.audio_snr_db == 20.0 and d.table_texture == "checker" and d.camera_offset_m == (0.0, 0.0, 0.0)
@@ -67,15 +81,18 @@ def test_a_file_overrides_fields_and_keeps_the_rest(tmp_path, suffix):
     assert 0 <= d.audio_snr_db <= 5 and len(d.object_rgbs) == 4 and d.table_texture_tiles in (2, 3)
 
 
-@pytest.mark.parametrize("content, message", [
-    ({"audio_snr": [0, 5], "light_colour": 1}, r"unknown field\(s\) \['audio_snr', 'light_colour'\]"),
-    ({"light_ambient": [0.8, 0.2]}, "'light_ambient' has lo > hi"),
-    ({"light_ambient": 0.5}, "'light_ambient' must be a range"),
-    ({"table_texture_tiles": [2.5, 4]}, "'table_texture_tiles' must hold integers"),
-    ({"table_textures": ["marble"]}, "'table_textures' must be a non-empty list"),
-    ({"object_saturation": [0.5, 1.5]}, r"'object_saturation' must lie in \[0.0, 1.0\]"),
-    ({"camera_angle_jitter_deg": "big"}, "'camera_angle_jitter_deg' must be a number"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ({"audio_snr": [0, 5], "light_colour": 1}, r"unknown field\(s\) \['audio_snr', 'light_colour'\]"),
+        ({"light_ambient": [0.8, 0.2]}, "'light_ambient' has lo > hi"),
+        ({"light_ambient": 0.5}, "'light_ambient' must be a range"),
+        ({"table_texture_tiles": [2.5, 4]}, "'table_texture_tiles' must hold integers"),
+        ({"table_textures": ["marble"]}, "'table_textures' must be a non-empty list"),
+        ({"object_saturation": [0.5, 1.5]}, r"'object_saturation' must lie in \[0.0, 1.0\]"),
+        ({"camera_angle_jitter_deg": "big"}, "'camera_angle_jitter_deg' must be a number"),
+    ],
+)
 def test_bad_overrides_name_the_field_and_the_file(tmp_path, content, message):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(content))
@@ -103,8 +120,10 @@ def test_table_textures_have_the_domain_colour_and_pattern():
     assert np.all(plain == np.round(np.array([0.5, 0.4, 0.3]) * 255).astype(np.uint8))
     checker = table_texture_image(dataclasses.replace(base, table_texture="checker"), 64, 64).astype(float)
     assert np.allclose(checker[0, 0] / checker[0, 16], 1.2 / 0.8, rtol=0.02)  # squares of 16 px alternate
-    noise = [table_texture_image(dataclasses.replace(base, table_texture="noise", table_texture_seed=s), 64, 64)
-             for s in (0, 0, 1)]
+    noise = [
+        table_texture_image(dataclasses.replace(base, table_texture="noise", table_texture_seed=s), 64, 64)
+        for s in (0, 0, 1)
+    ]
     assert np.array_equal(noise[0], noise[1]) and not np.array_equal(noise[0], noise[2])
     assert noise[0].std() > 2
     wide = table_texture_image(dataclasses.replace(base, table_texture="checker"), 96, 48)
@@ -121,16 +140,29 @@ def test_the_table_appearance_reaches_the_renderer():
         projection = pybullet.computeProjectionMatrixFOV(40, 1, 0.1, 3)
 
         def look() -> np.ndarray:
-            rgb = client.getCameraImage(48, 48, view, projection, renderer=pybullet.ER_TINY_RENDERER,
-                                        lightDirection=[0, 0, 1], lightAmbientCoeff=0.5,
-                                        lightDiffuseCoeff=0.3, lightSpecularCoeff=0.0)[2]
+            rgb = client.getCameraImage(
+                48,
+                48,
+                view,
+                projection,
+                renderer=pybullet.ER_TINY_RENDERER,
+                lightDirection=[0, 0, 1],
+                lightAmbientCoeff=0.5,
+                lightDiffuseCoeff=0.3,
+                lightSpecularCoeff=0.0,
+            )[2]
             return np.asarray(rgb, dtype=float).reshape(48, 48, 4)[..., :3]
 
         assert apply_table_appearance(client, table, Domain(table_rgb=(0.8, 0.1, 0.1))) is None
         red = look()
         assert red[..., 0].mean() > 3 * red[..., 1].mean()
-        sheet = apply_table_appearance(client, table, Domain(
-            table_rgb=(0.1, 0.1, 0.8), table_texture="checker", table_texture_contrast=0.5, table_texture_tiles=2))
+        sheet = apply_table_appearance(
+            client,
+            table,
+            Domain(
+                table_rgb=(0.1, 0.1, 0.8), table_texture="checker", table_texture_contrast=0.5, table_texture_tiles=2
+            ),
+        )
         checker = look()
         assert checker[..., 2].mean() > 3 * checker[..., 0].mean()
         bright, dark = checker[12, 12, 2], checker[12, 36, 2]  # two neighbouring squares of the 2x2 board

@@ -28,8 +28,9 @@ def test_underestimated_contents_drawn_before_the_particle_bound_fill_the_source
     spec = sample_scene("pour", None, 0)
     FailureSpec("contents_underestimated", "overflow", {"fill_ratio": 2.5, "target_radius_m": 0.03}).prepare_scene(spec)
     source = spec.object(spec.particles.container)
-    assert spec.particles.count == len(shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth,
-                                                                      spec.particles.radius))
+    assert spec.particles.count == len(
+        shapes.pack_spheres_in_cylinder(source.inner_radius, source.inner_depth, spec.particles.radius)
+    )
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -44,8 +45,9 @@ def test_a_pushed_object_made_tall_stands_tall_against_its_longest_side(seed) ->
 def test_a_cause_without_aspect_keeps_scaling_the_height_only() -> None:
     spec = sample_scene("pick_place", None, 0)
     before = spec.by_role("primary")[-1].size
-    FailureSpec("release_too_high", "overturn", {"release_height_m": 0.04, "height_scale": 2.0, "tilt_deg": 30.0}
-                ).prepare_scene(spec)
+    FailureSpec(
+        "release_too_high", "overturn", {"release_height_m": 0.04, "height_scale": 2.0, "tilt_deg": 30.0}
+    ).prepare_scene(spec)
     after = spec.by_role("primary")[-1].size
     assert after[:2] == before[:2] and after[2] == pytest.approx(2.0 * before[2], abs=1e-6)
 
@@ -68,11 +70,15 @@ def test_the_secondary_put_on_a_carry_path_stands_clear_of_every_object(action) 
         start = np.array((primary.x, primary.y))
         end_obj = spec.goal if spec.goal is not None else spec.by_role("target")[0]
         end = np.array((end_obj.x, end_obj.y))
-        blockers = [o for o in spec.by_role("secondary")
-                    if _segment_distance(np.array((o.x, o.y)), start, end) < o.footprint_radius + primary.footprint_radius]
+        blockers = [
+            o
+            for o in spec.by_role("secondary")
+            if _segment_distance(np.array((o.x, o.y)), start, end) < o.footprint_radius + primary.footprint_radius
+        ]
         assert blockers, f"{action} seed {seed}: nothing stands on the carry path"
         for o in spec.objects:
             for b in blockers:
                 if o is not b:
-                    assert np.hypot(o.x - b.x, o.y - b.y) >= o.footprint_radius + b.footprint_radius, \
+                    assert np.hypot(o.x - b.x, o.y - b.y) >= o.footprint_radius + b.footprint_radius, (
                         f"{action} seed {seed}: {b.name} overlaps {o.name}"
+                    )

@@ -15,6 +15,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from test_dataset import fake_episode
 
 from monitor import data as monitor_data
 from twin import generate as gen
@@ -22,14 +23,13 @@ from twin.dataset import Dataset, DatasetError, file_sha256, pack_episode
 from twin.generate import EpisodeFailure, GenerateConfig, generate, make_episode, plan
 from twin.labels import ACTIONS, TABLE_II
 
-from test_dataset import fake_episode
-
 REPO = Path(__file__).resolve().parents[2]
 REAL = dict(episodes=4, actions=("push",), camera_size=16, workers=2, progress=False)
 """Real runs: four push episodes (~2 s of CPU each at 16 px)."""
 
 
 # -- the plan ---------------------------------------------------------------------------------------
+
 
 def test_plan_is_deterministic_extends_and_has_unique_ids():
     first = plan(60, "paper", ACTIONS, seed=3)
@@ -49,8 +49,15 @@ def test_paper_mix_follows_table_ii_and_balanced_is_even():
             for label, paper in row.items():
                 assert abs(counts[(action, label)] - paper * n / total) < 1.0, (n, action, label)
     counts = Counter((r.action, r.intended) for r in plan(90, "balanced", ("pour", "push")))
-    assert set(counts) == {("pour", "success"), ("pour", "overflow"), ("pour", "spill"), ("push", "success"),
-                           ("push", "collision"), ("push", "miss"), ("push", "overturn")}
+    assert set(counts) == {
+        ("pour", "success"),
+        ("pour", "overflow"),
+        ("pour", "spill"),
+        ("push", "success"),
+        ("push", "collision"),
+        ("push", "miss"),
+        ("push", "overturn"),
+    }
     assert max(counts.values()) - min(counts.values()) <= 1
 
 
@@ -69,6 +76,7 @@ def test_a_failure_type_the_action_cannot_show_quotes_table_ii():
 
 
 # -- the run loop, with an in-process backend of fake episodes ------------------------------------
+
 
 class FakeBackend:
     """Finishes each request at once: a small fake episode, a recording error, or a Ctrl-C."""
@@ -171,17 +179,34 @@ def test_ctrl_c_keeps_what_finished(tmp_path, monkeypatch):
 
 # -- real runs --------------------------------------------------------------------------------------
 
+
 def _cli(out: Path) -> list[str]:
-    return [sys.executable, "-m", "policies.cli", "generate", "--out", str(out), "--episodes", str(REAL["episodes"]),
-            "--actions", *REAL["actions"], "--camera-size", str(REAL["camera_size"]),
-            "--workers", "1", "--json", "--no-progress"]  # one in flight: each signal lands mid-episode
+    return [
+        sys.executable,
+        "-m",
+        "policies.cli",
+        "generate",
+        "--out",
+        str(out),
+        "--episodes",
+        str(REAL["episodes"]),
+        "--actions",
+        *REAL["actions"],
+        "--camera-size",
+        str(REAL["camera_size"]),
+        "--workers",
+        "1",
+        "--json",
+        "--no-progress",
+    ]  # one in flight: each signal lands mid-episode
 
 
 def _start_and_stop(out: Path, sig: int, after_lines: int, timeout_s: float = 90.0) -> subprocess.Popen:
     """Run `fino-twin generate` and send `sig` once the manifest holds `after_lines` lines."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen(_cli(out), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        _cli(out), cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     manifest, deadline = out / "manifest.jsonl", time.monotonic() + timeout_s
     while not (manifest.exists() and len(manifest.read_text().splitlines()) >= after_lines):
         assert proc.poll() is None, f"generate ended early: {proc.communicate()}"
@@ -238,8 +263,9 @@ def test_a_damaged_file_is_made_again_bit_for_bit(resumed):
 
 def test_ray_backend_makes_the_same_episodes(resumed, tmp_path):
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}})
+    ray.init(
+        num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}}
+    )
     try:
         summary = generate(GenerateConfig(out=tmp_path / "ray", backend="ray", **{**REAL, "episodes": 1}))
     finally:

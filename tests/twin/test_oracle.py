@@ -72,8 +72,9 @@ def test_a_small_block_held_with_the_gripper_reading_closed_is_no_missed_grasp()
         oracle = OutcomeOracle("stack_tower", world, scene, robot)
         watch(world, oracle, 0.1)  # the gripper is open at the start
         block = world.body("block_1")
-        world.client.resetBasePositionAndOrientation(block, (robot.gripper_pose("right")[0] + [0, 0, 0.01]).tolist(),
-                                                     [0, 0, 0, 1])
+        world.client.resetBasePositionAndOrientation(
+            block, (robot.gripper_pose("right")[0] + [0, 0, 0.01]).tolist(), [0, 0, 0, 1]
+        )
         robot.set_gripper("right", 0.16, teleport=True)  # the fingers at the block (a grasp closes at the object)
         robot.set_gripper("right", 0.0)
         for tick in range(240):  # held still until the fingers have it
@@ -82,7 +83,9 @@ def test_a_small_block_held_with_the_gripper_reading_closed_is_no_missed_grasp()
             world.step()
             oracle.observe()
         assert robot.gripper_opening("right") < 0.5  # reads closed ...
-        assert {p[3] for p in world.client.getContactPoints(bodyA=robot.id, bodyB=block)} == set(robot.finger_links("right"))
+        assert {p[3] for p in world.client.getContactPoints(bodyA=robot.id, bodyB=block)} == set(
+            robot.finger_links("right")
+        )
         assert oracle.miss_onset is None  # ... but holds block_1: block_2 is not missed
         robot.set_gripper("right", 1.0)  # drop it, close on nothing
         watch(world, oracle, 0.5)
@@ -101,8 +104,10 @@ def test_a_tipped_box_is_overturn_with_its_onset(make) -> None:
     tipped_at = world.time_s
     size = scene.spec.object(scene.primary).size
     world.client.resetBasePositionAndOrientation(
-        body, [pos[0], pos[1], scene.spec.table.top_z + 0.5 * min(size) + 0.01],
-        pybullet.getQuaternionFromEuler([np.pi / 2, 0, 0]))
+        body,
+        [pos[0], pos[1], scene.spec.table.top_z + 0.5 * min(size) + 0.01],
+        pybullet.getQuaternionFromEuler([np.pi / 2, 0, 0]),
+    )
     watch(world, oracle, 0.5)
     outcome = oracle.outcome(None)
     assert tilt_deg(world.pose(scene.primary)[1]) > 45
@@ -118,7 +123,9 @@ def test_a_displaced_neighbour_is_collision(make) -> None:
     primary = world.body(scene.primary)
     size = scene.spec.object(scene.primary).size
     # throw the manipulated object at its neighbour
-    world.client.resetBasePositionAndOrientation(primary, [pos[0] - 0.08, pos[1], scene.spec.table.top_z + 0.5 * size[2] + 0.002], [0, 0, 0, 1])
+    world.client.resetBasePositionAndOrientation(
+        primary, [pos[0] - 0.08, pos[1], scene.spec.table.top_z + 0.5 * size[2] + 0.002], [0, 0, 0, 1]
+    )
     world.client.resetBaseVelocity(primary, [2.5, 0.0, 0.0])
     hit_from = world.time_s
     watch(world, oracle, 1.0)
@@ -167,12 +174,17 @@ def test_particles_outside_the_target_are_overflow_when_full_else_spill(make, fu
     oracle.capacity = inside_n if full else n * 4  # what the target holds decides full or not
     bottom = tpos[2] - 0.5 * target.size[2] + target.wall
     ring = np.linspace(0, 2 * np.pi, inside_n, endpoint=False)
-    inside = np.column_stack([tpos[0] + 0.4 * target.inner_radius * np.cos(ring),
-                              tpos[1] + 0.4 * target.inner_radius * np.sin(ring),
-                              bottom + r + 0.001 + 2.2 * r * np.arange(inside_n) / max(inside_n, 1)])
+    inside = np.column_stack(
+        [
+            tpos[0] + 0.4 * target.inner_radius * np.cos(ring),
+            tpos[1] + 0.4 * target.inner_radius * np.sin(ring),
+            bottom + r + 0.001 + 2.2 * r * np.arange(inside_n) / max(inside_n, 1),
+        ]
+    )
     table = scene.spec.table.top_z
-    outside = np.array([[tpos[0] + 0.5 * target.size[0] + 0.03 + 0.02 * k, tpos[1], table + r + 0.001]
-                        for k in range(n - inside_n)])
+    outside = np.array(
+        [[tpos[0] + 0.5 * target.size[0] + 0.03 + 0.02 * k, tpos[1], table + r + 0.001] for k in range(n - inside_n)]
+    )
     _place_particles(world, scene, np.vstack([inside, outside]))
     watch(world, oracle, 0.3)
     outcome = oracle.outcome(None)
@@ -193,9 +205,13 @@ def test_content_that_never_left_the_containers_falls_back_to_overflow_when_full
     oracle.capacity = moved if full else 4 * len(scene.particles)
     bottom = tpos[2] - 0.5 * target.size[2] + target.wall
     ring = np.linspace(0, 2 * np.pi, moved, endpoint=False)
-    inside = np.column_stack([tpos[0] + 0.4 * target.inner_radius * np.cos(ring),
-                              tpos[1] + 0.4 * target.inner_radius * np.sin(ring),
-                              bottom + r + 0.001 + 2.2 * r * np.arange(moved) / moved])
+    inside = np.column_stack(
+        [
+            tpos[0] + 0.4 * target.inner_radius * np.cos(ring),
+            tpos[1] + 0.4 * target.inner_radius * np.sin(ring),
+            bottom + r + 0.001 + 2.2 * r * np.arange(moved) / moved,
+        ]
+    )
     _place_particles(world, scene, inside)
     watch(world, oracle, 0.3)
     outcome = oracle.outcome(None)

@@ -12,8 +12,19 @@ import pytest
 
 from twin.domain import DomainConfig, sample_domain
 from twin.robot import Baxter
-from twin.scene import (ACTIONS, FINGER_REACH_M, GRIPPER_GAP_CLOSED_M, GRIPPER_GAP_OPEN_M, SceneConfig, SceneError,
-                        SceneSpec, build_scene, keepout_radius, nominal_path, sample_scene)
+from twin.scene import (
+    ACTIONS,
+    FINGER_REACH_M,
+    GRIPPER_GAP_CLOSED_M,
+    GRIPPER_GAP_OPEN_M,
+    SceneConfig,
+    SceneError,
+    SceneSpec,
+    build_scene,
+    keepout_radius,
+    nominal_path,
+    sample_scene,
+)
 from twin.world import World
 
 SEEDS = range(30)
@@ -61,8 +72,11 @@ def test_same_spec_builds_the_same_poses() -> None:
     for _ in range(2):
         with World() as w:
             scene = build_scene(w, spec, settle_s=0.5)
-            poses.append(np.concatenate([np.concatenate(w.pose(n)) for n in scene.body_names]
-                                        + [scene.particle_positions(w).ravel()]))
+            poses.append(
+                np.concatenate(
+                    [np.concatenate(w.pose(n)) for n in scene.body_names] + [scene.particle_positions(w).ravel()]
+                )
+            )
     np.testing.assert_array_equal(poses[0], poses[1])
 
 
@@ -77,10 +91,13 @@ def test_objects_inside_workspace_and_apart() -> None:
         assert t.top_z == pytest.approx(0.626)
         for o in spec.objects:
             r = o.footprint_radius
-            assert x0 + r - 1e-9 <= o.x <= x1 - r + 1e-9 and y0 + r - 1e-9 <= o.y <= y1 - r + 1e-9, (spec.action, o.name)
+            assert x0 + r - 1e-9 <= o.x <= x1 - r + 1e-9 and y0 + r - 1e-9 <= o.y <= y1 - r + 1e-9, (
+                spec.action,
+                o.name,
+            )
             assert o.z == pytest.approx(t.top_z + o.size[2] / 2, abs=1e-6)
         for i, a in enumerate(spec.objects):
-            for b in spec.objects[i + 1:]:
+            for b in spec.objects[i + 1 :]:
                 gap = math.hypot(a.x - b.x, a.y - b.y) - keepout_radius(spec.action, a) - keepout_radius(spec.action, b)
                 assert gap >= config.clearance_m - 1e-6, (spec.action, spec.seed, a.name, b.name, gap)
         if spec.action != "push":  # nothing within the open fingers' reach of a grasped object
@@ -160,9 +177,13 @@ def test_sizes_masses_and_surfaces_within_ranges() -> None:
                 assert within(sx, c.box_width_m) and within(sy, c.box_length_m) and within(sz, c.box_height_m)
                 assert within(o.mass, c.box_mass_kg)
             else:
-                radius, height = ((c.source_cup_radius_m, c.source_cup_height_m) if o.name == "source_cup"
-                                  else (c.cup_radius_m, c.cup_height_m) if o.kind == "cup"
-                                  else (c.container_radius_m, c.container_height_m))
+                radius, height = (
+                    (c.source_cup_radius_m, c.source_cup_height_m)
+                    if o.name == "source_cup"
+                    else (c.cup_radius_m, c.cup_height_m)
+                    if o.kind == "cup"
+                    else (c.container_radius_m, c.container_height_m)
+                )
                 assert within(sx / 2, radius) and within(sz, height) and within(o.wall, c.wall_m)
                 assert within(o.mass, c.cup_mass_kg if o.kind == "cup" else c.container_mass_kg)
                 assert o.wall >= 0.004
@@ -275,8 +296,10 @@ def test_cups_are_hollow(world) -> None:
     sphere = c.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.01)
     # one ball dropped at the centre, one just inside a wall: both end up on the inner bottom
     offsets = [(0.0, 0.0), (container.inner_radius - 0.012, 0.0)]
-    balls = [c.createMultiBody(0.01, sphere, -1, [container.x + dx, container.y + dy, container.z + 0.1])
-             for dx, dy in offsets]
+    balls = [
+        c.createMultiBody(0.01, sphere, -1, [container.x + dx, container.y + dy, container.z + 0.1])
+        for dx, dy in offsets
+    ]
     world.step(240)
     positions = np.array([c.getBasePositionAndOrientation(b)[0] for b in balls])
     assert scene.particles_inside(world, "container", positions).all()
@@ -296,8 +319,9 @@ def test_domain_sets_colours_and_table_texture(world) -> None:
         np.testing.assert_allclose(o.color[:3], domain.object_rgb(i, (0, 0, 0)), atol=1e-6)
     assert spec.table.texture == "checker"
     scene = build_scene(world, spec, settle_s=0.0)
-    np.testing.assert_allclose(world.client.getVisualShapeData(scene.ids["table"])[0][7][:3], domain.table_rgb,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        world.client.getVisualShapeData(scene.ids["table"])[0][7][:3], domain.table_rgb, atol=1e-6
+    )
     assert scene.table_sheet is not None  # the textured sheet on the table top
     assert not world.client.getCollisionShapeData(scene.table_sheet, -1)  # visual only
     with World() as other:

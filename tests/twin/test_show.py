@@ -5,18 +5,23 @@ from __future__ import annotations
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from test_dataset import fake_episode
 
 from policies.cli import main
 from twin.dataset import DatasetError, write_episode
 from twin.show import load_episode, phase_at, show
 
-from test_dataset import fake_episode
-
 
 def test_phase_at_follows_the_phase_marks():
     phases = {"approach": [0.0, 1.0], "manipulate": [1.0, 2.5], "retreat": [2.5, 3.0]}
     assert [phase_at(t, phases) for t in (0.0, 0.99, 1.0, 2.7, 3.0, 3.5)] == [
-        "approach", "approach", "manipulate", "retreat", "retreat", "-"]
+        "approach",
+        "approach",
+        "manipulate",
+        "retreat",
+        "retreat",
+        "-",
+    ]
 
 
 def test_show_writes_a_contact_sheet_and_a_gif(tmp_path):
