@@ -375,7 +375,7 @@ class FinoNet(nn.Module):
         x = _expect("frames", x, (None, cfg.vision_channels, S, S), "frame_stem")
         if cfg.frame_delta:
             if reference is None:
-                raise ValueError(f"FinoNet with frame_delta needs the sequence's first frame as frame_stem's reference")
+                raise ValueError("FinoNet with frame_delta needs the sequence's first frame as frame_stem's reference")
             reference = _expect("reference", reference, (None, cfg.vision_channels, S, S), "frame_stem")
         elif reference is not None:
             raise ValueError("frame_stem takes a reference only with frame_delta")

@@ -96,8 +96,13 @@ def test_kind_is_told_from_the_contents(tmp_path, native_dir, failure_dir):
 
 def test_split_is_stratified_seeded_and_70_10_20():
     records = [
-        D.Recording(id=f"{a}-{l}-{i}", action=a, label=l, source="native", path=None)
-        for a, l, n in (("push", "success", 40), ("push", "miss", 20), ("pour", "spill", 30), ("pour", "success", 10))
+        D.Recording(id=f"{a}-{label}-{i}", action=a, label=label, source="native", path=None)
+        for a, label, n in (
+            ("push", "success", 40),
+            ("push", "miss", 20),
+            ("pour", "spill", 30),
+            ("pour", "success", 10),
+        )
         for i in range(n)
     ]
     split = D.make_split(records, seed=3)

@@ -147,7 +147,10 @@ def test_domain_sets_room_noise_level_and_colour(scene):
     assert 20 * np.log10(np.sqrt(np.mean(audio**2))) == pytest.approx(-45.0, abs=1.5)
     # Brown noise: about 6 dB less power per octave.
     f, power = scipy.signal.welch(audio, fs=SR, nperseg=2048)
-    octave = lambda lo: power[(f >= lo) & (f < 2 * lo)].mean()
+
+    def octave(lo):
+        return power[(f >= lo) & (f < 2 * lo)].mean()
+
     slopes = [10 * np.log10(octave(2 * lo) / octave(lo)) for lo in (100, 200, 400, 800)]
     assert np.mean(slopes) == pytest.approx(-6.0, abs=1.5)
 
