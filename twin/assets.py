@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from twin.dataset import atomic_write
+from twin.fileio import atomic_write
 
 _CANDIDATES = (
     Path(__file__).resolve().parent.parent / "urdf",  # source checkout / editable install

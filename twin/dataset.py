@@ -24,15 +24,15 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 import zipfile
 from collections import Counter
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from twin.fileio import TMP_PREFIX, atomic_write, file_sha256
 
 if TYPE_CHECKING:  # twin.episode pulls in PyBullet; reading and writing files does not need it
     from twin.episode import Episode
@@ -42,7 +42,6 @@ VERSION = 1
 EPISODES_DIR = "episodes"
 MANIFEST = "manifest.jsonl"
 INFO = "dataset.json"
-_TMP_PREFIX = ".tmp-"
 
 MANIFEST_FIELDS = (
     "id",
@@ -176,10 +175,6 @@ def read_episode(path: str | os.PathLike, sha256: str | None = None) -> Episode:
         phases=phases,
         meta=meta,
     )
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()  # episode files are a few MB
 
 
 def write_episode(root: str | os.PathLike, episode: Episode | PackedEpisode) -> dict:
@@ -326,7 +321,7 @@ class Dataset:
 
     def remove_stale_temporaries(self) -> int:
         """Delete temporary files a killed writer left (call while holding `lock`)."""
-        stale = list(self.episodes_dir.glob(_TMP_PREFIX + "*")) + list(self.root.glob(_TMP_PREFIX + "*"))
+        stale = list(self.episodes_dir.glob(TMP_PREFIX + "*")) + list(self.root.glob(TMP_PREFIX + "*"))
         for p in stale:
             p.unlink(missing_ok=True)
         return len(stale)
@@ -417,50 +412,10 @@ class _FolderLock:
 # -- helpers --------------------------------------------------------------------------------------
 
 
-@contextmanager
-def atomic_path(path: Path, suffix: str = ""):
-    """Yield a temporary file name beside `path` to write to; when the block ends without error the file is
-    fsynced and renamed to `path`, otherwise removed (`path` is then left as it was)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_TMP_PREFIX + path.name + ".", suffix=suffix)
-    try:
-        os.fchmod(fd, file_mode())  # mkstemp makes 0600; a data set is meant to be shared
-        os.close(fd)
-        yield tmp
-        _fsync(tmp)
-        os.replace(tmp, path)
-        tmp = None
-        _fsync(path.parent)
-    finally:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write `data` to `path` atomically (see `atomic_path`)."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        fh.write(data)
-
-
-def file_mode() -> int:
-    """Permissions of a new file under the process umask (what open() would give)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
 def _last_byte(path: Path) -> bytes:
     with open(path, "rb") as fh:
         fh.seek(-1, os.SEEK_END)
         return fh.read(1)
-
-
-def _fsync(path: str | Path) -> None:
-    """fsync a file or a folder (the rename of a new file is durable once its folder is synced)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _write_error(folder: Path, exc: OSError) -> DatasetError:

@@ -41,7 +41,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twin.dataset import Dataset, DatasetError, atomic_write, read_episode, to_json
+from twin.dataset import Dataset, DatasetError, read_episode, to_json
+from twin.fileio import atomic_write
 
 if TYPE_CHECKING:
     from twin.episode import Episode

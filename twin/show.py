@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.dataset import Dataset, DatasetError, atomic_path, read_episode
+from twin.dataset import Dataset, DatasetError, read_episode
 from twin.episode import Episode
+from twin.fileio import atomic_path
 
 PHASE_COLOURS = {"approach": "tab:blue", "manipulate": "tab:orange", "retreat": "tab:green"}
 SHEET_FRAMES = 8
@@ -174,7 +175,7 @@ def write_movie(ep: Episode, path: Path) -> Path:
 
         h, w = frames[0].shape[:2]
         with atomic_path(path, suffix=".mp4") as tmp:
-            writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
             if not writer.isOpened():
                 raise DatasetError(f"OpenCV cannot write MP4 video to {path}")
             for frame in frames:

@@ -13,6 +13,7 @@ import pytest
 
 from monitor import data as monitor_data
 from twin import dataset as ds
+from twin import fileio
 from twin.dataset import Dataset, DatasetError, read_episode, write_episode
 from twin.episode import Episode
 from twin.export import FAILURE_FOLDERS, export_failure
@@ -117,7 +118,7 @@ def test_disk_full_is_a_clear_error_and_leaves_no_partial_file(tmp_path, monkeyp
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(ds, "_fsync", full)
+    monkeypatch.setattr(fileio, "fsync", full)
     with pytest.raises(DatasetError, match=r"output folder .*set/episodes: the disk is full"):
         data.write(fake_episode())
     assert list((tmp_path / "set" / "episodes").iterdir()) == []

@@ -19,7 +19,8 @@ from test_dataset import fake_episode
 
 from monitor import data as monitor_data
 from twin import generate as gen
-from twin.dataset import Dataset, DatasetError, file_sha256, pack_episode
+from twin.dataset import Dataset, DatasetError, pack_episode
+from twin.fileio import file_sha256
 from twin.generate import EpisodeFailure, GenerateConfig, generate, make_episode, plan
 from twin.labels import ACTIONS, TABLE_II
 
