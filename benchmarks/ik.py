@@ -22,8 +22,8 @@ import random
 import time
 
 import numpy as np
-import pybullet
 
+from twin.bullet import pybullet
 from twin.kinematics import ArmKinematics, IKError
 from twin.robot import Baxter, BaxterConfig
 from twin.world import World

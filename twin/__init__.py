@@ -3,4 +3,4 @@
 This package never imports torch: it produces episodes and knows nothing of networks.
 """
 
-from twin import world as _world  # noqa: E402,F401  imports pybullet with its start-up banner silenced
+from twin import bullet as _bullet  # noqa: F401  imports pybullet with its start-up banner silenced

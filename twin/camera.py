@@ -24,10 +24,10 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
-import pybullet
 from scipy.spatial.transform import Rotation
 from scipy.special import ndtri
 
+from twin.bullet import pybullet
 from twin.domain import Domain
 from twin.robot import Baxter
 from twin.world import World

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pybullet
+
+from twin.bullet import pybullet
 
 try:
     import tomllib  # Python >= 3.11

@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-import pybullet
 
 from twin.assets import baxter_urdf, frozen_urdf
+from twin.bullet import pybullet
 from twin.world import World
 
 ARM_JOINTS = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")

@@ -28,9 +28,9 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
-import pybullet
 
 from twin import shapes
+from twin.bullet import pybullet
 from twin.domain import Domain, apply_table_appearance
 from twin.world import PhysicsError, World
 

@@ -19,7 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
+
+from twin.bullet import pybullet
 
 
 @dataclass(frozen=True)

@@ -7,36 +7,12 @@ body and joint is looked up by name rather than by index.
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import os
-import sys
 from dataclasses import dataclass
 
 import numpy as np
 
-
-@contextlib.contextmanager
-def _native_output_silenced():
-    """Send what native code writes to the process's stdout/stderr to /dev/null for a moment."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in (*saved, devnull):
-            os.close(fd)
-
-
-with _native_output_silenced():  # pybullet prints its build time on import
-    import pybullet
-    from pybullet_utils.bullet_client import BulletClient
+from twin.bullet import BulletClient, native_output_silenced, pybullet
 
 
 class _Client(BulletClient):
@@ -81,7 +57,7 @@ class World:
     def __init__(self, config: WorldConfig | None = None) -> None:
         self.config = config or WorldConfig()
         mode = pybullet.GUI if self.config.gui else pybullet.DIRECT
-        with _native_output_silenced():
+        with native_output_silenced():
             self.client = _Client(connection_mode=mode)
         self.client.setTimeStep(self.config.timestep_s)
         self.client.setGravity(0.0, 0.0, self.config.gravity)
@@ -130,7 +106,7 @@ class World:
         return body_id
 
     def load_urdf(self, name: str, path: str, position=(0, 0, 0), orientation=(0, 0, 0, 1), **kwargs) -> int:
-        with _native_output_silenced():  # the C++ importer narrates every merged link on stdout
+        with native_output_silenced():  # the C++ importer narrates every merged link on stdout
             body = self.client.loadURDF(str(path), list(position), list(orientation), **kwargs)
         return self.add_body(name, body)
 

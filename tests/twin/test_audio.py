@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-import pybullet
 import pytest
 import scipy.signal
 
 from twin.audio import AudioConfig, Microphone
+from twin.bullet import pybullet
 from twin.materials import MATERIAL_NAMES, MaterialMap, material, sample_modes
 from twin.robot import Baxter
 from twin.world import World

@@ -5,10 +5,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pybullet
 import pytest
 from scipy import ndimage
 
+from twin.bullet import pybullet
 from twin.camera import (
     CameraConfig,
     DepthNoiseConfig,

@@ -6,10 +6,9 @@ import dataclasses
 import json
 
 import numpy as np
-import pybullet
 import pytest
-from pybullet_utils.bullet_client import BulletClient
 
+from twin.bullet import BulletClient, pybullet
 from twin.domain import (
     TEXTURES,
     Domain,

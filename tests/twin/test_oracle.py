@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pybullet
 import pytest
 
+from twin.bullet import pybullet
 from twin.oracle import OutcomeOracle, tilt_deg
 from twin.robot import Baxter
 from twin.scene import build_scene, sample_scene

@@ -7,9 +7,9 @@ import json
 import math
 
 import numpy as np
-import pybullet
 import pytest
 
+from twin.bullet import pybullet
 from twin.domain import DomainConfig, sample_domain
 from twin.robot import Baxter
 from twin.scene import (
