@@ -27,7 +27,22 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor import features as F
+from monitor.features import (
+    FULL_FRAME,
+    FeatureConfig,
+    augment,
+    crop_box,
+    fit_windows,
+    mean_depth_m,
+    mfcc_windows,
+    normalize_mfcc,
+    observed_until,
+    preprocess_frames,
+    sample_indices,
+    samples_until,
+    visible,
+    windows_until,
+)
 from monitor.labels import (
     ACTIONS,
     AUDIO_MODALITIES,
@@ -360,7 +375,7 @@ def _read_failure(rec: Recording) -> Episode:
             audio, sample_rate = soundfile.read(rec.wav, dtype="float32")
         except RuntimeError as exc:
             raise ValueError(f"cannot read {rec.wav}: {exc}") from exc
-    return Episode(np.stack(rgb), np.stack(depth), frame_t, F.FULL_FRAME, audio, sample_rate, 0.0, None)
+    return Episode(np.stack(rgb), np.stack(depth), frame_t, FULL_FRAME, audio, sample_rate, 0.0, None)
 
 
 def read_episode(rec: Recording) -> Episode:
@@ -371,19 +386,19 @@ def read_episode(rec: Recording) -> Episode:
 def crop_side(rec: Recording, region: tuple) -> int:
     """Width in pixels of the crop `region` in a recording's stored frames (decodes the recording)."""
     ep = read_episode(rec)
-    x0, _, x1, _ = F.crop_box(region, ep.region, (ep.rgb.shape[2], ep.rgb.shape[1]))
+    x0, _, x1, _ = crop_box(region, ep.region, (ep.rgb.shape[2], ep.rgb.shape[1]))
     return x1 - x0
 
 
-def episode_features(rec: Recording, cfg: F.FeatureConfig, episode: Episode | None = None) -> EpisodeFeatures:
+def episode_features(rec: Recording, cfg: FeatureConfig, episode: Episode | None = None) -> EpisodeFeatures:
     """Decode and preprocess one recording (no cache)."""
     ep = read_episode(rec) if episode is None else episode
     try:
-        frames = F.preprocess_frames(ep.rgb, ep.depth, cfg, region=ep.region)
-        mfcc = None if ep.audio is None else F.mfcc_windows(ep.audio, ep.sample_rate, cfg, name=f"audio of {rec.id}")
+        frames = preprocess_frames(ep.rgb, ep.depth, cfg, region=ep.region)
+        mfcc = None if ep.audio is None else mfcc_windows(ep.audio, ep.sample_rate, cfg, name=f"audio of {rec.id}")
     except ValueError as exc:
         raise ValueError(f"{rec.id} ({rec.path}): {exc}") from exc
-    return EpisodeFeatures(frames, ep.frame_t, F.mean_depth_m(frames, cfg), mfcc, ep.audio_t0, ep.phases)
+    return EpisodeFeatures(frames, ep.frame_t, mean_depth_m(frames, cfg), mfcc, ep.audio_t0, ep.phases)
 
 
 # -- feature cache ----------------------------------------------------------------------------------------------
@@ -395,7 +410,7 @@ class FeatureCache:
     """Preprocessed frames (float16 .npy, read memory-mapped) and raw MFCCs per recording, under
     `root/<hash of the preprocessing settings>/`. root None: nothing is stored (every access decodes)."""
 
-    def __init__(self, root: Path | None, cfg: F.FeatureConfig):
+    def __init__(self, root: Path | None, cfg: FeatureConfig):
         self.cfg = cfg
         key = hashlib.sha1(json.dumps({k: getattr(cfg, k) for k in _CACHE_FIELDS}, sort_keys=True).encode()).hexdigest()
         self.dir = None if root is None else Path(root) / key[:16]
@@ -450,35 +465,35 @@ def default_cache_root(data: Path) -> Path:
 
 
 def frame_indices(
-    feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, rng: np.random.Generator | None = None
+    feat: EpisodeFeatures, cfg: FeatureConfig, *, until: float | None = None, rng: np.random.Generator | None = None
 ) -> np.ndarray:
     """Which frames of a recording form its input sequence (occlusion drop, then phase sampling)."""
-    return F.sample_indices(
-        feat.frame_t, F.visible(feat.mean_depth, cfg), cfg.n_frames, phases=feat.phases, until=until, rng=rng
+    return sample_indices(
+        feat.frame_t, visible(feat.mean_depth, cfg), cfg.n_frames, phases=feat.phases, until=until, rng=rng
     )
 
 
 def audio_windows_heard(
-    feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, name: str = "recording"
+    feat: EpisodeFeatures, cfg: FeatureConfig, *, until: float | None = None, name: str = "recording"
 ) -> int:
     """Complete MFCC windows of a recording's audio up to `until` (default: all of it)."""
     if feat.mfcc is None:
         raise ValueError(f"{name} has no audio, but the model needs it")
     if until is None:
         return len(feat.mfcc)
-    return min(len(feat.mfcc), F.windows_until(F.samples_until(until, feat.audio_t0, cfg.sample_rate), cfg))
+    return min(len(feat.mfcc), windows_until(samples_until(until, feat.audio_t0, cfg.sample_rate), cfg))
 
 
 def audio_input(
-    feat: EpisodeFeatures, cfg: F.FeatureConfig, *, until: float | None = None, name: str = "recording"
+    feat: EpisodeFeatures, cfg: FeatureConfig, *, until: float | None = None, name: str = "recording"
 ) -> np.ndarray:
     """(audio_windows, n_mfcc) network input from the audio heard up to `until` (default: all of it)."""
     windows = feat.mfcc[: audio_windows_heard(feat, cfg, until=until, name=name)]
-    return F.fit_windows(F.normalize_mfcc(windows, cfg), cfg.audio_windows)
+    return fit_windows(normalize_mfcc(windows, cfg), cfg.audio_windows)
 
 
 def until_fraction(feat: EpisodeFeatures, fraction: float) -> float:
-    return F.observed_until(feat.frame_t, fraction)
+    return observed_until(feat.frame_t, fraction)
 
 
 def observed_label(label: str, onset_s: float | None, until: float, horizon_s: float = 0.0) -> str:
@@ -554,7 +569,7 @@ class SequenceDataset:
 
     def cut_range(self, feat: EpisodeFeatures) -> tuple[float, float]:
         """Sim times between which a prefix may end: the first visible frame and the last frame."""
-        seen = feat.frame_t[F.visible(feat.mean_depth, self.cfg)] if self.vision else feat.frame_t
+        seen = feat.frame_t[visible(feat.mean_depth, self.cfg)] if self.vision else feat.frame_t
         return float(seen[0]) if seen.size else float(feat.frame_t[0]), float(feat.frame_t[-1])
 
     def prefix_item(
@@ -584,7 +599,7 @@ class SequenceDataset:
                 raise ValueError(f"{rec.id}: {exc}") from exc
             frames = np.asarray(feat.frames[idx], np.float32)
             if rng is not None:
-                frames = F.augment(frames, rng)
+                frames = augment(frames, rng)
         if self.audio:
             mfcc = audio_input(feat, self.cfg, until=until, name=rec.id)
         return {"frames": frames, "mfcc": mfcc}

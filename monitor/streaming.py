@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from monitor import features as F
+from monitor import features
 from monitor.checkpoint import Checkpoint, load_checkpoint
 
 
@@ -38,7 +38,7 @@ class StreamingMonitor:
         self.ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         self.model = self.ckpt.model.eval()
         self.mcfg = self.ckpt.config
-        self.features = F.FeatureConfig.from_dict(self.ckpt.features)
+        self.features = features.FeatureConfig.from_dict(self.ckpt.features)
         self.region = tuple(region) if region is not None else self.features.region
         self.labels = self.ckpt.labels
         self.reset()
@@ -71,10 +71,10 @@ class StreamingMonitor:
         if self.mcfg.uses_vision:
             if rgb is None or depth is None:
                 raise ValueError(f"FinoNet-{self.mcfg.modalities} needs rgb and depth in every update")
-            frame = F.preprocess_frames(
+            frame = features.preprocess_frames(
                 np.asarray(rgb)[None], np.asarray(depth)[None], self.features, region=self.region
             )
-            seen = bool(F.visible(F.mean_depth_m(frame, self.features), self.features)[0])
+            seen = bool(features.visible(features.mean_depth_m(frame, self.features), self.features)[0])
             if seen:
                 i = len(self._times)
                 self._frames[i] = torch.from_numpy(frame)[:, self.mcfg.vision_slice]
@@ -88,7 +88,7 @@ class StreamingMonitor:
         self._times.append(float(t))
         self._visible.append(seen)
         if self.mcfg.uses_audio and audio_chunk is not None and len(audio_chunk):
-            self._extend_audio(F.mono(audio_chunk, "audio_chunk"))
+            self._extend_audio(features.mono(audio_chunk, "audio_chunk"))
 
     def _stem(self, i: int, reference: int) -> torch.Tensor:
         """Stem of visible frame i in a sequence that begins with frame `reference` (cached)."""
@@ -101,12 +101,12 @@ class StreamingMonitor:
     def _extend_audio(self, chunk: np.ndarray) -> None:
         cfg = self.features
         self._pending = np.concatenate([self._pending, chunk])
-        complete = F.windows_until(self._pending.size, cfg)
+        complete = features.windows_until(self._pending.size, cfg)
         if complete == 0:
             return
         if self._n_windows < cfg.audio_windows:  # beyond that the batch pipeline clips too
             used = self._pending[: (complete - 1) * cfg.hop_length + cfg.n_fft]
-            self._windows.append(F.normalize_mfcc(F.mfcc_windows(used, cfg.sample_rate, cfg), cfg))
+            self._windows.append(features.normalize_mfcc(features.mfcc_windows(used, cfg.sample_rate, cfg), cfg))
         self._n_windows += complete
         self._pending = self._pending[complete * cfg.hop_length :]
 
@@ -117,7 +117,7 @@ class StreamingMonitor:
         if self.mcfg.uses_vision:
             if not any(self._visible):
                 raise ValueError(f"no visible frame yet ({self.frames_seen} updates, all occluded or none)")
-            idx = F.sample_indices(
+            idx = features.sample_indices(
                 np.array(self._times),
                 np.array(self._visible),
                 self.features.n_frames,
@@ -131,6 +131,6 @@ class StreamingMonitor:
             windows = (
                 np.concatenate(self._windows) if self._windows else np.zeros((0, self.features.n_mfcc), np.float32)
             )
-            mfcc = torch.from_numpy(F.fit_windows(windows, self.features.audio_windows))[None]
+            mfcc = torch.from_numpy(features.fit_windows(windows, self.features.audio_windows))[None]
         probs = torch.softmax(self.model.forward_from_stem(stem, mfcc), dim=1)[0]
         return dict(zip(self.labels, probs.tolist()))

@@ -5,7 +5,7 @@ import pytest
 import torch
 from conftest import CLASSES, PHASES, SR, synth_episode
 
-from monitor import features as F
+from monitor import features
 from monitor.checkpoint import load_checkpoint
 from monitor.ensemble import combine
 from monitor.model import FinoNet
@@ -14,15 +14,15 @@ from monitor.streaming import StreamingMonitor
 
 def batch_predict(ckpt, ep, upto: int, phases) -> np.ndarray:
     """What the batch pipeline predicts from frames 0..upto and the audio heard until then."""
-    cfg = F.FeatureConfig.from_dict(ckpt.features)
-    frames = F.preprocess_frames(ep["rgb"][: upto + 1], ep["depth"][: upto + 1], cfg)
+    cfg = features.FeatureConfig.from_dict(ckpt.features)
+    frames = features.preprocess_frames(ep["rgb"][: upto + 1], ep["depth"][: upto + 1], cfg)
     times = ep["frame_t"][: upto + 1]
-    idx = F.sample_indices(
-        times, F.visible(F.mean_depth_m(frames, cfg), cfg), cfg.n_frames, phases=phases, until=times[-1]
+    idx = features.sample_indices(
+        times, features.visible(features.mean_depth_m(frames, cfg), cfg), cfg.n_frames, phases=phases, until=times[-1]
     )
-    audio = ep["audio"][: F.samples_until(times[-1], 0.0, SR)]
+    audio = ep["audio"][: features.samples_until(times[-1], 0.0, SR)]
     x = torch.from_numpy(frames[idx][None])[:, :, ckpt.config.vision_slice]
-    m = torch.from_numpy(F.mfcc(audio, SR, cfg)[None])
+    m = torch.from_numpy(features.mfcc(audio, SR, cfg)[None])
     with torch.no_grad():
         return torch.softmax(ckpt.model(x, m), dim=1)[0].numpy()
 
@@ -49,7 +49,7 @@ def test_streaming_predictions_equal_the_batch_model(trained_run, phases, frame_
     heard = 0
     checked = 0
     for i, t in enumerate(ep["frame_t"]):
-        n = F.samples_until(t, 0.0, SR)
+        n = features.samples_until(t, 0.0, SR)
         monitor.update(ep["rgb"][i], ep["depth"][i], ep["audio"][heard:n], t)
         heard = n
         if i >= 3:  # a visible frame exists from the first one on
