@@ -16,6 +16,7 @@ from pathlib import Path
 from monitor import data as D
 from monitor.baselines import run_baselines
 from monitor.evaluate import evaluate
+from monitor.fileio import atomic_write
 from monitor.labels import MODALITIES, TABLE_TASKS
 from monitor.train import TrainConfig, model_config, train
 
@@ -151,8 +152,8 @@ def ablate(cfg: AblateConfig) -> dict:
             if all(m in results for m in ("rgb", "depth", "rgbd", "audio", "rgbda"))
         },
     }
-    D.atomic_write_text(out / "table3.json", json.dumps(table, indent=1))
-    D.atomic_write_text(out / "table3.md", table3_markdown(table))
+    atomic_write(out / "table3.json", json.dumps(table, indent=1))
+    atomic_write(out / "table3.md", table3_markdown(table))
     print(table3_markdown(table))
     return table
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from monitor.data import write_atomic
+from monitor.fileio import atomic_path
 from monitor.model import FinoNet, FinoNetConfig, FinoNetEnsemble
 
 FORMAT = "fino-twin/finonet-checkpoint"
@@ -73,7 +73,8 @@ def save_checkpoint(
         "seed": int(seed),
         "extra": _plain(dict(extra or {}), "extra"),
     }
-    write_atomic(path, lambda tmp: torch.save(payload, tmp))
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
 
 
 def load_checkpoint(

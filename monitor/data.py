@@ -43,6 +43,7 @@ from monitor.features import (
     visible,
     windows_until,
 )
+from monitor.fileio import TMP_PREFIX, atomic_path, atomic_write, file_sha256
 from monitor.labels import (
     ACTIONS,
     AUDIO_MODALITIES,
@@ -229,7 +230,7 @@ def _native_records(root: Path) -> list[Recording]:
 
 
 def _read_native(rec: Recording) -> Episode:
-    if rec.digest and len(rec.digest) == 64 and _sha256(rec.path) != rec.digest:
+    if rec.digest and len(rec.digest) == 64 and file_sha256(rec.path) != rec.digest:
         raise ValueError(f"{rec.path} does not match the sha256 in its manifest (changed or corrupt file)")
     try:
         with np.load(rec.path, allow_pickle=False) as npz:
@@ -440,7 +441,7 @@ class FeatureCache:
     @staticmethod
     def _store(entry: Path, feat: EpisodeFeatures) -> None:
         entry.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=entry.parent, prefix=".tmp-"))
+        tmp = Path(tempfile.mkdtemp(dir=entry.parent, prefix=TMP_PREFIX))
         np.save(tmp / "frames.npy", feat.frames.astype(np.float16))
         mfcc = np.zeros((0, 0), np.float32) if feat.mfcc is None else feat.mfcc
         np.savez(tmp / "arrays.npz", frame_t=feat.frame_t, mean_depth=feat.mean_depth, mfcc=mfcc)
@@ -640,7 +641,7 @@ def extend_split(split: dict[str, list[str]], records: list[Recording], seed: in
 
 def save_split(path: Path, split: dict[str, list[str]], *, seed: int, data: Path, **extra) -> None:
     """Write a split file: its seed, fractions and data folder, `extra` fields, then the three id lists."""
-    atomic_write_text(
+    atomic_write(
         path, json.dumps({"seed": seed, "fractions": SPLIT_FRACTIONS, "data": str(data), **extra, **split}, indent=1)
     )
 
@@ -692,31 +693,12 @@ def apply_split(
 
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call write(tmp) on a temporary file beside `path`, then rename it over `path` (all or nothing)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; the output is shared like any other
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Old name kept for policies/ until it uses `monitor.fileio.atomic_path` directly."""
+    with atomic_path(path) as tmp:
+        write(tmp)
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write a text file via a temporary name and os.replace, so readers never see half of it."""
-    write_atomic(path, lambda tmp: tmp.write_text(text))
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+atomic_write_text = atomic_write  # old name kept for policies/ until it uses monitor.fileio.atomic_write
 
 
 def _stamp(*paths: Path) -> str:

@@ -22,6 +22,7 @@ from pathlib import Path
 from monitor import data as D
 from monitor.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from monitor.evaluate import read_train_config, resolve_run
+from monitor.fileio import atomic_write
 from monitor.model import FinoNetEnsemble
 
 AGREE = ("data", "task", "modalities", "prefixes", "anticipation_s")
@@ -123,10 +124,8 @@ def build_ensemble(
         }
         for name, ckpt in zip(names, checkpoints)
     ]
-    D.atomic_write_text(out / "split.json", (resolved[0][0] / "split.json").read_text())
-    D.atomic_write_text(
-        out / "train_config.json", json.dumps({**configs[0], "out": str(out), "members": names}, indent=1)
-    )
+    atomic_write(out / "split.json", (resolved[0][0] / "split.json").read_text())
+    atomic_write(out / "train_config.json", json.dumps({**configs[0], "out": str(out), "members": names}, indent=1))
     first = checkpoints[0]
     save_checkpoint(
         out / "best.pt",

@@ -34,6 +34,7 @@ import torch
 from monitor import data as D
 from monitor.checkpoint import Checkpoint, load_checkpoint
 from monitor.features import FeatureConfig
+from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import CLASSES, DETECT, in_task, task_target
 from monitor.train import resolve_device
 
@@ -310,7 +311,7 @@ def evaluate(
 
     out_dir = run_dir if out is None else Path(out)
     metrics["plots"] = _plots(out_dir, metrics, per_sampling)
-    D.atomic_write_text(out_dir / "metrics.json", json.dumps(metrics, indent=1))
+    atomic_write(out_dir / "metrics.json", json.dumps(metrics, indent=1))
     return metrics
 
 
@@ -515,7 +516,8 @@ def _save(fig, path: Path) -> str:
 
     fig.tight_layout()
     try:
-        D.write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
     return str(path)

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from monitor.checkpoint import load_checkpoint
-from monitor.data import write_atomic
+from monitor.fileio import atomic_path
 from monitor.model import FinoNetConfig
 
 EXPORT_BATCH = 2  # example batch for tracing; the parity check runs another size to prove the axis is dynamic
@@ -76,7 +76,8 @@ def export_onnx(ckpt_path: str | os.PathLike, out_path: str | os.PathLike | None
         }
     )
     # one self-contained file (the paper model is ~0.3 GB, under protobuf's 2 GB limit)
-    write_atomic(out, lambda tmp: program.save(tmp, external_data=False))
+    with atomic_path(out) as tmp:
+        program.save(tmp, external_data=False)
     return out
 
 

@@ -28,6 +28,7 @@ from torch import nn
 from monitor import data as D
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.features import FeatureConfig
+from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import MODALITIES, TASKS, task_labels
 from monitor.model import FinoNet, FinoNetConfig, preset
 
@@ -253,7 +254,7 @@ def prepare_data(cfg: TrainConfig) -> RunData:
     if cfg.split is not None:
         split = D.load_split(cfg.split)
         if not own.exists():  # keep a copy beside the run, so that evaluate finds its test set
-            D.atomic_write_text(own, cfg.split.read_text())
+            atomic_write(own, cfg.split.read_text())
         elif D.load_split(own) != split:
             raise ValueError(f"{own} (the run's split) differs from --split {cfg.split}; choose another --out")
     elif own.exists():
@@ -283,7 +284,7 @@ def train(cfg: TrainConfig) -> Path:
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
     _check_resume(cfg)
-    D.atomic_write_text(out / "train_config.json", json.dumps(cfg.to_json(), indent=1))
+    atomic_write(out / "train_config.json", json.dumps(cfg.to_json(), indent=1))
     seed_everything(cfg.seed)
     run = prepare_data(cfg)
     mcfg = model_config(cfg)
@@ -400,9 +401,10 @@ def train(cfg: TrainConfig) -> Path:
             last_path, model, task=cfg.task, labels=labels, features=features.to_dict(), seed=cfg.seed, extra=extra
         )
         resume = {**state, "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
-        D.write_atomic(state_path, lambda tmp: torch.save(resume, tmp))
+        with atomic_path(state_path) as tmp:
+            torch.save(resume, tmp)
         history.append(entry)
-        D.atomic_write_text(out / "metrics.jsonl", "".join(json.dumps(h) + "\n" for h in history))
+        atomic_write(out / "metrics.jsonl", "".join(json.dumps(h) + "\n" for h in history))
         if cfg.progress:
             print(
                 f"epoch {epoch}: loss {entry['train_loss']:.4f}  train acc {entry['train_accuracy']:.3f}  "
