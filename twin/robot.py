@@ -14,6 +14,14 @@ from twin.world import World
 ARM_JOINTS = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
 SIDES = ("right", "left")
 FINGER_STROKE_M = 0.020833  # each finger's prismatic travel (URDF limit)
+# Measured in PyBullet (tests/twin/test_scene.py re-measures it): the gap between the right
+# electric gripper's finger-tip collision cylinders is 46.2 mm at opening 1.0 and 4.5 mm at 0.0.
+GRIPPER_GAP_OPEN_M = 0.0462
+GRIPPER_GAP_CLOSED_M = 0.0045
+FINGER_REACH_M = 0.045
+"""Measured likewise: from the grasp centre to the outer faces of the open fingers, 44 mm. Nothing
+else stands within it (plus `clearance_m`) of an object the gripper closes around."""
+PAD_CENTRE_M = 0.015  # centre of the finger pads, behind the gripper frame along its z axis
 VISUAL_DETAILS = ("auto", "coarse", "fine")
 
 

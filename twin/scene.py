@@ -32,20 +32,15 @@ import numpy as np
 from twin import shapes
 from twin.bullet import pybullet
 from twin.domain import Domain, apply_table_appearance
+from twin.labels import ACTIONS
+from twin.robot import FINGER_REACH_M, GRIPPER_GAP_OPEN_M
+from twin.targets import Targets
 from twin.world import PhysicsError, World
 
-ACTIONS = ("push", "pick_place", "pour", "put_in_container", "stack_tower")
 KINDS = ("block", "box", "cup", "container")
 ROLES = ("primary", "target", "secondary")
 MATERIALS = ("wood", "plastic", "ceramic", "glass", "metal", "cardboard", "rubber", "grain")
 
-# Measured in PyBullet (tests/twin/test_scene.py re-measures it): the gap between the right
-# electric gripper's finger-tip collision cylinders is 46.2 mm at opening 1.0 and 4.5 mm at 0.0.
-GRIPPER_GAP_OPEN_M = 0.0462
-GRIPPER_GAP_CLOSED_M = 0.0045
-FINGER_REACH_M = 0.045
-"""Measured likewise: from the grasp centre to the outer faces of the open fingers, 44 mm. Nothing
-else stands within it (plus `clearance_m`) of an object the gripper closes around."""
 FLOOR_MATERIAL = "plastic"
 """The floor (z = 0) is vinyl-like: what spilled grain and dropped objects land on beyond the table."""
 
@@ -917,8 +912,7 @@ class Scene:
         return list(self.ids)
 
     def targets(self, world: World):
-        """`twin.primitives.Targets` as a perfect perception system reads them from the current state."""
-        from twin.primitives import Targets  # the primitives' own type; imported late to keep scene free of them
+        """`Targets` as a perfect perception system reads them from the current state."""
 
         def observed(name: str) -> tuple[np.ndarray, np.ndarray, float]:
             obj = self.spec.object(name)

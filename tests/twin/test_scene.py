@@ -11,12 +11,9 @@ import pytest
 
 from twin.bullet import pybullet
 from twin.domain import DomainConfig, sample_domain
-from twin.robot import Baxter
+from twin.labels import ACTIONS
+from twin.robot import FINGER_REACH_M, GRIPPER_GAP_CLOSED_M, GRIPPER_GAP_OPEN_M, Baxter
 from twin.scene import (
-    ACTIONS,
-    FINGER_REACH_M,
-    GRIPPER_GAP_CLOSED_M,
-    GRIPPER_GAP_OPEN_M,
     SceneConfig,
     SceneError,
     SceneSpec,
