@@ -13,11 +13,13 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from monitor import data as D
 from monitor.baselines import run_baselines
+from monitor.cache import FeatureCache, default_cache_root
 from monitor.evaluate import evaluate
 from monitor.fileio import atomic_write
 from monitor.labels import MODALITIES, TABLE_TASKS
+from monitor.recordings import load_records
+from monitor.splits import apply_split, load_split, make_split, save_split
 from monitor.train import TrainConfig, model_config, train
 
 PAPER_TABLE_III = {
@@ -88,13 +90,13 @@ def ablate(cfg: AblateConfig) -> dict:
     """Train and evaluate every variant (resuming finished ones), run the baselines, write Table III."""
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    recset = D.load_records(cfg.data, need_audio=True)
+    recset = load_records(cfg.data, need_audio=True)
     if recset.skipped_no_audio:
         print(f"{len(recset.skipped_no_audio)} recording(s) without audio left out of every variant")
     split_path = out / "split.json"
     if not split_path.exists():
-        D.save_split(split_path, D.make_split(recset.records, cfg.seed), seed=cfg.seed, data=cfg.data)
-    parts = D.apply_split(recset, D.load_split(split_path), split_path)
+        save_split(split_path, make_split(recset.records, cfg.seed), seed=cfg.seed, data=cfg.data)
+    parts = apply_split(recset, load_split(split_path), split_path)
 
     results: dict[str, dict[str, dict]] = {}
     for task in cfg.tasks:
@@ -130,7 +132,7 @@ def ablate(cfg: AblateConfig) -> dict:
                 | {"sampling_f1": m["sampling"]["f1"], "ece": m["ece"], "run": m["run"]}
                 | ({"as_detection_f1": m["as_detection"]["f1"]} if "as_detection" in m else {})
             )
-        cache = D.FeatureCache(D.default_cache_root(cfg.data), _features(cfg))
+        cache = FeatureCache(default_cache_root(cfg.data), _features(cfg))
         for name, scores in run_baselines(parts, task, cache, cfg.seed).items():
             results.setdefault(name, {})[task] = _scores(scores)
 

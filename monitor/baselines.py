@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from monitor import data as D
+from monitor.cache import FeatureCache
+from monitor.dataset import frame_indices
 from monitor.evaluate import summary
 from monitor.labels import in_task, task_labels, task_target
+from monitor.recordings import Recording
 
 
 def mfcc_stats(windows: np.ndarray) -> np.ndarray:
@@ -99,7 +101,7 @@ def mfcc_svm(
     return summary(test_y, model.predict(test_x).tolist(), labels)
 
 
-def run_baselines(parts: dict[str, list[D.Recording]], task: str, cache: D.FeatureCache, seed: int = 0) -> dict:
+def run_baselines(parts: dict[str, list[Recording]], task: str, cache: FeatureCache, seed: int = 0) -> dict:
     """The baselines for a task on a split (train + val to fit, test to score)."""
     labels = task_labels(task)
     fit = [r for r in parts["train"] + parts["val"] if in_task(task, r.label)]
@@ -120,7 +122,7 @@ def run_baselines(parts: dict[str, list[D.Recording]], task: str, cache: D.Featu
         rows = []
         for r in records:
             feat = cache.features(r)
-            idx = D.frame_indices(feat, cache.cfg)  # the network's evaluation sequence
+            idx = frame_indices(feat, cache.cfg)  # the network's evaluation sequence
             rows.append(frame_change(feat.frames[idx[0]], feat.frames[idx[-1]], cache.cfg.depth_max_m))
         return np.stack(rows)
 
@@ -130,7 +132,7 @@ def run_baselines(parts: dict[str, list[D.Recording]], task: str, cache: D.Featu
     return out
 
 
-def _mfcc_of(cache: D.FeatureCache, rec: D.Recording) -> np.ndarray:
+def _mfcc_of(cache: FeatureCache, rec: Recording) -> np.ndarray:
     windows = cache.features(rec).mfcc
     if windows is None:
         raise ValueError(f"{rec.id} has no audio; the MFCC-SVM baseline needs it")

@@ -24,10 +24,12 @@ import numpy as np
 import torch
 from scipy.optimize import minimize_scalar
 
-from monitor import data as D
+from monitor.cache import FeatureCache
 from monitor.checkpoint import load_checkpoint, save_checkpoint
+from monitor.dataset import SequenceDataset
 from monitor.evaluate import calibration, read_train_config, resolve_run, run_data
 from monitor.features import FeatureConfig
+from monitor.splits import apply_split, load_split
 from monitor.train import predict_logits, resolve_device
 
 PREFIX_CUTS = (0.25, 0.5, 0.75)
@@ -82,7 +84,7 @@ def _nll(logits: torch.Tensor, targets: torch.Tensor, temperature: float) -> flo
     return float(torch.nn.functional.cross_entropy(logits / temperature, targets))
 
 
-def calibration_items(dataset: D.SequenceDataset, cuts: tuple[float, ...]) -> list[dict]:
+def calibration_items(dataset: SequenceDataset, cuts: tuple[float, ...]) -> list[dict]:
     """Every item of `dataset` whole, and, where its label by then is known, cut at each of `cuts`."""
     for cut in cuts:
         if not 0.0 < cut < 1.0:
@@ -122,12 +124,12 @@ def calibrate(
     if cuts is None:
         cuts = PREFIX_CUTS if trained.get("prefixes", 0.0) > 0 else ()
     data, recset, cache_root = run_data(run_dir, data, need_audio=ckpt.config.uses_audio, use_cache=use_cache)
-    val = D.apply_split(recset, D.load_split(split_path), split_path)["val"]
-    dataset = D.SequenceDataset(
+    val = apply_split(recset, load_split(split_path), split_path)["val"]
+    dataset = SequenceDataset(
         val,
         ckpt.task,
         ckpt.config.modalities,  # cuts labelled as the run learned them
-        D.FeatureCache(cache_root, FeatureConfig.from_dict(ckpt.features)),
+        FeatureCache(cache_root, FeatureConfig.from_dict(ckpt.features)),
         anticipation_s=trained.get("anticipation_s", 0.0),
     )
     if len(dataset) == 0:

@@ -386,7 +386,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _split(args: argparse.Namespace) -> int:
-    from monitor.data import write_split
+    from monitor.splits import write_split
 
     split, dealt = write_split(args.data, args.out, seed=args.seed, extend=args.extend)
     counts: dict = {name: len(ids) for name, ids in split.items()}

@@ -19,11 +19,11 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
-from monitor import data as D
 from monitor.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from monitor.evaluate import read_train_config, resolve_run
 from monitor.fileio import atomic_write
 from monitor.model import FinoNetEnsemble
+from monitor.splits import load_split
 
 AGREE = ("data", "task", "modalities", "prefixes", "anticipation_s")
 """Training settings the members must share: they decide which recordings a run is evaluated and calibrated
@@ -97,7 +97,7 @@ def build_ensemble(
         split_path = run_dir / "split.json"
         if not split_path.is_file():
             raise FileNotFoundError(f"{run_dir} has no split.json: its members' common test split is unknown")
-        splits.append(D.load_split(split_path))
+        splits.append(load_split(split_path))
         configs.append(read_train_config(run_dir) or {})
     for i in range(1, len(resolved)):
         if splits[i] != splits[0]:

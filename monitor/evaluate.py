@@ -31,11 +31,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from monitor import data as D
+from monitor.cache import EpisodeFeatures, FeatureCache, default_cache_root
 from monitor.checkpoint import Checkpoint, load_checkpoint
+from monitor.dataset import audio_input, audio_windows_heard, frame_indices, observed_label, until_fraction
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import CLASSES, DETECT, in_task, task_target
+from monitor.recordings import Recording, RecordSet, load_records
+from monitor.splits import apply_split, load_split
 from monitor.train import resolve_device
 
 FRACTIONS = tuple(round(0.1 * i, 1) for i in range(1, 11))
@@ -94,7 +97,7 @@ class SequencePredictor:
     @torch.no_grad()
     def predict(
         self,
-        feat: D.EpisodeFeatures,
+        feat: EpisodeFeatures,
         requests: list[tuple[float | None, np.random.Generator | None]],
         name: str = "recording",
     ) -> np.ndarray:
@@ -105,12 +108,12 @@ class SequencePredictor:
         idx = np.zeros((R, 0), np.int64)
         if self.mcfg.uses_vision:
             try:
-                idx = np.stack([D.frame_indices(feat, self.features, until=u, rng=r) for u, r in requests])
+                idx = np.stack([frame_indices(feat, self.features, until=u, rng=r) for u, r in requests])
             except ValueError as exc:
                 raise ValueError(f"{name}: {exc}") from exc
         heard = np.zeros((R, 1), np.int64)
         if self.mcfg.uses_audio:
-            heard[:, 0] = [D.audio_windows_heard(feat, self.features, until=u) for u, _ in requests]
+            heard[:, 0] = [audio_windows_heard(feat, self.features, until=u) for u, _ in requests]
         _, first, inverse = np.unique(np.hstack([idx, heard]), axis=0, return_index=True, return_inverse=True)
         stems = mfcc = None
         if self.mcfg.uses_vision:
@@ -132,7 +135,7 @@ class SequencePredictor:
             stems = torch.cat(per_frame)[torch.from_numpy(position.reshape(rows.shape))]  # (U, T, *stem_shape)
         if self.mcfg.uses_audio:
             mfcc = torch.from_numpy(
-                np.stack([D.audio_input(feat, self.features, until=requests[i][0], name=name) for i in first])
+                np.stack([audio_input(feat, self.features, until=requests[i][0], name=name) for i in first])
             ).to(self.device)
         logits = []
         for start in range(0, len(first), self.chunk):
@@ -228,7 +231,7 @@ def evaluate(
     records = [r for r in test if gate is not None or in_task(ckpt.task, r.label)]
     if not records:
         raise ValueError(f"the test set of {run_dir} on {data} has no recording for task {ckpt.task!r}")
-    cache = D.FeatureCache(cache_root, predictor.features)
+    cache = FeatureCache(cache_root, predictor.features)
 
     rows = _predict_all(predictor, cache, records, samplings, seed, progress)
     task_mask = np.array([in_task(ckpt.task, r.label) for r in records])
@@ -280,7 +283,7 @@ def evaluate(
         for i, point in enumerate(metrics["fraction_curve"]):
             for key, ahead in targets.items():  # f1_anticipated: against what happened by then + the run's horizon
                 expected = [
-                    task_target(ckpt.task, D.observed_label(r.label, r.onset_s, until, ahead))
+                    task_target(ckpt.task, observed_label(r.label, r.onset_s, until, ahead))
                     for r, until in zip(records, rows["untils"][:, i])
                 ]
                 point[key] = summary(np.array(expected), rows["fractions"][i].argmax(1), labels)["f1"]
@@ -303,7 +306,7 @@ def evaluate(
     if onsets.size:  # where in the execution the failures' evidence appeared (native onset_s, FAILURE `start`)
         metrics["onset_fraction"] = {"median": float(np.median(onsets)), "n": int(onsets.size)}
     if gate is not None:
-        gate_rows = _predict_all(gate, D.FeatureCache(cache_root, gate.features), records, 0, seed, progress)
+        gate_rows = _predict_all(gate, FeatureCache(cache_root, gate.features), records, 0, seed, progress)
         failed = gate_rows["full"].argmax(1) == 1
         predicted = np.where(failed, 1 + rows["full"].argmax(1), 0)  # CLASSES = ("success", *FAILURES)
         truth = np.array([task_target("classify", r.label) for r in records])
@@ -317,8 +320,8 @@ def evaluate(
 
 def _predict_all(
     predictor: SequencePredictor,
-    cache: D.FeatureCache,
-    records: list[D.Recording],
+    cache: FeatureCache,
+    records: list[Recording],
     samplings: int,
     seed: int,
     progress: bool = True,
@@ -332,7 +335,7 @@ def _predict_all(
         feat = cache.features(rec)
         span = feat.frame_t[-1] - feat.frame_t[0]
         onsets.append(np.nan if rec.onset_s is None or span <= 0 else (rec.onset_s - feat.frame_t[0]) / span)
-        untils.append([D.until_fraction(feat, f) for f in FRACTIONS])
+        untils.append([until_fraction(feat, f) for f in FRACTIONS])
         # 100% is the whole recording: its sound goes on past the last frame, where `until` would cut it
         requests = [(None, None)] + [(None if f == 1.0 else until, None) for f, until in zip(FRACTIONS, untils[-1])]
         requests += [(None, np.random.default_rng([seed, s, i])) for s in range(samplings)]
@@ -350,25 +353,25 @@ def _predict_all(
 
 
 def _test_records(
-    run_dir: Path, recset: D.RecordSet, split_path: Path | None = None, also_unseen_by: Path | None = None
-) -> tuple[list[D.Recording], str]:
+    run_dir: Path, recset: RecordSet, split_path: Path | None = None, also_unseen_by: Path | None = None
+) -> tuple[list[Recording], str]:
     """The run's test split in this data folder; the whole folder if it holds none of it (another data set).
     With `split_path`, that file's test part, which neither the run nor `also_unseen_by` (a gating
     detector's run) may have trained or validated on."""
     if split_path is not None:
-        split = D.load_split(split_path)
+        split = load_split(split_path)
         runs = filter(None, (run_dir, also_unseen_by))
         unchecked = [str(d) for d in runs if not _refuse_seen(d, split["test"], split_path)]
         note = f" (not checked against the training of {', '.join(unchecked)}: no split.json)" if unchecked else ""
-        return D.apply_split(recset, split, split_path)["test"], f"test split of {split_path}{note}"
+        return apply_split(recset, split, split_path)["test"], f"test split of {split_path}{note}"
     split_path = run_dir / "split.json"
     if not split_path.exists():
         return recset.records, f"all of {recset.root} (the run has no split.json)"
-    split = D.load_split(split_path)
+    split = load_split(split_path)
     known = set(recset.by_id()) | set(recset.skipped_no_audio)
     if not any(i in known for i in split["test"]):
         return recset.records, f"all of {recset.root} (none of the run's split is in it)"
-    return D.apply_split(recset, split, split_path)["test"], f"test split of {split_path}"
+    return apply_split(recset, split, split_path)["test"], f"test split of {split_path}"
 
 
 def _refuse_seen(run_dir: Path, test_ids: list[str], split_path: Path) -> bool:
@@ -377,7 +380,7 @@ def _refuse_seen(run_dir: Path, test_ids: list[str], split_path: Path) -> bool:
     own = run_dir / "split.json"
     if not own.exists():
         return False
-    seen = {i for part in ("train", "val") for i in D.load_split(own)[part]}
+    seen = {i for part in ("train", "val") for i in load_split(own)[part]}
     leaked = [i for i in test_ids if i in seen]
     if leaked:
         raise ValueError(
@@ -389,7 +392,7 @@ def _refuse_seen(run_dir: Path, test_ids: list[str], split_path: Path) -> bool:
 
 def _same_test_split(run_dir: Path, gate_dir: Path) -> None:
     a, b = run_dir / "split.json", gate_dir / "split.json"
-    if a.exists() and b.exists() and set(D.load_split(a)["test"]) != set(D.load_split(b)["test"]):
+    if a.exists() and b.exists() and set(load_split(a)["test"]) != set(load_split(b)["test"]):
         raise ValueError(
             f"{run_dir} and its detector {gate_dir} have different test splits; train the cascade with --split {b}"
         )
@@ -403,17 +406,17 @@ def read_train_config(run_dir: Path) -> dict | None:
 
 def run_data(
     run_dir: Path, data: Path | None, *, need_audio: bool, use_cache: bool = True
-) -> tuple[Path, D.RecordSet, Path | None]:
+) -> tuple[Path, RecordSet, Path | None]:
     """(data folder, its recordings, feature cache root) for a run: `data`, default the run's training
     data, and the run's feature cache (None without `use_cache`)."""
     train_cfg = read_train_config(run_dir)
     data = Path(data) if data is not None else (Path(train_cfg["data"]) if train_cfg else None)
     if data is None:
         raise ValueError(f"{run_dir} has no train_config.json; pass the data folder")
-    recset = D.load_records(data, need_audio=need_audio)
+    recset = load_records(data, need_audio=need_audio)
     cache_root = None
     if use_cache:
-        cache_root = Path(train_cfg["cache"]) if train_cfg and train_cfg.get("cache") else D.default_cache_root(data)
+        cache_root = Path(train_cfg["cache"]) if train_cfg and train_cfg.get("cache") else default_cache_root(data)
     return data, recset, cache_root
 
 

@@ -25,12 +25,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from monitor import data as D
+from monitor.cache import FeatureCache, default_cache_root
 from monitor.checkpoint import load_checkpoint, save_checkpoint
+from monitor.dataset import SequenceDataset
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import MODALITIES, TASKS, task_labels
 from monitor.model import FinoNet, FinoNetConfig, preset
+from monitor.recordings import Recording, RecordSet, crop_side, load_records, needs_audio
+from monitor.splits import apply_split, load_split, make_split, save_split
 
 LR_SCHEDULES = ("plateau", "cosine")
 
@@ -196,7 +199,7 @@ def collate(
     return frames, mfcc, torch.tensor([it["target"] for it in items], dtype=torch.long, device=device)
 
 
-def batches(dataset: D.SequenceDataset, batch_size: int, order: np.ndarray | None = None, workers: int = 0):
+def batches(dataset: SequenceDataset, batch_size: int, order: np.ndarray | None = None, workers: int = 0):
     """Lists of dataset items, batch_size at a time, in `order` (default: dataset order)."""
     order = np.arange(len(dataset)) if order is None else order
     chunks = [order[start : start + batch_size].tolist() for start in range(0, len(order), batch_size)]
@@ -227,7 +230,7 @@ def weighted_f1(y_true, y_pred, num_classes: int) -> float:
     return float(f1_score(y_true, y_pred, labels=list(range(num_classes)), average="weighted", zero_division=0))
 
 
-def mfcc_statistics(records: list[D.Recording], cache: D.FeatureCache) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def mfcc_statistics(records: list[Recording], cache: FeatureCache) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Per-coefficient mean and deviation of the raw MFCC windows of the training recordings."""
     windows = [w for r in records if (w := cache.features(r).mfcc) is not None and len(w)]
     if not windows:
@@ -240,29 +243,29 @@ def mfcc_statistics(records: list[D.Recording], cache: D.FeatureCache) -> tuple[
 class RunData:
     """The recordings of a run and its split."""
 
-    recset: D.RecordSet
-    parts: dict[str, list[D.Recording]]
+    recset: RecordSet
+    parts: dict[str, list[Recording]]
     """train/val/test recordings."""
 
 
 def prepare_data(cfg: TrainConfig) -> RunData:
     """Load the recordings, and make (or reuse) the split saved in the run folder."""
-    recset = D.load_records(cfg.data, need_audio=D.needs_audio(cfg.modalities))
+    recset = load_records(cfg.data, need_audio=needs_audio(cfg.modalities))
     if recset.skipped_no_audio:
         print(f"{len(recset.skipped_no_audio)} recording(s) without audio skipped (the model needs audio)")
     own = cfg.out / "split.json"
     if cfg.split is not None:
-        split = D.load_split(cfg.split)
+        split = load_split(cfg.split)
         if not own.exists():  # keep a copy beside the run, so that evaluate finds its test set
             atomic_write(own, cfg.split.read_text())
-        elif D.load_split(own) != split:
+        elif load_split(own) != split:
             raise ValueError(f"{own} (the run's split) differs from --split {cfg.split}; choose another --out")
     elif own.exists():
-        split = D.load_split(own)
+        split = load_split(own)
     else:
-        split = D.make_split(recset.records, cfg.seed)
-        D.save_split(own, split, seed=cfg.seed, data=cfg.data)
-    parts = D.apply_split(recset, split, cfg.split or own)
+        split = make_split(recset.records, cfg.seed)
+        save_split(own, split, seed=cfg.seed, data=cfg.data)
+    parts = apply_split(recset, split, cfg.split or own)
     unused = len(recset.records) - sum(map(len, parts.values()))
     if unused:  # e.g. the data set grew after the split was made
         print(
@@ -272,9 +275,9 @@ def prepare_data(cfg: TrainConfig) -> RunData:
     return RunData(recset, parts)
 
 
-def feature_cache(cfg: TrainConfig, features: FeatureConfig) -> D.FeatureCache:
-    root = None if not cfg.use_cache else (cfg.cache or D.default_cache_root(cfg.data))
-    return D.FeatureCache(root, features)
+def feature_cache(cfg: TrainConfig, features: FeatureConfig) -> FeatureCache:
+    root = None if not cfg.use_cache else (cfg.cache or default_cache_root(cfg.data))
+    return FeatureCache(root, features)
 
 
 def train(cfg: TrainConfig) -> Path:
@@ -308,12 +311,12 @@ def train(cfg: TrainConfig) -> Path:
                 mean, std = mfcc_statistics(run.parts["train"], feature_cache(cfg, features))
                 features = replace(features, mfcc_mean=mean, mfcc_std=std)
             if mcfg.uses_vision:  # what a live camera must render for the frames to be resized as here
-                features = replace(features, source_size=D.crop_side(run.parts["train"][0], features.region))
+                features = replace(features, source_size=crop_side(run.parts["train"][0], features.region))
             torch.manual_seed(cfg.seed)
             model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}
     cache = feature_cache(cfg, features)
-    train_set = D.SequenceDataset(
+    train_set = SequenceDataset(
         run.parts["train"],
         cfg.task,
         cfg.modalities,
@@ -323,7 +326,7 @@ def train(cfg: TrainConfig) -> Path:
         prefixes=cfg.prefixes,
         anticipation_s=cfg.anticipation_s,
     )
-    val_set = D.SequenceDataset(run.parts["val"], cfg.task, cfg.modalities, cache)
+    val_set = SequenceDataset(run.parts["val"], cfg.task, cfg.modalities, cache)
     for name, ds in (("training", train_set), ("validation", val_set)):
         if len(ds) == 0:
             raise ValueError(

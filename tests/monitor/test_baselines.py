@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 from conftest import TINY
 
-from monitor import data as D
 from monitor.ablate import AblateConfig, ablate
 from monitor.baselines import frame_change, majority, mfcc_stats, run_baselines
+from monitor.cache import FeatureCache
 from monitor.features import FeatureConfig
+from monitor.recordings import load_records
+from monitor.splits import apply_split, load_split, make_split
 
 
 def test_majority_predicts_the_most_frequent_training_class():
@@ -16,9 +18,9 @@ def test_majority_predicts_the_most_frequent_training_class():
 
 
 def test_mfcc_svm_baseline_hears_the_classes(native_dir, tmp_path):
-    recset = D.load_records(native_dir)
-    parts = D.apply_split(recset, D.make_split(recset.records, seed=0))
-    cache = D.FeatureCache(tmp_path / "cache", FeatureConfig(image_size=16, audio_windows=64))
+    recset = load_records(native_dir)
+    parts = apply_split(recset, make_split(recset.records, seed=0))
+    cache = FeatureCache(tmp_path / "cache", FeatureConfig(image_size=16, audio_windows=64))
     assert mfcc_stats(cache.features(parts["train"][0]).mfcc).shape == (40,)
     scores = run_baselines(parts, "classify", cache, seed=0)
     assert scores["mfcc_svm"]["f1"] > 0.9 > scores["majority"]["f1"]  # each class has its own pitch
@@ -75,9 +77,9 @@ def test_ablate_writes_table_iii_beside_the_paper(native_dir, tmp_path):
         json.loads((tmp_path / "ablate" / "detect-depth" / "train_config.json").read_text())["class_weights"]
         == "balanced"
     )
-    split = D.load_split(tmp_path / "ablate" / "split.json")
+    split = load_split(tmp_path / "ablate" / "split.json")
     assert all(
-        D.load_split(tmp_path / "ablate" / f"{t}-{m}" / "split.json") == split
+        load_split(tmp_path / "ablate" / f"{t}-{m}" / "split.json") == split
         for t in ("detect", "classify")
         for m in ("depth", "rgbda")
     )

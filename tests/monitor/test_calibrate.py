@@ -6,11 +6,14 @@ import pytest
 import torch
 from conftest import tiny_train_config
 
-from monitor import data as D
+from monitor.cache import FeatureCache
 from monitor.calibrate import calibrate, calibration_items, fit_temperature
 from monitor.checkpoint import load_checkpoint
+from monitor.dataset import SequenceDataset, observed_label
 from monitor.features import FeatureConfig
 from monitor.labels import task_target
+from monitor.recordings import load_records
+from monitor.splits import apply_split, load_split
 from monitor.train import predict_logits, train
 
 
@@ -41,10 +44,10 @@ def test_calibrate_writes_a_temperature_that_keeps_the_argmax_and_lowers_the_nll
     assert after.extra["calibration"]["temperature"] == fit["temperature"]
     assert fit["after"]["nll"] <= fit["before"]["nll"] and fit["cuts"] == []  # trained without prefixes
 
-    split = D.load_split(run / "split.json")
-    recset = D.load_records(Path(after.extra["train_config"]["data"]))
-    cache = D.FeatureCache(None, FeatureConfig.from_dict(after.features))
-    val = D.SequenceDataset(D.apply_split(recset, split)["val"], after.task, after.config.modalities, cache)
+    split = load_split(run / "split.json")
+    recset = load_records(Path(after.extra["train_config"]["data"]))
+    cache = FeatureCache(None, FeatureConfig.from_dict(after.features))
+    val = SequenceDataset(apply_split(recset, split)["val"], after.task, after.config.modalities, cache)
     raw, scaled = predict_logits(before.model, val), predict_logits(after.model, val)
     assert torch.allclose(scaled, raw / fit["temperature"], atol=1e-5)  # every consumer sees the scaled logits
     assert (scaled.argmax(1) == raw.argmax(1)).all()
@@ -52,8 +55,8 @@ def test_calibrate_writes_a_temperature_that_keeps_the_argmax_and_lowers_the_nll
 
 
 def test_calibration_items_cut_each_recording_and_label_what_had_happened(native_dir):
-    recset = D.load_records(native_dir)
-    dataset = D.SequenceDataset(recset.records[:12], "classify", "rgbda", D.FeatureCache(None, FeatureConfig()))
+    recset = load_records(native_dir)
+    dataset = SequenceDataset(recset.records[:12], "classify", "rgbda", FeatureCache(None, FeatureConfig()))
     cuts = (0.25, 0.75)
     expected, early = [], 0  # (until, label): each recording whole, then its cuts
     for rec in dataset.records:
@@ -61,7 +64,7 @@ def test_calibration_items_cut_each_recording_and_label_what_had_happened(native
         if dataset.cuttable(rec):
             start, end = dataset.cut_range(dataset.cache.features(rec))
             for until in (start + c * (end - start) for c in cuts):
-                expected.append((until, D.observed_label(rec.label, rec.onset_s, until)))
+                expected.append((until, observed_label(rec.label, rec.onset_s, until)))
                 early += rec.label != "success" and expected[-1][1] == "success"  # cut before its onset
     items = calibration_items(dataset, cuts)
     assert len(items) > len(dataset) and early > 0

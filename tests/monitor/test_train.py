@@ -5,11 +5,14 @@ import pytest
 import torch
 from conftest import TINY, balanced, tiny_train_config, write_native
 
-from monitor import data as D
+from monitor.cache import FeatureCache
 from monitor.checkpoint import load_checkpoint
+from monitor.dataset import SequenceDataset
 from monitor.evaluate import evaluate
 from monitor.features import FeatureConfig
 from monitor.labels import CLASSES, FAILURES
+from monitor.recordings import load_records
+from monitor.splits import apply_split, load_split, make_split, save_split
 from monitor.train import predict_proba, train
 
 
@@ -31,10 +34,10 @@ def test_a_tiny_model_overfits_a_tiny_set(small_dir, tmp_path):
     assert ckpt.labels == CLASSES and ckpt.task == "classify" and ckpt.features["mfcc_mean"] is not None
     # the crop's side in the 24 px training frames, which a live camera must render for the same resize
     assert ckpt.features["source_size"] == 24 and ckpt.features["image_size"] == TINY["image_size"] != 24
-    split = D.load_split(run / "split.json")
-    recset = D.load_records(small_dir)
-    cache = D.FeatureCache(tmp_path / "cache", FeatureConfig.from_dict(ckpt.features))
-    train_set = D.SequenceDataset(D.apply_split(recset, split)["train"], "classify", "rgbda", cache)
+    split = load_split(run / "split.json")
+    recset = load_records(small_dir)
+    cache = FeatureCache(tmp_path / "cache", FeatureConfig.from_dict(ckpt.features))
+    train_set = SequenceDataset(apply_split(recset, split)["train"], "classify", "rgbda", cache)
     probs = predict_proba(ckpt.model, train_set)
     assert (probs.argmax(1) == np.array(train_set.targets)).mean() == 1.0  # train accuracy 1.0
 
@@ -62,7 +65,7 @@ def test_cascade_trains_on_failures_only(small_dir, tmp_path):
     run = train(tiny_train_config(small_dir, tmp_path / "cascade", epochs=1, task="cascade", modalities="audio"))
     ckpt = load_checkpoint(run / "best.pt")
     assert ckpt.labels == FAILURES and ckpt.config.num_classes == 5 and ckpt.config.modalities == "audio"
-    split = D.load_split(run / "split.json")  # the split covers every recording; the task filters them
+    split = load_split(run / "split.json")  # the split covers every recording; the task filters them
     assert any(i.startswith("push") for i in split["train"])
 
 
@@ -75,9 +78,9 @@ def test_training_needs_data_that_holds_the_task(tmp_path):
 def test_recordings_outside_a_given_split_are_reported_and_left_out(small_dir, tmp_path, capsys):
     from monitor.train import prepare_data
 
-    records = D.load_records(small_dir).records
+    records = load_records(small_dir).records
     split_path = tmp_path / "part.json"
-    D.save_split(split_path, D.make_split(records[:20], seed=0), seed=0, data=small_dir)
+    save_split(split_path, make_split(records[:20], seed=0), seed=0, data=small_dir)
     run = prepare_data(tiny_train_config(small_dir, tmp_path / "run", split=split_path))
     assert sum(map(len, run.parts.values())) == 20
     assert f"4 recording(s) of {small_dir} are in no part of {split_path}" in capsys.readouterr().out
