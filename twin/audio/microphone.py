@@ -34,295 +34,18 @@ implies), never a data-dependent normalisation, so loud and quiet episodes stay 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import Callable, NamedTuple
+from typing import Callable
 
 import numpy as np
 from scipy import signal as sps
 
-from twin.materials import Material, Modes, material, sample_modes
+from twin.audio.config import AudioConfig, SoundEvent
+from twin.audio.synth import FilteredNoise, Part, power_law_sos, slope_profile, struck_pair
+from twin.materials import material
 from twin.robot import Baxter, BaxterConfig
 from twin.world import World
-
-
-@dataclass
-class AudioConfig:
-    """Everything the microphone does; levels are linear amplitudes at the microphone, before `output_gain`."""
-
-    sample_rate: int = 16000
-    """Output sample rate, Hz (FINO-Net's audio branch expects 16 kHz mono)."""
-    mic_offset_m: tuple[float, float, float] = (0.2, 0.0, -0.4)
-    """Microphone position in Baxter's torso frame: 0.2 m ahead of the torso, 0.4 m below it (pedestal top)."""
-    reference_distance_m: float = 0.5
-    """Distance at which a source is heard at its nominal level; gain = reference / r (1/r law)."""
-    min_distance_m: float = 0.1
-    """Closer sources are not amplified further (keeps 1/r finite)."""
-    speed_of_sound_m_s: float = 343.0
-    """Propagation delay r / c; 0 disables the delay."""
-    block_s: float = 0.1
-    """The continuous sources (scrape, grain, ego and room noise) are rendered every this many seconds."""
-    # --- contacts ---------------------------------------------------------------------------
-    touch_distance_m: float = 0.001
-    """A contact point counts as touching when its signed distance is at most this."""
-    min_impact_speed_m_s: float = 0.05
-    """New contacts slower than this are silent (resting contacts that flicker off and on do not click)."""
-    max_impact_speed_m_s: float = 10.0
-    """Impact speeds are clipped here (guards against solver explosions)."""
-    slide_speed_m_s: float = 0.01
-    """A persistent contact whose tangential speed exceeds this is sliding."""
-    # --- impacts ----------------------------------------------------------------------------
-    impact_gain: float = 1.0
-    """Scale of impacts: a reference impact (reference speed and mass, at the reference distance) peaks at about 0.75 x this."""
-    reference_speed_m_s: float = 1.0
-    """Impact amplitude is proportional to speed / reference speed."""
-    reference_mass_kg: float = 0.1
-    """... and to (effective mass / reference mass) ** impact_mass_exponent."""
-    impact_mass_exponent: float = 0.5
-    """0.5: amplitude ~ v sqrt(m), i.e. the square root of the kinetic energy of the impact."""
-    max_mass_kg: float = 2.0
-    """Effective masses (infinite for static or robot bodies) are clipped here."""
-    max_ring_s: float = 1.5
-    """Modal rings are cut after this long, even metal."""
-    # --- scrape and grain ---------------------------------------------------------------------
-    scrape_gain: float = 0.1
-    """Scrape amplitude at the reference speed and force, for roughness 1."""
-    scrape_resonance: float = 0.5
-    """Share of the scrape's power heard through the bodies' modes (the rest is the raw rubbing noise)."""
-    scrape_highpass_hz: float = 80.0
-    """Rubbing below this is removed (long surface wavelengths are felt, not heard)."""
-    reference_force_n: float = 1.0
-    """Scrape level ~ sqrt(normal force / reference force)."""
-    max_force_n: float = 100.0
-    """Normal forces are clipped here for the scrape level."""
-    grain_gain: float = 1.0
-    """Scale of each grain click (the same speed and mass law as impacts: small masses are quiet)."""
-    grain_surface_weight: float = 0.3
-    """How much the struck surface's own modes ring under grain (relative to the grain's)."""
-    # --- robot ego-noise ------------------------------------------------------------------------
-    whine_base_hz: float = 180.0
-    """Motor whine fundamental at zero joint speed."""
-    whine_hz_per_rad_s: float = 90.0
-    """Fundamental rise per rad/s of summed joint speed."""
-    whine_harmonics: int = 6
-    """Number of whine harmonics."""
-    whine_rolloff_db: float = 4.0
-    """Each harmonic is this much quieter than the one below."""
-    whine_gain: float = 0.02
-    """Amplitude of the whine's fundamental per rad/s of summed joint speed."""
-    motor_noise_gain: float = 0.01
-    """Broadband motor noise RMS per rad/s of summed joint speed."""
-    motor_noise_band_hz: tuple[float, float] = (300.0, 3000.0)
-    """Pass band of the broadband motor noise."""
-    max_joint_speed_rad_s: float = 6.0
-    """Summed joint speeds are clipped here for the ego-noise."""
-    joint_speed_rate_hz: float = 60.0
-    """The ego-noise follows the joint speeds read at this rate (and interpolated between): an arm's speed
-    changes over tenths of a second, and reading the joint states every physics tick costs ~5% of an episode."""
-    # --- room and output ------------------------------------------------------------------------
-    room_noise_exponent: float = 1.0
-    """Colour of the room noise: power spectrum ~ 1/f^exponent (0 white, 1 pink, 2 brown), in [-2, 4]."""
-    reference_level_rms: float = 0.1
-    """The level `snr_db` is measured from (a reference impact's first 50 ms has an RMS of 0.13-0.23)."""
-    snr_db: float = 30.0
-    """Room noise RMS = reference_level_rms x 10^(-snr_db / 20); a Domain draw may override it."""
-    output_gain: float = 0.5
-    """Fixed gain before the tanh soft clip to [-1, 1] (tanh is linear to 1% below 0.17)."""
-    room_noise_dbfs: float | None = None
-    """If set, the gain is instead the one that puts the room noise at this RMS level (dB full scale), the
-    reference level then sitting `snr_db` above it: a per-episode microphone gain for domain randomisation."""
-
-    def __post_init__(self) -> None:
-        positive = (
-            "sample_rate",
-            "reference_distance_m",
-            "min_distance_m",
-            "block_s",
-            "reference_speed_m_s",
-            "reference_mass_kg",
-            "max_mass_kg",
-            "scrape_highpass_hz",
-            "max_ring_s",
-            "reference_force_n",
-            "max_force_n",
-            "max_impact_speed_m_s",
-            "output_gain",
-            "max_joint_speed_rad_s",
-            "joint_speed_rate_hz",
-        )
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"AudioConfig.{name} must be positive, got {getattr(self, name)!r}")
-        non_negative = (
-            "speed_of_sound_m_s",
-            "min_impact_speed_m_s",
-            "slide_speed_m_s",
-            "impact_gain",
-            "scrape_gain",
-            "grain_gain",
-            "grain_surface_weight",
-            "whine_gain",
-            "motor_noise_gain",
-            "reference_level_rms",
-        )
-        for name in non_negative:
-            if getattr(self, name) < 0:
-                raise ValueError(f"AudioConfig.{name} must be non-negative, got {getattr(self, name)!r}")
-        if self.whine_harmonics < 0:
-            raise ValueError(f"AudioConfig.whine_harmonics must be non-negative, got {self.whine_harmonics!r}")
-        if not 0.0 <= self.scrape_resonance <= 1.0:
-            raise ValueError(f"AudioConfig.scrape_resonance must be in [0, 1], got {self.scrape_resonance!r}")
-        if not -2.0 <= self.room_noise_exponent <= 4.0:
-            raise ValueError(f"AudioConfig.room_noise_exponent must be in [-2, 4], got {self.room_noise_exponent!r}")
-        if self.room_noise_dbfs is not None and not self.room_noise_dbfs < 0:
-            raise ValueError(f"AudioConfig.room_noise_dbfs must be below 0 dBFS, got {self.room_noise_dbfs!r}")
-        low, high = self.motor_noise_band_hz
-        if not 0 < low < high < self.sample_rate / 2:
-            raise ValueError(
-                f"AudioConfig.motor_noise_band_hz {self.motor_noise_band_hz} must satisfy "
-                f"0 < low < high < sample_rate / 2"
-            )
-        if len(self.mic_offset_m) != 3:
-            raise ValueError(f"AudioConfig.mic_offset_m must have 3 components, got {self.mic_offset_m!r}")
-
-    @property
-    def room_noise_rms(self) -> float:
-        """Room noise RMS at the microphone, before the gain."""
-        return self.reference_level_rms * 10.0 ** (-self.snr_db / 20.0)
-
-    @property
-    def gain(self) -> float:
-        """The gain before the tanh: `output_gain`, or the one set by `room_noise_dbfs`."""
-        if self.room_noise_dbfs is None:
-            return self.output_gain
-        return 10.0 ** (self.room_noise_dbfs / 20.0) / self.room_noise_rms
-
-    def with_domain(self, domain) -> "AudioConfig":
-        """This config with a `twin.domain.Domain` draw's audio_snr_db, room_noise_dbfs and room_noise_exponent."""
-        return dataclasses.replace(
-            self,
-            snr_db=float(domain.audio_snr_db),
-            room_noise_dbfs=float(domain.room_noise_dbfs),
-            room_noise_exponent=float(domain.room_noise_exponent),
-        )
-
-
-class SoundEvent(NamedTuple):
-    """A sound the microphone made, for tests, the oracle and the contact sheet."""
-
-    t: float
-    """Sim time of the source (the middle of the tick it happened in), s."""
-    kind: str
-    """"impact", "scrape" (one per sliding tick) or "grain" (one per tick, merged)."""
-    bodies: tuple[int, ...]
-    """PyBullet body ids involved."""
-    amplitude: float
-    """Linear amplitude at the microphone, before the gain (scrape: level x speed; grain: RMS sum of the tick's clicks)."""
-
-
-# --- synthesis ----------------------------------------------------------------------------------
-def modal_ring(modes: Modes, sample_rate: int, max_duration_s: float) -> np.ndarray:
-    """Impulse response of the modes: sum of a_k exp(-6.9 t / T60_k) sin(2 pi f_k t), cut at its RT60."""
-    n = max(1, math.ceil(min(float(modes.decays_s.max()), max_duration_s) * sample_rate))
-    t = np.arange(n) / sample_rate
-    out = np.zeros(n)
-    for f, a, d in zip(modes.frequencies_hz, modes.amplitudes, modes.decays_s):
-        m = min(n, math.ceil(d * sample_rate))  # each mode only as long as it rings
-        out[:m] += a * np.exp(-t[:m] * (math.log(1000.0) / d)) * np.sin(2 * math.pi * f * t[:m])
-    return out
-
-
-def contact_pulse(contact_time_s: float, sample_rate: int) -> np.ndarray:
-    """Half-sine force pulse of unit area: the low-pass that makes soft contacts dull."""
-    m = max(1, round(contact_time_s * sample_rate))
-    pulse = np.sin(np.pi * (np.arange(m) + 0.5) / m)
-    return pulse / pulse.sum()
-
-
-def struck_pair(
-    a: "_Part", b: "_Part", rng: np.random.Generator, sample_rate: int, max_duration_s: float, weight_b: float = 1.0
-) -> np.ndarray:
-    """Both bodies ring (b scaled by `weight_b`), excited by the softer one's contact pulse."""
-    limit = 0.45 * sample_rate
-    ring_a = modal_ring(sample_modes(a.material, a.size_m, rng, limit), sample_rate, max_duration_s)
-    ring_b = weight_b * modal_ring(sample_modes(b.material, b.size_m, rng, limit), sample_rate, max_duration_s)
-    if len(ring_a) < len(ring_b):
-        ring_a, ring_b = ring_b, ring_a
-    ring_a[: len(ring_b)] += ring_b
-    pulse = contact_pulse(max(a.material.contact_time_s, b.material.contact_time_s), sample_rate)
-    return np.convolve(ring_a, pulse)[: len(ring_a)]
-
-
-def slope_profile(rng: np.random.Generator, n: int, tilt_db_per_octave: float) -> np.ndarray:
-    """A periodic random surface slope profile of unit RMS whose spectrum changes by `tilt` dB per octave (< 0: duller)."""
-    spectrum = rng.standard_normal(n // 2 + 1) + 1j * rng.standard_normal(n // 2 + 1)
-    k = np.arange(n // 2 + 1, dtype=float)
-    k[0] = 1.0
-    spectrum *= k ** (tilt_db_per_octave / (20 * math.log10(2)))
-    spectrum[0] = 0.0
-    profile = np.fft.irfft(spectrum, n)
-    return profile / profile.std()
-
-
-def power_law_sos(exponent: float, sample_rate: int, low_hz: float = 20.0, per_decade: int = 2) -> np.ndarray:
-    """A filter whose power response falls as 1/f^exponent above `low_hz` (flat below it).
-
-    First-order sections with poles log-spaced R = 10^(1/per_decade) apart, each with its zero
-    R^(exponent/2) above its pole: every section falls 20 dB/decade between the two, so the
-    cascade averages 10 x exponent dB/decade (within 10% up to ~4 kHz at 16 kHz).
-    """
-    n = math.ceil(math.log10(0.5 * sample_rate / low_hz) * per_decade)
-    poles_hz = low_hz * 10.0 ** (np.arange(n) / per_decade)
-    zeros_hz = np.minimum(poles_hz * 10.0 ** (exponent / (2 * per_decade)), 0.49 * sample_rate)
-    return sps.zpk2sos(np.exp(-2 * np.pi * zeros_hz / sample_rate), np.exp(-2 * np.pi * poles_hz / sample_rate), 1.0)
-
-
-@lru_cache(maxsize=64)
-def _unit_rms_scale(sos_bytes: bytes, sections: int) -> float:
-    """1 / the RMS gain of a filter (second-order sections, as bytes): its impulse response's energy over 2^15
-    samples. Cached: each episode's microphone makes the same few filters, and each costs ~15 ms."""
-    impulse = np.zeros(1 << 15)
-    impulse[0] = 1.0
-    response = sps.sosfilt(np.frombuffer(sos_bytes).reshape(sections, 6).copy(), impulse)
-    return 1.0 / math.sqrt(float(np.sum(response**2)))
-
-
-class FilteredNoise:
-    """Streaming Gaussian noise through a filter, scaled to unit RMS; successive draws join seamlessly."""
-
-    def __init__(self, sos: np.ndarray, rng: np.random.Generator) -> None:
-        self.sos = sos
-        self.rng = rng
-        self.scale = _unit_rms_scale(np.ascontiguousarray(sos, dtype=float).tobytes(), sos.shape[0])
-        self.state = np.zeros((sos.shape[0], 2))
-
-    def draw(self, n: int) -> np.ndarray:
-        out, self.state = sps.sosfilt(self.sos, self.rng.standard_normal(n), zi=self.state)
-        return self.scale * out
-
-
-@dataclass
-class _Part:
-    """A body link as the microphone hears it."""
-
-    material: Material
-    size_m: float
-    """Largest extent of the link's bounding box when first heard."""
-    mass_kg: float
-    """Mass of the whole body; infinite for static and fixed-base bodies (the robot)."""
-    moves: bool = True
-    """False for the base of a static or fixed-base body (its velocity is zero)."""
-
-    @property
-    def driven(self) -> bool:
-        """A moving link of a fixed-base body: the robot, pushed by its motors."""
-        return self.moves and math.isinf(self.mass_kg)
-
-    @property
-    def grain(self) -> bool:
-        return self.material.name == "grain"
 
 
 @dataclass
@@ -392,8 +115,8 @@ class Microphone:
         self._rendered = 0  # continuous sources are rendered up to this tick
         self._block_ticks = max(1, round(self.config.block_s / self._dt))
         self._buffer = np.zeros(self._sample(self._block_ticks) + self.sample_rate)
-        self._parts: dict[tuple[int, int], _Part] = {}
-        self._pair_info: dict[tuple, tuple[_Part, _Part, bool]] = {}  # (part a, part b, either is grain)
+        self._parts: dict[tuple[int, int], Part] = {}
+        self._pair_info: dict[tuple, tuple[Part, Part, bool]] = {}  # (part a, part b, either is grain)
         self._touching: set = set()
         self._kinematics: dict[tuple[int, int], tuple] = {}
         self._velocities: dict[tuple[int, int], tuple] = {}
@@ -457,7 +180,7 @@ class Microphone:
         delay = round(r / c.speed_of_sound_m_s * self.sample_rate) if c.speed_of_sound_m_s > 0 else 0
         return c.reference_distance_m / max(r, c.min_distance_m), delay
 
-    def _part(self, body: int, link: int) -> _Part:
+    def _part(self, body: int, link: int) -> Part:
         key = (body, link)
         part = self._parts.get(key)
         if part is None:
@@ -476,7 +199,7 @@ class Microphone:
                 if fixed
                 else sum(client.getDynamicsInfo(body, j)[0] for j in range(-1, client.getNumJoints(body)))
             )
-            part = self._parts[key] = _Part(
+            part = self._parts[key] = Part(
                 mat, float(np.max(np.subtract(high, low))), mass, moves=not (fixed and link == -1)
             )
         return part
@@ -506,14 +229,14 @@ class Microphone:
             )
         return velocity
 
-    def _speed_bound(self, body: int, link: int, part: _Part) -> float:
+    def _speed_bound(self, body: int, link: int, part: Part) -> float:
         """An upper bound on the speed of any point of the part: |v| + |w| x its size."""
         if not part.moves:
             return 0.0
         v, w = self._velocity_of(body, link)
         return math.hypot(*v) + math.hypot(*w) * part.size_m
 
-    def _velocity_at(self, body: int, link: int, part: _Part, point: tuple) -> tuple[float, float, float]:
+    def _velocity_at(self, body: int, link: int, part: Part, point: tuple) -> tuple[float, float, float]:
         """World velocity of the material point of (body, link) at `point`, this tick (plain floats: hot path)."""
         if not part.moves:
             return 0.0, 0.0, 0.0
@@ -521,7 +244,7 @@ class Microphone:
         rx, ry, rz = point[0] - cx, point[1] - cy, point[2] - cz
         return vx + wy * rz - wz * ry, vy + wz * rx - wx * rz, vz + wx * ry - wy * rx
 
-    def _relative_velocity(self, key: tuple, a: _Part, b: _Part, point: tuple) -> tuple[float, float, float]:
+    def _relative_velocity(self, key: tuple, a: Part, b: Part, point: tuple) -> tuple[float, float, float]:
         """Velocity of the pair's first part relative to its second, at `point`."""
         (body_a, link_a), (body_b, link_b) = key
         ax, ay, az = self._velocity_at(body_a, link_a, a, point)
@@ -637,7 +360,7 @@ class Microphone:
             self._grain(tick, t, grains)
         self._touching = set(pairs)
 
-    def _impact(self, tick: int, a: _Part, b: _Part, amplitude: float, delay: int) -> None:
+    def _impact(self, tick: int, a: Part, b: Part, amplitude: float, delay: int) -> None:
         ring = struck_pair(a, b, self._rng_impact, self.sample_rate, self.config.max_ring_s)
         start, end = self._sample(tick - 1), self._sample(tick)
         self._add((start + end) // 2 + delay, amplitude * ring)
@@ -654,7 +377,7 @@ class Microphone:
         bodies = tuple(sorted({body for g in grains for body in g[0]}))
         self.events.append(SoundEvent(t, "grain", bodies, float(np.sqrt(np.sum(amplitudes**2)))))
 
-    def _slide(self, tick: int, key: tuple, a: _Part, b: _Part, speed: float, contact: _Contact, t: float) -> None:
+    def _slide(self, tick: int, key: tuple, a: Part, b: Part, speed: float, contact: _Contact, t: float) -> None:
         c = self.config
         scrape = self._scrapes.get(key)
         if scrape is None:
@@ -765,7 +488,7 @@ class Microphone:
             self._add(first, sps.oaconvolve(excitation, self._grain_kernels[struck]))
 
     def _grain_kernel(self, struck: tuple[int, int] | None) -> np.ndarray:
-        grain = _Part(material("grain"), material("grain").reference_size_m, math.inf)
+        grain = Part(material("grain"), material("grain").reference_size_m, math.inf)
         surface = grain if struck is None else self._part(*struck)
         return struck_pair(
             grain,
