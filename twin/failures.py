@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from twin import shapes
 from twin.labels import TABLE_II, check_action, check_failure
 
 Range = tuple[float, float]
@@ -324,8 +325,6 @@ def _overfill(spec, ratio: float, radius: float, most: float = math.inf) -> None
     bounds the content because piled particles dominate the physics: measured, a pour with ~48
     costs twice the wall time of one with ~15.
     """
-    from twin import shapes
-
     particles = spec.particles
     source = spec.object(particles.container)
     target = spec.by_role("target")[0]

@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.labels import check_action
+from twin import shapes
+from twin.labels import check_action, possible_labels
 
 
 @dataclass
@@ -144,9 +145,6 @@ class OutcomeOracle:
     """
 
     def __init__(self, action: str, world, scene, robot, config: OracleConfig | None = None) -> None:
-        from twin import shapes
-        from twin.labels import possible_labels
-
         self.action, self.world, self.scene, self.robot = action, world, scene, robot
         self.config = config or OracleConfig()
         self.possible = set(possible_labels(action))
