@@ -54,9 +54,8 @@ class IKConfig:
     stall_iterations: int = 2
     """Every this many iterations a start's error is compared with the previous checkpoint ..."""
     stall_ratio: float = 0.7
-    """... and the start is abandoned (for the next restart) unless the error shrank below this fraction.
-    Measured (1200 random reachable targets, 4 seeds): 2 / 0.7 takes 10% fewer iterations than 3 / 0.8,
-    on each seed, and changes no primitive's execution (5 actions x 4 seeds, identical to 0.1 ms)."""
+    """... and the start is abandoned (for the next restart) unless the error shrank below this fraction
+    (2 / 0.7: the fewest iterations measured, docs/experiments.md)."""
     restarts: int = 40
     """Further starts tried after the warm start fails: first the `table_restarts` tabulated
     configurations whose gripper poses lie nearest the target, then random ones within the limits."""
@@ -365,14 +364,12 @@ _MM_PER_DEG = 1e-3 / math.radians(1.0)
 
 _TABLE_ROTATION_WEIGHT = 0.25
 """Metres per unit of chordal (rotation matrix) distance when restart seeds are looked up in the pose table
-(measured on 1200 random reachable targets, 4 seeds: 0.25 needs 5% fewer iterations than 0.1 or 0.5, 10%
-fewer than 0.05)."""
+(the fewest iterations measured, docs/experiments.md)."""
 
 
 _TABLE_LOOKUP_EPS = 0.5
 """Approximation of the nearest-pose lookup (cKDTree's eps: each seed returned lies within 1 + eps times its
-exact distance): measured, 0.5 makes the 12-D lookup ~3x cheaper (45 us instead of 145) and the restarts
-take as many iterations as with exact neighbours."""
+exact distance): a cheaper lookup whose restarts take as many iterations as exact ones (docs/experiments.md)."""
 
 
 class _PoseTable:

@@ -68,8 +68,8 @@ class BaxterConfig:
     """Lateral friction of the finger links (rubber-like tips)."""
     finger_spinning_friction: float = 0.02
     """Torsional friction of the finger pads, m: real pads touch over ~1 cm^2 of rubber, PyBullet's point
-    contacts alone let a cup held near its rim pivot between the fingers while it is tilted (measured over
-    50 pours: at 0.005 m two cups came back pivoted by ~20 deg and fell over when set down)."""
+    contacts alone let a cup held near its rim pivot between the fingers while it is tilted
+    (docs/experiments.md)."""
     ready: dict[str, tuple[float, ...]] = field(default_factory=lambda: {"right": READY_RIGHT, "left": TUCKED_LEFT})
     """Initial arm configurations."""
     visual_detail: str = "auto"
@@ -79,7 +79,7 @@ class BaxterConfig:
     active_sides: tuple[str, ...] = ("right",)
     """Arms simulated with motors. The others, and the head, are frozen in their `ready` pose with the
     gripper open: fixed joints in the physics model only (kinematics keeps every joint), merged into
-    the torso by PyBullet. Measured: the robot's step costs 0.045 ms instead of 0.176 ms."""
+    the torso by PyBullet: a robot step ~4x cheaper (docs/experiments.md)."""
 
     def __post_init__(self) -> None:
         for side in self.active_sides:

@@ -45,8 +45,8 @@ class WorldConfig:
     gravity: float = -9.81
     """Vertical gravity, m/s^2."""
     solver_iterations: int = 50
-    """Constraint solver iterations per step (PyBullet's default). Measured: at 20 a 40 N grasp lets
-    carried blocks slip out (0/10 stacks, 5/10 pick-and-place) although the step is ~20% cheaper."""
+    """Constraint solver iterations per step (PyBullet's default): fewer let carried blocks slip out of a
+    40 N grasp (docs/experiments.md)."""
     bounds_m: float = 5.0
     """A body whose centre leaves this cube around the origin has left the world."""
 

@@ -175,8 +175,8 @@ class SceneConfig:
 
     # --- granular content ------------------------------------------------------------
     particle_count: tuple[int, int] = (12, 16)
-    """Particles in the pouring cup, inclusive range. Piled in the cup each costs ~7 ms of CPU per
-    simulated second at 50 solver iterations (~4 ms at 20); the default keeps the pour >= 5x real time."""
+    """Particles in the pouring cup, inclusive range; piled particles dominate a pour's physics cost, and the
+    default keeps the pour >= 5x real time (docs/experiments.md)."""
     particle_radius_m: Range = (0.004, 0.004)
     """Particle radius (8 mm spheres: chickpea-sized)."""
     particle_mass_kg: Range = (0.0004, 0.0008)
