@@ -16,6 +16,7 @@ from pathlib import Path
 from monitor.baselines import run_baselines
 from monitor.cache import FeatureCache, default_cache_root
 from monitor.evaluate import evaluate
+from monitor.features import FeatureConfig
 from monitor.fileio import atomic_write
 from monitor.labels import MODALITIES, TABLE_TASKS
 from monitor.recordings import load_records
@@ -166,8 +167,6 @@ def _scores(m: dict) -> dict:
 
 def _features(cfg: AblateConfig):
     """The preprocessing settings of the runs (the baselines share their MFCC cache)."""
-    from monitor.features import FeatureConfig
-
     return FeatureConfig.from_model(
         model_config(
             TrainConfig(

@@ -27,10 +27,10 @@ from scipy.optimize import minimize_scalar
 from monitor.cache import FeatureCache
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.dataset import SequenceDataset
-from monitor.evaluate import calibration, read_train_config, resolve_run, run_data
+from monitor.evaluate import calibration
 from monitor.features import FeatureConfig
+from monitor.runs import predict_logits, read_train_config, resolve_device, resolve_run, run_data
 from monitor.splits import apply_split, load_split
-from monitor.train import predict_logits, resolve_device
 
 PREFIX_CUTS = (0.25, 0.5, 0.75)
 """Where a prefix-trained monitor's validation recordings are also cut (share of the visible execution)."""

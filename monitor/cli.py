@@ -443,8 +443,8 @@ def _ablate(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from monitor.evaluate import resolve_run
     from monitor.export import check_onnx, export_onnx
+    from monitor.runs import resolve_run
 
     run_dir, ckpt = resolve_run(args.run)
     out = export_onnx(ckpt, args.out or run_dir / "model.onnx")

@@ -19,10 +19,11 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
+from monitor.calibrate import calibrate as calibrate_run
 from monitor.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from monitor.evaluate import read_train_config, resolve_run
 from monitor.fileio import atomic_write
 from monitor.model import FinoNetEnsemble
+from monitor.runs import read_train_config, resolve_run
 from monitor.splits import load_split
 
 AGREE = ("data", "task", "modalities", "prefixes", "anticipation_s")
@@ -137,9 +138,7 @@ def build_ensemble(
         extra={"members": members},
     )
     if calibrate:
-        from monitor.calibrate import calibrate as fit_temperature
-
-        fit_temperature(out / "best.pt", threads=threads, device=device)
+        calibrate_run(out / "best.pt", threads=threads, device=device)
     return out
 
 

@@ -31,15 +31,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from monitor.cache import EpisodeFeatures, FeatureCache, default_cache_root
+from monitor.cache import EpisodeFeatures, FeatureCache
 from monitor.checkpoint import Checkpoint, load_checkpoint
 from monitor.dataset import audio_input, audio_windows_heard, frame_indices, observed_label, until_fraction
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import CLASSES, DETECT, in_task, task_target
-from monitor.recordings import Recording, RecordSet, load_records
+from monitor.recordings import Recording, RecordSet
+from monitor.runs import read_train_config, resolve_device, resolve_run, run_data
 from monitor.splits import apply_split, load_split
-from monitor.train import resolve_device
 
 FRACTIONS = tuple(round(0.1 * i, 1) for i in range(1, 11))
 
@@ -72,17 +72,6 @@ class EvalConfig:
     """torch device: "auto" (CUDA when available, else CPU), "cpu", "cuda", ..."""
     progress: bool = True
     """A progress bar over the test recordings."""
-
-
-def resolve_run(run: Path) -> tuple[Path, Path]:
-    """(run folder, checkpoint file) of a run folder or a checkpoint path."""
-    run = Path(run)
-    if run.is_file():
-        return run.parent, run
-    for name in ("best.pt", "last.pt"):
-        if (run / name).exists():
-            return run, run / name
-    raise FileNotFoundError(f"{run} is neither a checkpoint nor a run folder with best.pt or last.pt")
 
 
 class SequencePredictor:
@@ -396,28 +385,6 @@ def _same_test_split(run_dir: Path, gate_dir: Path) -> None:
         raise ValueError(
             f"{run_dir} and its detector {gate_dir} have different test splits; train the cascade with --split {b}"
         )
-
-
-def read_train_config(run_dir: Path) -> dict | None:
-    """The run's train_config.json as a dict (None when it has none)."""
-    path = run_dir / "train_config.json"
-    return json.loads(path.read_text()) if path.exists() else None
-
-
-def run_data(
-    run_dir: Path, data: Path | None, *, need_audio: bool, use_cache: bool = True
-) -> tuple[Path, RecordSet, Path | None]:
-    """(data folder, its recordings, feature cache root) for a run: `data`, default the run's training
-    data, and the run's feature cache (None without `use_cache`)."""
-    train_cfg = read_train_config(run_dir)
-    data = Path(data) if data is not None else (Path(train_cfg["data"]) if train_cfg else None)
-    if data is None:
-        raise ValueError(f"{run_dir} has no train_config.json; pass the data folder")
-    recset = load_records(data, need_audio=need_audio)
-    cache_root = None
-    if use_cache:
-        cache_root = Path(train_cfg["cache"]) if train_cfg and train_cfg.get("cache") else default_cache_root(data)
-    return data, recset, cache_root
 
 
 # -- plots ------------------------------------------------------------------------------------------------------

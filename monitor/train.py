@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from monitor.cache import FeatureCache, default_cache_root
+from monitor.calibrate import calibrate, describe
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.dataset import SequenceDataset
 from monitor.features import FeatureConfig
@@ -33,6 +34,7 @@ from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import MODALITIES, TASKS, task_labels
 from monitor.model import FinoNet, FinoNetConfig, preset
 from monitor.recordings import Recording, RecordSet, crop_side, load_records, needs_audio
+from monitor.runs import batches, collate, predict_proba, resolve_device
 from monitor.splits import apply_split, load_split, make_split, save_split
 
 LR_SCHEDULES = ("plateau", "cosine")
@@ -179,49 +181,6 @@ def model_config(cfg: TrainConfig) -> FinoNetConfig:
         return replace(base, **cfg.model_overrides)
     except TypeError as exc:
         raise ValueError(f"TrainConfig.model_overrides has a field FinoNetConfig lacks: {exc}") from exc
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
-def collate(
-    items: list[dict], mcfg: FinoNetConfig, device: torch.device | str = "cpu"
-) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
-    """Dataset items -> (frames (B, T, C, S, S) of the variant's channels or None, mfcc (B, W, n) or None, targets)."""
-    frames = mfcc = None
-    if mcfg.uses_vision:
-        frames = torch.from_numpy(np.stack([it["frames"] for it in items]))[:, :, mcfg.vision_slice].to(device)
-    if mcfg.uses_audio:
-        mfcc = torch.from_numpy(np.stack([it["mfcc"] for it in items])).to(device)
-    return frames, mfcc, torch.tensor([it["target"] for it in items], dtype=torch.long, device=device)
-
-
-def batches(dataset: SequenceDataset, batch_size: int, order: np.ndarray | None = None, workers: int = 0):
-    """Lists of dataset items, batch_size at a time, in `order` (default: dataset order)."""
-    order = np.arange(len(dataset)) if order is None else order
-    chunks = [order[start : start + batch_size].tolist() for start in range(0, len(order), batch_size)]
-    if workers == 0:
-        yield from ([dataset[i] for i in chunk] for chunk in chunks)
-        return
-    # an item's randomness depends on (seed, epoch, index) only, so worker processes change nothing
-    yield from torch.utils.data.DataLoader(dataset, batch_sampler=chunks, collate_fn=list, num_workers=workers)
-
-
-@torch.no_grad()
-def predict_logits(model: FinoNet, dataset, batch_size: int = 16) -> torch.Tensor:
-    """(N, num_classes) logits of every item of `dataset` (a SequenceDataset or a list of its items), in eval mode."""
-    model.eval()
-    device = next(model.parameters()).device
-    out = [model(*collate(items, model.config, device)[:2]).cpu() for items in batches(dataset, batch_size)]
-    return torch.cat(out) if out else torch.zeros((0, model.config.num_classes))
-
-
-def predict_proba(model: FinoNet, dataset, batch_size: int = 16) -> np.ndarray:
-    """(N, num_classes) class probabilities of every item, in eval mode (deterministic sampling)."""
-    return torch.softmax(predict_logits(model, dataset, batch_size), dim=1).numpy()
 
 
 def weighted_f1(y_true, y_pred, num_classes: int) -> float:
@@ -417,8 +376,6 @@ def train(cfg: TrainConfig) -> Path:
             print(f"early stop: no better validation F1 for {cfg.patience} epochs")
             break
     if cfg.calibrate:
-        from monitor.calibrate import calibrate, describe
-
         fit = calibrate(
             out / "best.pt", cfg.data, batch_size=cfg.batch_size, use_cache=cfg.use_cache, device=cfg.device
         )

@@ -13,8 +13,9 @@ from monitor.dataset import SequenceDataset, observed_label
 from monitor.features import FeatureConfig
 from monitor.labels import task_target
 from monitor.recordings import load_records
+from monitor.runs import predict_logits
 from monitor.splits import apply_split, load_split
-from monitor.train import predict_logits, train
+from monitor.train import train
 
 
 @pytest.mark.parametrize("true_temperature", [0.5, 2.0])

@@ -12,8 +12,9 @@ from monitor.evaluate import evaluate
 from monitor.features import FeatureConfig
 from monitor.labels import CLASSES, FAILURES
 from monitor.recordings import load_records
+from monitor.runs import predict_proba
 from monitor.splits import apply_split, load_split, make_split, save_split
-from monitor.train import predict_proba, train
+from monitor.train import train
 
 
 def read_metrics(run):
