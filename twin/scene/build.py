@@ -11,7 +11,7 @@ from twin import shapes
 from twin.bullet import pybullet
 from twin.domain import apply_table_appearance
 from twin.scene.config import SceneError
-from twin.scene.spec import SceneSpec
+from twin.scene.spec import ObjectSpec, ParticleSpec, SceneSpec
 from twin.targets import Targets
 from twin.world import PhysicsError, World
 
@@ -171,14 +171,7 @@ def build_scene(world: World, spec: SceneSpec, settle_s: float = 1.0) -> Scene:
             else shapes.solid_box_parts(obj.size)
         )
         body = shapes.create_compound(client, parts, obj.mass, obj.position, obj.yaw, obj.color)
-        client.changeDynamics(
-            body,
-            -1,
-            lateralFriction=obj.lateral_friction,
-            rollingFriction=obj.rolling_friction,
-            spinningFriction=obj.spinning_friction,
-            restitution=obj.restitution,
-        )
+        _set_contact(client, body, obj)
         ids[obj.name] = world.add_body(obj.name, body)
     particles = _build_particles(world, spec) if spec.particles is not None else []
     scene = Scene(spec, ids, particles)
@@ -212,12 +205,17 @@ def _build_particles(world: World, spec: SceneSpec) -> list[int]:
     )
     ids = list(ids) if isinstance(ids, (list, tuple)) else [ids]
     for pid in ids:
-        client.changeDynamics(
-            pid,
-            -1,
-            lateralFriction=p.lateral_friction,
-            rollingFriction=p.rolling_friction,
-            spinningFriction=p.spinning_friction,
-            restitution=p.restitution,
-        )
+        _set_contact(client, pid, p)
     return ids
+
+
+def _set_contact(client, body: int, spec: ObjectSpec | ParticleSpec) -> None:
+    """A body's friction and restitution, as its spec draws them."""
+    client.changeDynamics(
+        body,
+        -1,
+        lateralFriction=spec.lateral_friction,
+        rollingFriction=spec.rolling_friction,
+        spinningFriction=spec.spinning_friction,
+        restitution=spec.restitution,
+    )
