@@ -10,7 +10,7 @@ microphone too (rgbda, no monitor), and with the monitor in the loop. One proces
 BLAS thread: the figure is per core. CPU time is this process's, so other load on the machine does not
 count against it. Without --monitor the shipped checkpoint is used, or, if it is missing, an untrained
 compact RGB-D-A classifier (its cost is the architecture's, not the weights'). Prints one JSON object.
-Goal (issue 5): >= 3x real time per core with the monitor in the loop.
+Goal of the closed loop: >= 3x real time per core with the monitor in the loop.
 """
 
 from __future__ import annotations

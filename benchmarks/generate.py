@@ -7,17 +7,15 @@ Prints one JSON object:
   default settings (the whole run: pool start-up, recording, encoding, storing): wall seconds,
   episodes per minute and episodes per core-minute (per minute / workers), and the minutes that
   1000 episodes would take at that rate. The default 100 episodes hold the paper mix's action shares
-  and make the pool's start-up and its last, lone episodes a small part of the run (20 overstated the
-  time per episode by ~40%). This machine's speed drifts by up to a third within an hour (100 episodes
-  gave 22.5 and 32.7 min per 1000 an hour apart; a real 1000-episode run between them took 29.1 min),
-  so compare only figures from runs made back to back.
+  and make the pool's start-up and its last, lone episodes a small part of the run. The machine's speed
+  drifts within an hour (docs/experiments.md), so compare only figures from runs made back to back.
 - `split`: one process recording the first episodes of the same plan, with the wall time divided
   between physics (`World.step`, less the microphone's per-tick callback), rendering
   (`HeadCamera.capture`: render + sensor noise), audio (the microphone's per-tick callback and its
   final `read_all` synthesis), encoding (`pack_episode`: npz compression) and the rest (scene
   building, control, IK, the oracle).
 - `agreement`: the oracle-agreement matrix (intended x label) of the largest run.
-Goal (issue 3): 1000 episodes of the paper mix in 10 minutes on a 2-core machine (no less than 1000 in 30).
+Goal of data generation: 1000 episodes of the paper mix in 10 minutes on a 2-core machine (no less than 1000 in 30).
 """
 
 from __future__ import annotations

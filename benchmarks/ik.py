@@ -5,7 +5,7 @@ uniformly within the joint limits (seeded). Every solve starts from the ready co
 (PyBullet's starts from the body's current joint state, reset to ready before each call; ours is
 warm-started there and may restart). PyBullet runs twice: plain DLS, and with its null-space options
 (joint limits, ranges, rest poses = ready). Solutions are scored by Pinocchio FK, which agrees with
-PyBullet's to 1e-6 m (tests/twin/test_kinematics.py). Goal (issue 2): Pinocchio both faster and more
+PyBullet's to 1e-6 m (tests/twin/test_kinematics.py). Goal of the kinematics: Pinocchio both faster and more
 accurate. PyBullet's cost grows with the body's movable joints: `--both-arms` measures it on the full
 robot. Times are per call, from the median of `--repeats` passes over the targets (solvers
 interleaved, after a warm-up pass): this machine's timings drift by tens of percent between runs.

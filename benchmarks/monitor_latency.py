@@ -5,7 +5,7 @@ Measures (median over repeats, batch 1, eval mode, no grad):
   decision_ms        an on-demand decision: forward_from_stem on 8 cached stems + the MFCCs
   forward_ms         the same decision from raw frames (8 frame stems + the rest)
 each as median wall-clock ms and as median CPU ms of the compute thread (steadier on a shared machine), and
-the parameter count and MACs (torch FlopCounterMode). Goals (issue 4, compact): frame_stem <= 10 ms,
+the parameter count and MACs (torch FlopCounterMode). Goals of the real-time monitor (compact): frame_stem <= 10 ms,
 decision <= 30 ms (judged on wall time). `--members N` times an ensemble of N networks (`FinoNetEnsemble`, as
 `fino-twin ensemble` makes; the shipped monitor is one). Prints one JSON object.
 

@@ -4,7 +4,7 @@
 
 Prints one JSON object: per action, the real-time factor of the whole execution (control,
 IK and physics; scene building excluded and reported separately) and the nominal success
-rate over the seeds. Goals (issue 2): >= 20 for the rigid-object actions, >= 5 for pour.
+rate over the seeds. Goals of the physics twin: >= 20 for the rigid-object actions, >= 5 for pour.
 """
 
 from __future__ import annotations
