@@ -35,156 +35,70 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import pybullet
 from gymnasium import spaces
 
-from policies import ENV_IDS, TASKS, register_envs
-from twin.audio import AudioConfig, Microphone
+from monitor.checkpoint import load_checkpoint
+from monitor.features import FeatureConfig
+from monitor.link import MonitorLink
+from policies import ENV_IDS, register_envs
+from policies.env_config import (
+    ACTION_NAMES,
+    CONTINUE,
+    DEFAULT_LEARNED,
+    DEFAULT_MONITOR,
+    OBS_MODES,
+    PHASES,
+    RETRY,
+    SENSORS,
+    STOP,
+    EnvConfig,
+    env_config,
+)
+from policies.reward import damage_terms, total_damage
+from twin.audio import Microphone
+from twin.bullet import pybullet
 from twin.camera import CameraConfig, Frame, HeadCamera
-from twin.domain import Domain, DomainConfig, sample_domain
-from twin.execution import Execution, ExecutionConfig
+from twin.domain import Domain, sample_domain
+from twin.execution import Execution
 from twin.failures import FailureSpec, sample_failure
-from twin.generate import MIXES, mix_weights
+from twin.generate import mix_weights
 from twin.kinematics import IKError
 from twin.labels import ACTIONS, LABELS, TABLE_II, check_action, possible_labels
 from twin.materials import MaterialMap
 from twin.oracle import OutcomeOracle, tilt_deg
 from twin.primitives import Primitive
+from twin.put_back import PutBack
 
-CONTINUE, STOP, RETRY = 0, 1, 2
-ACTION_NAMES = ("continue", "stop", "retry")
-PHASES = ("approach", "manipulate", "retreat", "idle")
 COMPOUND = ("pour", "put_in_container", "push")
 """The paper's compound scenario, in order."""
-OBS_MODES = ("state", "sensors")
-SENSORS = ("rgbd", "rgbda")
 NOMINAL_DURATION_S = {"push": 8.5, "pick_place": 12.0, "pour": 19.6, "put_in_container": 11.3, "stack_tower": 20.6}
-"""Median duration of each nominal primitive, s of simulated time (start to the arm back at ready), over the
-nominal episodes of a 150-episode paper-mix twin data set (`fino-twin generate --seed 7`); the observation's
-`progress` is the attempt's elapsed time over this."""
+"""Median duration of each nominal primitive, s of simulated time (start to the arm back at ready; measured,
+docs/experiments.md); the observation's `progress` is the attempt's elapsed time over this."""
 TILTING_DEG = 8.0
 """A manipulated object (not held) tilted more than this is starting to tip (the oracle policy's early sign)."""
 RETRY_TILT_DEG = 20.0
 """A manipulated object tilted more than this (the oracle's overturn onset) rules a retry out."""
-DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
-"""The shipped monitor checkpoint (trained on twin data; see the README for the command that makes it)."""
-DEFAULT_LEARNED = Path(__file__).resolve().parent / "assets" / "learned.json"
-"""The shipped learned policy (`fino-twin train-policy` with the shipped monitor; policies/assets/README.md)."""
 
-
-@dataclass
-class EnvConfig:
-    """Everything the recovery environment does; `gymnasium.make(ENV_ID, **fields)` overrides fields."""
-
-    task: str = "mix"
-    """"mix": the action and the outcome drawn from the mix; an action name: that action, its outcome from its
-    row of the mix; "compound": pour, put_in_container, push in a row, each outcome from its row."""
-    mix: str = "paper"
-    """"paper": Table II's proportions of (action, outcome); "balanced": every pair of Table II equally."""
-    monitor: str | None = None
-    """FINO-Net checkpoint (monitor.checkpoint) that watches the execution; None: no monitor (`probs` then stays
-    at the no-verdict value, success 1)."""
-    decision_interval_s: float = 0.5
-    """Simulated time between two decisions."""
-    obs_mode: str = "state"
-    """"state": the monitor's verdict and the execution's state; "sensors": also the last RGB and depth frame
-    and the interval's audio."""
-    sensors: str = "rgbda"
-    """What the robot senses: "rgbda" (head RGB-D camera and torso microphone) or "rgbd" (no microphone; a
-    checkpoint that needs audio is refused)."""
-    camera_size: int | None = None
-    """Side of the square head-camera frames (the FINO-Net crop), px; None: the size the monitor's training frames
-    had (`FeatureConfig.camera_size`; its input size for a checkpoint that does not record it; 64 without a
-    monitor), which the monitor resizes to its input as in training. A checkpoint trained on another size is
-    refused."""
-    camera_rate_hz: float = 10.0
-    """Head-camera frame rate (the rate the monitor's training episodes were recorded at)."""
-    detect_threshold: float = 0.5
-    """The monitor's failure probability (1 - p(success)) at which it counts as a confident failure verdict."""
-    fault_persist_prob: float = 0.25
-    """Probability that the injected fault is present again on a retry (else the retry perceives and executes
-    nominally)."""
-    max_retries: int = 2
-    """Retries allowed per action."""
-    time_limit_s: float = 150.0
-    """Simulated time after which the episode is truncated."""
-    randomise_domain: bool = True
-    """Draw colours, light, camera jitter, sizes and audio noise (twin.domain); False: the nominal twin."""
-    domain: DomainConfig = field(default_factory=DomainConfig)
-    """Ranges of the domain randomisation."""
-    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
-    """The twin's execution settings (physics, scene, nominal action parameters)."""
-    audio: AudioConfig = field(default_factory=AudioConfig)
-    """The microphone."""
-    monitor_threads: int | None = 1
-    """torch CPU threads of the monitor (one per env: vector envs and evaluation workers fill the cores)."""
-    record: bool = False
-    """Keep every head-camera frame with the verdict of the moment (`recording`, for episode GIFs)."""
-    render_size: tuple[int, int] = (320, 240)
-    """(W, H) of `render()`'s third-person view."""
-    # --- reward weights (the oracle's evidence only) ---------------------------------------------------------
-    success_reward: float = 1.0
-    """Paid when the task ends successfully (a compound task pays each action its share)."""
-    spill_cost: float = 1.0
-    """Per fraction of the content that ended outside both containers."""
-    displaced_cost: float = 0.5
-    """Per secondary object displaced (moved > 1 cm or tilted > 10 deg from where it stood)."""
-    tipped_cost: float = 0.5
-    """Per manipulated object that overturned."""
-    collision_cost: float = 0.25
-    """Per secondary object the robot (or what it carries) hit at all (moved > 2 mm)."""
-    time_cost: float = 0.005
-    """Per simulated second."""
-    retry_cost: float = 0.1
-    """Per retry."""
-
-    def damage_cost(self, damage: dict) -> float:
-        """The reward's price of damage terms (`info["damage"]`: spilled fraction, displaced, tipped, collisions)."""
-        return (
-            self.spill_cost * damage["spilled_fraction"]
-            + self.displaced_cost * damage["displaced"]
-            + self.tipped_cost * damage["tipped"]
-            + self.collision_cost * damage["collisions"]
-        )
-
-    def check(self) -> None:
-        for name, value, allowed in (
-            ("task", self.task, TASKS),
-            ("mix", self.mix, MIXES),
-            ("obs_mode", self.obs_mode, OBS_MODES),
-            ("sensors", self.sensors, SENSORS),
-        ):
-            if value not in allowed:
-                raise ValueError(f"EnvConfig.{name} {value!r} is not one of {', '.join(allowed)}")
-        positive = ("decision_interval_s", "camera_rate_hz", "time_limit_s")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"EnvConfig.{name} must be positive, got {getattr(self, name)}")
-        for name in ("detect_threshold", "fault_persist_prob"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"EnvConfig.{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.max_retries < 0:
-            raise ValueError(f"EnvConfig.max_retries must be >= 0, got {self.max_retries}")
-        if self.camera_size is not None and self.camera_size < 8:
-            raise ValueError(f"EnvConfig.camera_size must be at least 8 px, got {self.camera_size}")
-
-
-def env_config(config: EnvConfig | None = None, **overrides) -> EnvConfig:
-    """`config` (default EnvConfig()) with fields replaced; an unknown field is named with the valid ones."""
-    config = config or EnvConfig()
-    names = {f.name for f in dataclasses.fields(EnvConfig)}
-    unknown = sorted(set(overrides) - names)
-    if unknown:
-        raise ValueError(f"unknown EnvConfig field(s) {unknown}; valid: {', '.join(sorted(names))}")
-    config = dataclasses.replace(config, **overrides)
-    if config.monitor is not None:
-        config.monitor = str(config.monitor)
-    config.check()
-    return config
+__all__ = [  # what the env's users import from here (the config and vocabulary live in policies.env_config)
+    "ACTION_NAMES",
+    "COMPOUND",
+    "CONTINUE",
+    "DEFAULT_LEARNED",
+    "DEFAULT_MONITOR",
+    "OBS_MODES",
+    "PHASES",
+    "RETRY",
+    "SENSORS",
+    "STOP",
+    "BaxterRecoveryEnv",
+    "EnvConfig",
+    "MonitorLink",
+    "env_config",
+    "make_env",
+]
 
 
 def make_env(env_id: str = "fino_twin/BaxterRecovery-v0", **kwargs) -> gym.Env:
@@ -192,108 +106,6 @@ def make_env(env_id: str = "fino_twin/BaxterRecovery-v0", **kwargs) -> gym.Env:
     if env_id not in ENV_IDS:
         raise ValueError(f"unknown environment id {env_id!r}; valid: {', '.join(ENV_IDS)}")
     return gym.make(env_id, **kwargs)
-
-
-# --- the monitor, as the env feeds it ------------------------------------------------------------------------
-
-
-class MonitorLink:
-    """A FINO-Net checkpoint checked against what the env senses, fed frame by frame, read as six-class
-    probabilities. A detection checkpoint's failure probability is shared out evenly among the failure types
-    the running action can show (Table II); a cascade checkpoint needs a detector and is refused."""
-
-    def __init__(
-        self, ckpt, path: str | Path, camera: CameraConfig, has_audio: bool, sample_rate: int, threads: int | None = 1
-    ) -> None:
-        import torch
-
-        from monitor.streaming import StreamingMonitor
-
-        if threads:
-            torch.set_num_threads(threads)
-        self.path = Path(path)
-        check_monitor(ckpt, self.path, camera, has_audio, sample_rate)
-        self.task, self.labels = ckpt.task, tuple(ckpt.labels)
-        self.stream = StreamingMonitor(ckpt, region=camera.render_region)
-
-    def probs(self, action: str) -> np.ndarray:
-        """(6,) float32 probabilities over LABELS from what was seen since the last reset."""
-        p = self.stream.predict()
-        out = np.zeros(len(LABELS), np.float32)
-        if self.task == "classify":
-            for label, value in p.items():
-                out[LABELS.index(label)] = value
-        else:  # detect: the type of a failure is unknown; spread it over what this action can show
-            kinds = [label for label in possible_labels(action) if label != "success"]
-            out[0] = p["success"]
-            for label in kinds:
-                out[LABELS.index(label)] = p["failure"] / len(kinds)
-        return out
-
-
-def check_monitor(ckpt, path: Path, camera: CameraConfig, has_audio: bool, sample_rate: int) -> None:
-    """Refuse a checkpoint the env cannot feed, naming the file and what differs."""
-    from monitor.features import FeatureConfig, crop_box
-
-    cfg = ckpt.config
-    if ckpt.task == "cascade":
-        raise ValueError(
-            f"monitor {path} is a cascade checkpoint (failure type given a failure); the env needs a "
-            "detect or classify checkpoint"
-        )
-    if cfg.uses_audio and not has_audio:
-        raise ValueError(
-            f"monitor {path} is FinoNet-{cfg.modalities}, which needs audio, but the env senses "
-            "rgbd only (EnvConfig.sensors); use sensors='rgbda' or a checkpoint without audio"
-        )
-    features = FeatureConfig.from_dict(ckpt.features)
-    if cfg.uses_vision:
-        size = (features.camera_size, features.camera_size)
-        if tuple(camera.size) != size:
-            raise ValueError(
-                f"monitor {path} was trained on {size[0]}x{size[1]} frames, but the env's camera "
-                f"renders {camera.size[0]}x{camera.size[1]} (EnvConfig.camera_size)"
-            )
-        try:
-            crop_box(features.region, camera.render_region, camera.render_size)
-        except ValueError as exc:
-            raise ValueError(f"monitor {path}: {exc} (the env's camera region)") from None
-    if cfg.uses_audio and features.sample_rate != sample_rate:
-        raise ValueError(
-            f"monitor {path} expects {features.sample_rate} Hz audio, the env's microphone records "
-            f"{sample_rate} Hz (EnvConfig.audio.sample_rate)"
-        )
-
-
-# --- putting a held object back ------------------------------------------------------------------------------
-
-
-class PutBack(Primitive):
-    """Carry the object in the gripper above where it stood, set it down there and go home: what a stopped
-    pick-up does before the action is tried again (a retry starts from an empty gripper)."""
-
-    def __init__(self, action: str, ctx, targets, world, obj: str, size, dest_xy, surface_z: float) -> None:
-        self.action = action  # the script is the same for every action that carries an object
-        self._world, self._obj, self._size = world, obj, np.asarray(size, float)
-        self._dest_xy, self._surface_z = np.asarray(dest_xy, float), float(surface_z)
-        super().__init__(ctx, targets)
-
-    def script(self):
-        self._grasped = True
-        position, orientation = self.ctx.kinematics_fk()
-        obj_position, obj_orientation = self._world.pose(self._obj)
-        yaw = float(np.arctan2(*_yaw_vector(obj_orientation)[::-1]))
-        self._mark("manipulate")
-        yield from self._carry_and_release(
-            position, orientation, obj_position[2] - self._size[2] / 2, yaw, self._dest_xy, yaw, self._surface_z
-        )
-        yield from self._retreat()
-
-
-def _yaw_vector(orientation) -> np.ndarray:
-    """The body's x axis projected on the table, (x, y)."""
-    x, y, z, w = orientation
-    return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z)])
 
 
 # --- one action of an episode --------------------------------------------------------------------------------
@@ -350,9 +162,6 @@ class BaxterRecoveryEnv(gym.Env):
         )  # every attempt gets its budget
         checkpoint = None
         if cfg.monitor is not None:
-            from monitor.checkpoint import load_checkpoint
-            from monitor.features import FeatureConfig
-
             checkpoint = load_checkpoint(cfg.monitor)
             size = cfg.camera_size or FeatureConfig.from_dict(checkpoint.features).camera_size
         else:
@@ -360,10 +169,13 @@ class BaxterRecoveryEnv(gym.Env):
         self.camera_config = CameraConfig(size=(size, size), rate_hz=cfg.camera_rate_hz)
         self.monitor: MonitorLink | None = None
         if checkpoint is not None:  # checked against the sensors before any episode runs
+            camera = self.camera_config
             self.monitor = MonitorLink(
                 checkpoint,
                 cfg.monitor,
-                self.camera_config,
+                camera.size,
+                camera.render_region,
+                camera.render_size,
                 cfg.sensors == "rgbda",
                 cfg.audio.sample_rate,
                 cfg.monitor_threads,
@@ -641,7 +453,7 @@ class BaxterRecoveryEnv(gym.Env):
         if self.monitor is None:
             return
         try:
-            self._probs = self.monitor.probs(run.action)
+            self._probs = self.monitor.probs([label for label in possible_labels(run.action) if label != "success"])
         except ValueError:  # no visible frame yet (the arm in front of the camera): no verdict
             self._probs = _no_verdict()
         if run.first_alarm_s is None and 1.0 - self._probs[0] >= self.config.detect_threshold:
@@ -842,18 +654,13 @@ class BaxterRecoveryEnv(gym.Env):
         return run.attempt_oracle.miss_onset is not None
 
     def _damage(self, run: ActionRun) -> dict:
-        evidence = run.execution.outcome().evidence
-        particles = len(run.execution.scene.particles)
-        return {
-            "spilled_fraction": evidence.get("particles_spilled", 0) / particles if particles else 0.0,
-            "displaced": len(evidence["displaced_secondaries"]),
-            "tipped": len(evidence["tipped"]),
-            "collisions": len(run.execution.oracle.first_touch),
-        }
+        execution = run.execution
+        return damage_terms(
+            execution.outcome().evidence, len(execution.scene.particles), len(execution.oracle.first_touch)
+        )
 
     def _episode_damage(self) -> dict:
-        terms = [r.summary["damage"] if r.ended else self._damage(r) for r in self.runs]
-        return {k: float(sum(t[k] for t in terms)) for k in ("spilled_fraction", "displaced", "tipped", "collisions")}
+        return total_damage(r.summary["damage"] if r.ended else self._damage(r) for r in self.runs)
 
     def _total_damage_cost(self) -> float:
         return self.config.damage_cost(self._episode_damage())

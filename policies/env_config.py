@@ -1,0 +1,131 @@
+"""EnvConfig: everything the recovery environment does (task, monitor, sensors, retries, reward weights), and
+the vocabulary of its actions and phases that the policies share; light to import (no simulator state).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from policies import TASKS, reward
+from twin.audio import AudioConfig
+from twin.domain import DomainConfig
+from twin.execution import ExecutionConfig
+from twin.generate import MIXES
+
+CONTINUE, STOP, RETRY = 0, 1, 2
+ACTION_NAMES = ("continue", "stop", "retry")
+PHASES = ("approach", "manipulate", "retreat", "idle")
+OBS_MODES = ("state", "sensors")
+SENSORS = ("rgbd", "rgbda")
+DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
+"""The shipped monitor checkpoint (trained on twin data; see the README for the command that makes it)."""
+DEFAULT_LEARNED = Path(__file__).resolve().parent / "assets" / "learned.json"
+"""The shipped learned policy (`fino-twin train-policy` with the shipped monitor; policies/assets/README.md)."""
+
+
+@dataclass
+class EnvConfig:
+    """Everything the recovery environment does; `gymnasium.make(ENV_ID, **fields)` overrides fields."""
+
+    task: str = "mix"
+    """"mix": the action and the outcome drawn from the mix; an action name: that action, its outcome from its
+    row of the mix; "compound": pour, put_in_container, push in a row, each outcome from its row."""
+    mix: str = "paper"
+    """"paper": Table II's proportions of (action, outcome); "balanced": every pair of Table II equally."""
+    monitor: str | None = None
+    """FINO-Net checkpoint (monitor.checkpoint) that watches the execution; None: no monitor (`probs` then stays
+    at the no-verdict value, success 1)."""
+    decision_interval_s: float = 0.5
+    """Simulated time between two decisions."""
+    obs_mode: str = "state"
+    """"state": the monitor's verdict and the execution's state; "sensors": also the last RGB and depth frame
+    and the interval's audio."""
+    sensors: str = "rgbda"
+    """What the robot senses: "rgbda" (head RGB-D camera and torso microphone) or "rgbd" (no microphone; a
+    checkpoint that needs audio is refused)."""
+    camera_size: int | None = None
+    """Side of the square head-camera frames (the FINO-Net crop), px; None: the size the monitor's training frames
+    had (`FeatureConfig.camera_size`; its input size for a checkpoint that does not record it; 64 without a
+    monitor), which the monitor resizes to its input as in training. A checkpoint trained on another size is
+    refused."""
+    camera_rate_hz: float = 10.0
+    """Head-camera frame rate (the rate the monitor's training episodes were recorded at)."""
+    detect_threshold: float = 0.5
+    """The monitor's failure probability (1 - p(success)) at which it counts as a confident failure verdict."""
+    fault_persist_prob: float = 0.25
+    """Probability that the injected fault is present again on a retry (else the retry perceives and executes
+    nominally)."""
+    max_retries: int = 2
+    """Retries allowed per action."""
+    time_limit_s: float = 150.0
+    """Simulated time after which the episode is truncated."""
+    randomise_domain: bool = True
+    """Draw colours, light, camera jitter, sizes and audio noise (twin.domain); False: the nominal twin."""
+    domain: DomainConfig = field(default_factory=DomainConfig)
+    """Ranges of the domain randomisation."""
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    """The twin's execution settings (physics, scene, nominal action parameters)."""
+    audio: AudioConfig = field(default_factory=AudioConfig)
+    """The microphone."""
+    monitor_threads: int | None = 1
+    """torch CPU threads of the monitor (one per env: vector envs and evaluation workers fill the cores)."""
+    record: bool = False
+    """Keep every head-camera frame with the verdict of the moment (`recording`, for episode GIFs)."""
+    render_size: tuple[int, int] = (320, 240)
+    """(W, H) of `render()`'s third-person view."""
+    # --- reward weights (the oracle's evidence only) ---------------------------------------------------------
+    success_reward: float = 1.0
+    """Paid when the task ends successfully (a compound task pays each action its share)."""
+    spill_cost: float = 1.0
+    """Per fraction of the content that ended outside both containers."""
+    displaced_cost: float = 0.5
+    """Per secondary object displaced (moved > 1 cm or tilted > 10 deg from where it stood)."""
+    tipped_cost: float = 0.5
+    """Per manipulated object that overturned."""
+    collision_cost: float = 0.25
+    """Per secondary object the robot (or what it carries) hit at all (moved > 2 mm)."""
+    time_cost: float = 0.005
+    """Per simulated second."""
+    retry_cost: float = 0.1
+    """Per retry."""
+
+    def damage_cost(self, damage: dict) -> float:
+        """The reward's price of damage terms (`info["damage"]`: spilled fraction, displaced, tipped, collisions)."""
+        return reward.damage_cost(self, damage)
+
+    def check(self) -> None:
+        for name, value, allowed in (
+            ("task", self.task, TASKS),
+            ("mix", self.mix, MIXES),
+            ("obs_mode", self.obs_mode, OBS_MODES),
+            ("sensors", self.sensors, SENSORS),
+        ):
+            if value not in allowed:
+                raise ValueError(f"EnvConfig.{name} {value!r} is not one of {', '.join(allowed)}")
+        positive = ("decision_interval_s", "camera_rate_hz", "time_limit_s")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"EnvConfig.{name} must be positive, got {getattr(self, name)}")
+        for name in ("detect_threshold", "fault_persist_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"EnvConfig.{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.max_retries < 0:
+            raise ValueError(f"EnvConfig.max_retries must be >= 0, got {self.max_retries}")
+        if self.camera_size is not None and self.camera_size < 8:
+            raise ValueError(f"EnvConfig.camera_size must be at least 8 px, got {self.camera_size}")
+
+
+def env_config(config: EnvConfig | None = None, **overrides) -> EnvConfig:
+    """`config` (default EnvConfig()) with fields replaced; an unknown field is named with the valid ones."""
+    config = config or EnvConfig()
+    names = {f.name for f in dataclasses.fields(EnvConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"unknown EnvConfig field(s) {unknown}; valid: {', '.join(sorted(names))}")
+    config = dataclasses.replace(config, **overrides)
+    if config.monitor is not None:
+        config.monitor = str(config.monitor)
+    config.check()
+    return config
