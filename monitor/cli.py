@@ -3,7 +3,8 @@
 `add_commands(subparsers)` registers them on the top-level parser's subparsers; each sets `func`, which
 the entry point calls as `args.func(args)` (returns the exit status). Each handler parses its arguments
 into a config dataclass and calls one importable function; torch is imported only inside the handlers,
-so `fino-twin --help` stays fast.
+so `fino-twin --help` stays fast. The options several subcommands share come from one parent parser,
+`common_options`.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser(
         "train",
         formatter_class=_FORMATTER,
+        parents=[common_options(quiet=True)],
         help="train a FINO-Net failure monitor",
         description="Train FINO-Net (Adam, the learning rate cut when validation weighted F1 stalls, early "
         "stopping on it) on a 70/10/20 split "
@@ -117,15 +119,13 @@ def add_commands(subparsers) -> None:
     )
     p.add_argument("--cache", type=Path, default=None, help="feature cache folder (default <data>/.monitor_cache)")
     p.add_argument("--no-cache", action="store_true", help="decode recordings on every access instead of caching")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes")
-    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, cuda:1, ...")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or per-epoch lines")
     p.set_defaults(func=_train)
 
     p = subparsers.add_parser(
         "evaluate",
         formatter_class=_FORMATTER,
+        parents=[common_options(quiet=True, json_line=True)],
         help="evaluate a trained run on its test split",
         description="Write metrics.json (weighted precision/recall/F1, per-class report, confusion matrix, "
         "calibration, F1 against the fraction of the execution observed, mean +/- std over random "
@@ -158,15 +158,12 @@ def add_commands(subparsers) -> None:
     )
     p.add_argument("--samplings", type=int, default=50, help="random frame samplings per test recording")
     p.add_argument("--seed", type=int, default=0, help="seed of the random frame samplings")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object on the last line")
     p.set_defaults(func=_evaluate)
 
     p = subparsers.add_parser(
         "calibrate",
         formatter_class=_FORMATTER,
+        parents=[common_options(json_line=True)],
         help="fit a trained run's temperature on its validation split",
         description="Temperature scaling: fit the one scalar that divides the checkpoint's logits so that its "
         "probabilities match its accuracy on the run's validation split (minimum negative "
@@ -192,14 +189,12 @@ def add_commands(subparsers) -> None:
         "what had happened by then (default 0.25 0.5 0.75 for a run trained with --prefixes, "
         "none otherwise)",
     )
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object on the last line")
     p.set_defaults(func=_calibrate)
 
     p = subparsers.add_parser(
         "split",
         formatter_class=_FORMATTER,
+        parents=[common_options(torch_options=False, json_line=True)],
         help="write a train/val/test split file for train --split",
         description="Deal the recordings of a data folder 70/10/20 into train/validation/test, stratified by "
         "action and label, and write the split file that `train --split` takes. With --extend, "
@@ -217,12 +212,12 @@ def add_commands(subparsers) -> None:
         help="a split file (e.g. a run's split.json) to keep and extend with the new recordings",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the shuffle within each (action, label) stratum")
-    p.add_argument("--json", action="store_true", help="print the recordings per part as one JSON object")
     p.set_defaults(func=_split)
 
     p = subparsers.add_parser(
         "ensemble",
         formatter_class=_FORMATTER,
+        parents=[common_options()],
         help="combine trained runs into one monitor that averages them",
         description="Write a run folder whose checkpoint holds the networks of several runs of one config, task "
         "and split (e.g. other --seed or --lr-schedule) and predicts the mean of their probabilities. "
@@ -241,13 +236,12 @@ def add_commands(subparsers) -> None:
         action="store_true",
         help="leave the ensemble's own temperature at 1 (each member keeps its own)",
     )
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--device", default="auto", help="torch device for the calibration: auto, cpu, cuda, ...")
     p.set_defaults(func=_ensemble)
 
     p = subparsers.add_parser(
         "ablate",
         formatter_class=_FORMATTER,
+        parents=[common_options(quiet=True)],
         help="the paper's Table III: five modality variants x two tasks",
         description="Train and evaluate FINO-Net-RGB, -D, -RGB-D, -A and -RGB-D-A for detection and "
         "classification on one shared split, add the majority-class and MFCC-statistics SVM "
@@ -278,9 +272,6 @@ def add_commands(subparsers) -> None:
         default="balanced",
         help="loss weighting of every variant (without it a detector settles on the majority)",
     )
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, ...")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_ablate)
 
     p = subparsers.add_parser(
@@ -292,6 +283,26 @@ def add_commands(subparsers) -> None:
     p.add_argument("--run", type=Path, required=True, help="run folder (or a checkpoint file in one)")
     p.add_argument("--out", type=Path, default=None, help="ONNX file (default <run>/model.onnx)")
     p.set_defaults(func=_export)
+
+
+def common_options(
+    *, torch_options: bool = True, quiet: bool = False, json_line: bool = False
+) -> argparse.ArgumentParser:
+    """A parent parser (`add_parser(..., parents=[common_options(...)])`) of the options that subcommands share,
+    one name, default and help text each: --threads and --device (torch_options), --quiet, --json."""
+    parent = argparse.ArgumentParser(add_help=False)
+    if torch_options:
+        parent.add_argument("--threads", type=int, default=None, help="torch CPU threads (None: torch's default)")
+        parent.add_argument(
+            "--device", default="auto", help="torch device: auto (CUDA if available), cpu, cuda, cuda:1, ..."
+        )
+    if quiet:
+        parent.add_argument("--quiet", action="store_true", help="no progress bars or per-epoch lines")
+    if json_line:
+        parent.add_argument(
+            "--json", action="store_true", help="end with the result as one JSON object on the last line"
+        )
+    return parent
 
 
 def choice_list(valid: tuple[str, ...], what: str):
