@@ -4,7 +4,7 @@
 - `Oracle`: acts on the oracle's live evidence (`BaxterRecoveryEnv.peek`), the upper bound of what a
   monitor could achieve with these three actions;
 - `Rule`: maps the monitor's verdict to an action per failure type, with thresholds.
-The learned policy lives in `policies.learned`; `make_policy` builds any of them by name.
+The learned policy lives in `policies.learned`; `policies.factory.make_policy` builds any of them by name.
 """
 
 from __future__ import annotations
@@ -16,8 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from policies import POLICIES
-from policies.env import ACTION_NAMES, CONTINUE, PHASES, RETRY, STOP
+from policies.env_config import ACTION_NAMES, CONTINUE, PHASES, RETRY, STOP
 from twin.labels import ACTIONS, LABELS, possible_labels
 
 POUR_FAILURES = ("overflow", "spill")
@@ -84,32 +83,14 @@ def no_stop_after_manipulation(choice: int, phase: str) -> int:
 
 @dataclass
 class RuleConfig:
-    """Thresholds of the rule policy on the monitor's probabilities.
-
-    Chosen for the monitor shipped before the present one (the same training, a 64 px input), trained with
-    prefixes (`fino-twin train --prefixes`): its verdict mid-action is "what has failed so far", near 0 before a
-    failure's onset and rising after it, so the rule may react early. Chosen on 30 episodes of the paper mix
-    (seed 3, not the evaluation's; open-loop 53%, oracle 80%) with the same network at its 30th epoch: failure
-    0.8 / patience 2 gave 77% task success with one intervention in 14 nominal runs (a pour stopped full, still
-    a success); failure 0.9 gave 63%, patience 3 73%, failure 0.75 73% with two interventions. That checkpoint
-    (epoch 34) gave 73% there with the same one intervention. Kept for the present monitor (32 px input), with
-    which the rule reached 68% on the evaluation episodes (seed 2, 40 episodes; 62% with the one before) with no
-    false stop (11% before), and 72% once a retried miss could succeed and a collision scene no longer began
-    with its secondary inside the container (oracle 75%, open loop 48%); 75% with the monitor trained again on
-    the fixed scenes, which stopped one nominal pour at its end (a success still: 1 false stop in 19), and with
-    no false stop once no policy stops an arm that is already retreating (the same 75%, damage 0.29). An earlier
-    monitor, trained on whole executions only, guessed the outcome from the first frames (p(failure)
-    ~0.99 at 0.5 s): with it the rule had to wait for 80% of the action and three confident decisions, and
-    reached 52% against open-loop's 48% (seed 2, 40 episodes)."""
+    """Thresholds of the rule policy on the monitor's probabilities, tuned on held-apart episodes (seed 3) for a
+    monitor trained with prefixes, whose verdict mid-action is "what has failed so far", so the rule may react
+    early (the tuning runs and their figures: docs/experiments.md, Closed loop)."""
 
     pour_stop: float = 0.97
     """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either). Stricter than
-    `failure`: the monitor takes some nominal pours for spills (0.85-0.96 for seconds), while in this twin a stop
-    saves no pour (the content leaves in one slug, README known limits). At 0.9 the rule stopped 2 of 15 nominal
-    pours in 100 episodes (seed 4; both still successes): 3 false stops in 46 nominal runs, over the 5% allowed.
-    The open-loop verdicts there put no nominal pour over 0.97 on two decisions (1 of 15 over 0.95), nor any of
-    the 5 on the tuning episodes (seed 3) over 0.9. On 100 episodes held out (seed 5), 0.97 stopped none of the
-    46 nominal runs and 0.9 one, both with 69% task success."""
+    `failure`: the monitor takes some nominal pours for spills for seconds, while in this twin a stop saves no
+    pour (the content leaves in one slug, README known limits; measured: docs/experiments.md)."""
     failure: float = 0.8
     """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
     patience: int = 2
@@ -163,23 +144,4 @@ class Rule(Policy):
         return no_stop_after_manipulation(choice, PHASES[int(obs["phase"])])
 
 
-def make_policy(name: str, env=None, *, rule: RuleConfig | None = None, learned_path=None) -> Policy:
-    """The policy called `name`; the oracle needs the (unwrapped) env it peeks into, `learned` its file."""
-    if name == "open_loop":
-        return OpenLoop()
-    if name == "rule":
-        return Rule(rule)
-    if name == "oracle":
-        if env is None:
-            raise ValueError("the oracle policy needs the env whose evidence it reads")
-        return Oracle(env.unwrapped.peek)
-    if name == "learned":
-        from policies.learned import QPolicy
-
-        if learned_path is None:
-            raise ValueError("the learned policy needs its file (fino-twin train-policy writes one)")
-        return QPolicy.load(learned_path)
-    raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
-
-
-__all__ = ["ACTION_NAMES", "POLICIES", "OpenLoop", "Oracle", "Policy", "Rule", "RuleConfig", "make_policy"]
+__all__ = ["ACTION_NAMES", "OpenLoop", "Oracle", "Policy", "Rule", "RuleConfig"]

@@ -1,12 +1,12 @@
 """The learned recovery policy: a tabular action-value function on a discretised observation of the recovery
-env, learned by every-visit Monte Carlo control with epsilon-greedy exploration (Sutton and Barto, 5.4).
+env, learned by every-visit Monte Carlo control with epsilon-greedy exploration (Sutton and Barto, 5.4;
+the learning itself: `policies.training`).
 
 Tabular, not PPO: an episode of the closed loop costs seconds of wall time (physics, rendering and the
-monitor; about 2 decisions per second per core here), so the 1e5+ steps a PPO learner needs are out of reach,
-while a table over about a hundred visited states learns from tens of episodes; stable-baselines3 is also not a
-dependency. Monte Carlo returns, not one-step Q-learning: an episode is ~25 decisions with the reward at its
-end, and one-step updates carry that reward back one decision per visit, so after 80 episodes the early states
-still preferred an immediate stop (whose small cost is learned at once) to continuing (measured here).
+monitor), so the 1e5+ steps a PPO learner needs are out of reach, while a table over about a hundred visited
+states learns from tens of episodes; stable-baselines3 is also not a dependency. Monte Carlo returns, not
+one-step Q-learning: an episode is ~25 decisions with the reward at its end, which one-step updates carry back
+one decision per visit (measured: docs/experiments.md, Closed loop).
 
 State: (action, phase, failure-probability bin, the action's most likely failure type, can_retry), read from
 the observation alone (never from the oracle), and with a rule base the rule's proposal for the decision: the
@@ -15,25 +15,22 @@ its continues and its reactions in one state could neither copy it nor improve o
 too little the policy follows its base: the `rule` policy (the default, so that learning improves on the rule
 where the returns say so) or continue (`base="none"`). It overrules the base only with an action tried
 `min_visits` times whose mean return beats the base's by `confidence` standard errors (safe policy
-improvement): a plain greedy table, around the rule, took 160 episodes to 57% task success against the
-rule's 62% (seed 2), overruling it on a few lucky returns; learned from scratch with a continue base it
-settled on stopping most actions in their approach (25%). The file is JSON: the values, their spread, the visit
-counts, the discretisation, the base and how it was trained (written atomically)."""
+improvement: plain greedy choice overruled the rule on a few lucky returns; docs/experiments.md). The file is
+JSON: the values, their spread, the visit counts, the discretisation, the base and how it was trained (written
+atomically)."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import random
-import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from monitor.fileio import atomic_write, file_sha256
 from policies import LEARNED_BASES as BASES
 from policies.baselines import Policy, Rule
-from policies.env import ACTION_NAMES, CONTINUE, PHASES
+from policies.env_config import ACTION_NAMES, CONTINUE, PHASES
 from twin.labels import ACTIONS, LABELS, possible_labels
 
 FORMAT = "fino-twin/q-table"
@@ -47,7 +44,7 @@ def monitor_record(path: str | Path) -> dict:
     """How a table names the monitor it was learned with: file name and SHA-256 (a table fits one monitor's
     verdicts; no path of the machine that learned it)."""
     path = Path(path)
-    return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    return {"file": path.name, "sha256": file_sha256(path)}
 
 
 def learned_with(table: "QPolicy", monitor: str | Path) -> bool | None:
@@ -163,8 +160,6 @@ class QPolicy(Policy):
             m2[action] += delta * (ret - q[action])
 
     def save(self, path: str | Path) -> None:
-        from monitor.data import atomic_write_text
-
         payload = {
             "format": FORMAT,
             "version": VERSION,
@@ -175,7 +170,7 @@ class QPolicy(Policy):
             "n": dict(sorted(self.n.items())),
             "m2": {k: [round(v, 6) for v in self.m2.get(k, [0.0] * len(ACTION_NAMES))] for k in sorted(self.q)},
         }
-        atomic_write_text(Path(path), json.dumps(payload, indent=1) + "\n")
+        atomic_write(Path(path), json.dumps(payload, indent=1) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> "QPolicy":
@@ -212,135 +207,3 @@ class QPolicy(Policy):
             payload.get("meta", {}),
             m2={k: [float(v) for v in vs] for k, vs in m2.items()},
         )
-
-
-@dataclass
-class TrainPolicyConfig:
-    """Learning the recovery policy (`fino-twin train-policy`)."""
-
-    out: Path
-    """The policy file to write (JSON)."""
-    monitor: Path
-    """The monitor checkpoint in the loop (the policy learns its verdicts)."""
-    episodes: int = 200
-    """Training episodes."""
-    mix: str = "paper"
-    task: str = "mix"
-    seed: int = 1
-    """Episode i has reset seed `seed * 1_000_000 + i`: keep it apart from the evaluation's seed."""
-    workers: int | None = None
-    """Episodes run in parallel; the table is updated after each round of `workers` episodes, in episode order
-    (so the same seed and number of workers give the same table)."""
-    gamma: float = 0.99
-    """Discount per decision."""
-    epsilon_start: float = 0.08
-    """Exploration rate (a uniformly random action per decision) at the first episode ..."""
-    epsilon_end: float = 0.0
-    """... falling linearly to this at the last."""
-    base: str = "rule"
-    """Followed where the table knows too little, and so the behaviour explored around: "rule" (the rule
-    policy with its default thresholds) or "none" (continue)."""
-    min_visits: int = 3
-    """Tries of an action in a state before its learned value may overrule the base."""
-    confidence: float = 1.0
-    """Standard errors by which an action's mean return must beat the base's action to overrule it (0: plain
-    greedy, which overrules a good base on a few lucky returns)."""
-    env: dict = field(default_factory=dict)
-    """EnvConfig fields to override."""
-    progress: bool = True
-
-
-def collect(job) -> dict:
-    """One training episode in a worker: its [(state, action, reward)] and whether it succeeded."""
-    from monitor.train import seed_everything
-    from policies.evaluate import _env_for
-
-    q, n, m2, meta, epsilon, seed, options, overrides = job
-    seed_everything(seed)
-    env = _env_for(overrides)
-    policy = QPolicy(q, n, meta, epsilon=epsilon, seed=seed, m2=m2)
-    policy.reset(seed)
-    obs, info = env.reset(seed=seed, options=options or None)
-    transitions = []
-    while True:
-        action = policy.act(obs)
-        key = policy.state
-        obs, reward, terminated, truncated, info = env.step(action)
-        transitions.append((key, action, reward))
-        if terminated or truncated:
-            return {"transitions": transitions, "success": bool(info["success"])}
-
-
-def train_policy(cfg: TrainPolicyConfig) -> dict:
-    """Learn the table on the env with the monitor in the loop (rounds of `workers` episodes, each played with the
-    table as it stood at the round's start); write it to `cfg.out`; a summary."""
-    import concurrent.futures as cf
-    import multiprocessing
-    import os
-    import sys
-
-    from tqdm import tqdm
-
-    from monitor.train import seed_everything
-    from policies.evaluate import EvalConfig, _check_env_builds, _init_worker, episode_options
-
-    started = time.perf_counter()
-    seed_everything(cfg.seed)
-    # the episodes and env of an evaluation of a policy that acts on the monitor (the table is not written yet)
-    ev = EvalConfig(
-        policies=("rule",),
-        monitor=cfg.monitor,
-        episodes=cfg.episodes,
-        mix=cfg.mix,
-        task=cfg.task,
-        seed=cfg.seed,
-        workers=cfg.workers,
-        env=cfg.env,
-    )
-    ev.check()
-    overrides = ev.env_overrides()
-    _check_env_builds(overrides)
-    episodes = episode_options(ev)
-    workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(episodes)))
-    if cfg.min_visits < 1:
-        raise ValueError(f"TrainPolicyConfig.min_visits must be >= 1, got {cfg.min_visits}")
-    if cfg.confidence < 0:
-        raise ValueError(f"TrainPolicyConfig.confidence must be >= 0, got {cfg.confidence}")
-    learner = QPolicy(
-        meta={"base": cfg.base, "min_visits": cfg.min_visits, "confidence": cfg.confidence}
-    )  # an unknown base is named here
-    successes = []
-    bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
-    pool = (
-        None
-        if workers == 1
-        else cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker)
-    )
-    try:
-        for start in range(0, len(episodes), workers):
-            jobs = []
-            for i in range(start, min(start + workers, len(episodes))):
-                fraction = i / max(1, len(episodes) - 1)
-                epsilon = cfg.epsilon_start + fraction * (cfg.epsilon_end - cfg.epsilon_start)
-                seed, options = episodes[i]
-                jobs.append((learner.q, learner.n, learner.m2, learner.meta, epsilon, seed, options, overrides))
-            results = list(pool.map(collect, jobs)) if pool else [collect(job) for job in jobs]
-            for result in results:  # in episode order: the same table whatever the timing
-                learner.update(result["transitions"], cfg.gamma)
-                successes.append(result["success"])
-            bar.update(len(jobs))
-            bar.set_postfix(states=len(learner.q), success=f"{np.mean(successes[-50:]):.2f}")
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.shutdown()
-    meta = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "out", "monitor")}
-    meta["monitor"] = monitor_record(cfg.monitor)
-    meta.update(
-        seconds=round(time.perf_counter() - started, 1),
-        states=len(learner.q),
-        success_while_exploring=float(np.mean(successes)) if successes else None,
-    )
-    learner.meta = meta
-    learner.save(cfg.out)
-    return {"out": str(cfg.out), **meta}

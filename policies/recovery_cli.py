@@ -1,7 +1,7 @@
 """`fino-twin recover | train-policy`: closed-loop episodes with a recovery policy, and the learned policy.
 
 `add_commands(subparsers)` registers them; each handler parses its arguments into a config dataclass and calls
-one importable function (`policies.evaluate.evaluate`, `policies.learned.train_policy`). The simulator and
+one importable function (`policies.evaluate.evaluate`, `policies.training.train_policy`). The simulator and
 torch are imported inside the handlers, so `fino-twin --help` stays fast.
 """
 
@@ -171,7 +171,7 @@ def add_commands(subparsers) -> None:
 
 def _resolve_monitor(args, needed: bool) -> Path | None:
     """--monitor, the shipped default, or None ('none'); a missing file is named."""
-    from policies.env import DEFAULT_MONITOR
+    from policies.env_config import DEFAULT_MONITOR
 
     if args.monitor is None:
         if not DEFAULT_MONITOR.is_file():
@@ -225,13 +225,14 @@ def _env_overrides(args) -> dict:
 
 
 def _recover(args) -> int:
-    from policies.evaluate import EvalConfig, evaluate, headline
+    from policies.evaluate import EvalConfig, evaluate
+    from policies.stats import headline
 
     policies = args.compare or args.policy
     monitor = _resolve_monitor(args, needed=any(p in ("rule", "learned") for p in policies))
     learned = args.learned
     if learned is None and "learned" in policies:
-        from policies.env import DEFAULT_LEARNED
+        from policies.env_config import DEFAULT_LEARNED
 
         if not DEFAULT_LEARNED.is_file():
             raise FileNotFoundError(f"the shipped learned policy {DEFAULT_LEARNED} is missing; pass --learned FILE")
@@ -264,7 +265,7 @@ def _recover(args) -> int:
 
 
 def _train_policy(args) -> int:
-    from policies.learned import TrainPolicyConfig, train_policy
+    from policies.training import TrainPolicyConfig, train_policy
 
     monitor = _resolve_monitor(args, needed=True)
     cfg = TrainPolicyConfig(

@@ -1,7 +1,7 @@
 """The report folder of a closed-loop evaluation: a Markdown summary (with a per-fault table: which faults each
 policy recovers), the figures as JSON, plots (success and damage per policy with their 95% intervals, a
-time-to-detection histogram) and episode GIFs with the monitor's verdict drawn on the frames. Every file is
-written atomically (a temporary file, then a rename).
+time-to-detection histogram); the episode GIFs beside them come from `policies.gifs`. Every file is written
+atomically (a temporary file, then a rename).
 """
 
 from __future__ import annotations
@@ -11,13 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.data import atomic_write_text as write_text
-from monitor.data import write_atomic  # a temporary file beside the target, then a rename
-from policies.evaluate import fmt, headline
+from monitor.fileio import atomic_path, atomic_write
+from policies.stats import fmt, headline
 
-GIF_SCALE = 4
-"""Head-camera frames are enlarged this many times in the GIFs (64 px -> 256 px)."""
-GIF_FPS = 10
 POLICY_COLOURS = {"open_loop": "#7f7f7f", "rule": "#1f77b4", "oracle": "#2ca02c", "learned": "#ff7f0e"}
 
 
@@ -69,8 +65,8 @@ def write_report(out: Path, result: dict) -> Path:
     """Write the report folder of an `evaluate` result; returns its summary.md."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "results.json", json.dumps(headline(result), indent=1) + "\n")
-    write_text(
+    atomic_write(out / "results.json", json.dumps(headline(result), indent=1) + "\n")
+    atomic_write(
         out / "episodes.jsonl",
         "".join(json.dumps(r, default=_jsonable) + "\n" for rs in result["records"].values() for r in rs),
     )
@@ -128,7 +124,7 @@ def write_report(out: Path, result: dict) -> Path:
             f"- {r['policy']} episode {r['index']} (seed {r['seed']}): {r['error']}" for r in errors
         ]
     path = out / "summary.md"
-    write_text(path, "\n".join(lines) + "\n")
+    atomic_write(path, "\n".join(lines) + "\n")
     return path
 
 
@@ -210,7 +206,8 @@ def plot_success_damage(path: Path, result: dict) -> Path:
     _bars(right, names, [result["summary"][p]["damage"] for p in names], 1.0, "damage cost per episode")
     fig.suptitle("Closed-loop recovery (95% intervals)")
     fig.tight_layout()
-    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return path
 
@@ -235,51 +232,7 @@ def plot_detection(path: Path, result: dict) -> Path | None:
     ax.set_ylabel("episodes")
     ax.legend()
     fig.tight_layout()
-    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return path
-
-
-# --- episode GIFs ---------------------------------------------------------------------------------------------
-
-
-def verdict_text(probs: np.ndarray) -> tuple[str, tuple[int, int, int]]:
-    """The monitor's verdict as one line, and its colour (green success, red failure)."""
-    from twin.labels import LABELS
-
-    k = int(np.argmax(probs))
-    colour = (60, 220, 60) if k == 0 else (240, 60, 60)
-    return f"{LABELS[k]} {probs[k]:.2f}  p(fail) {1.0 - probs[0]:.2f}", colour
-
-
-def annotate(rgb: np.ndarray, t: float, probs: np.ndarray, decision: str | None, title: str) -> np.ndarray:
-    """An enlarged head-camera frame with the time, the verdict and the policy's last intervention."""
-    import cv2
-
-    frame = cv2.resize(rgb, (rgb.shape[1] * GIF_SCALE, rgb.shape[0] * GIF_SCALE), interpolation=cv2.INTER_NEAREST)
-    banner = np.zeros((54, frame.shape[1], 3), np.uint8)
-    text, colour = verdict_text(probs)
-    font = cv2.FONT_HERSHEY_SIMPLEX
-    cv2.putText(banner, f"t {t:5.1f}s  {title}"[:44], (4, 16), font, 0.42, (230, 230, 230), 1, cv2.LINE_AA)
-    cv2.putText(banner, text, (4, 34), font, 0.45, colour, 1, cv2.LINE_AA)
-    if decision:
-        cv2.putText(banner, decision.upper(), (4, 50), font, 0.45, (255, 200, 0), 1, cv2.LINE_AA)
-    return np.concatenate([banner, frame], axis=0)
-
-
-def write_episode_gif(path: Path, recording: list, decisions: list[tuple], title: str = "") -> None:
-    """A GIF of an episode's head-camera frames with the verdict of each moment and the stops and retries."""
-    import imageio.v3 as iio
-
-    from policies.env import ACTION_NAMES, CONTINUE
-
-    if not recording:
-        raise ValueError(f"no frames recorded for {path} (the env needs record=True)")
-    interventions = [(t, ACTION_NAMES[a]) for t, a, *_ in decisions if a != CONTINUE]
-    frames = []
-    for t, rgb, probs in recording:
-        last = [name for when, name in interventions if when <= t + 1e-9]
-        frames.append(annotate(rgb, t, probs, last[-1] if last else None, title))
-    write_atomic(
-        Path(path), lambda tmp: iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000 / GIF_FPS, loop=0)
-    )

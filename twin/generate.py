@@ -16,12 +16,9 @@ whose recording fails (e.g. a physics blow-up) is reported and counted, not fata
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import os
-import signal
 import sys
-import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -29,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twin import pool
 from twin.dataset import Dataset, PackedEpisode, pack_episode
 from twin.labels import ACTIONS, TABLE_II, check_action, possible_labels
 
@@ -144,93 +142,11 @@ def make_episode(request: Request, config) -> PackedEpisode | EpisodeFailure:
         return EpisodeFailure(request.id, f"{type(exc).__name__}: {exc}", traceback.format_exc())
 
 
-def _init_worker() -> None:
-    """Worker initializer: the workers' chatter (URDF parsers print to stdout) goes to stderr, so the
-    parent's stdout holds only its own output; Ctrl-C is the parent's to handle (it ends the workers); one
-    BLAS/OpenMP thread per worker (they fill the cores)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    sys.stdout.flush()
-    os.dup2(2, 1)
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:  # pragma: no cover
-        pass
-
-
-class ProcessBackend:
-    """A local pool of worker processes (spawned: no inherited PyBullet or thread state)."""
-
-    def __init__(self, workers: int):
-        import multiprocessing
-
-        self.capacity = workers
-        """Episodes that can run at once."""
-        self.pool = cf.ProcessPoolExecutor(
-            workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
-        )
-
-    def submit(self, request: Request, config) -> cf.Future:
-        return self.pool.submit(make_episode, request, config)
-
-    def close(self, abort: bool = False) -> None:
-        if not abort:
-            self.pool.shutdown(wait=True)
-            return
-        self.pool.shutdown(wait=False, cancel_futures=True)
-        # Episodes in flight are lost either way; end them now rather than wait for them.
-        for process in list((getattr(self.pool, "_processes", None) or {}).values()):
-            process.terminate()
-        for process in list((getattr(self.pool, "_processes", None) or {}).values()):
-            process.join(5)
-
-
-class RayBackend:
-    """Ray tasks: a local Ray instance with `workers` CPUs, or the running cluster named by $RAY_ADDRESS."""
-
-    def __init__(self, workers: int):
-        try:
-            import ray
-        except ImportError:
-            raise ValueError("--backend ray needs Ray: pip install 'fino-twin[ray]' (or pip install ray)") from None
-        self.ray = ray
-        self.started = not ray.is_initialized()
-        if self.started:
-            # Local workers must import this checkout's packages even when it is not installed.
-            env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
-            if os.environ.get("RAY_ADDRESS"):
-                ray.init(runtime_env=env, log_to_driver=False)
-            else:
-                ray.init(num_cpus=workers, runtime_env=env, log_to_driver=False, include_dashboard=False)
-        self.capacity = max(1, int(ray.cluster_resources().get("CPU", workers)))
-        """Episodes that can run at once: the CPUs of the local instance, or of the whole cluster."""
-        self.task = ray.remote(num_cpus=1, max_retries=0)(make_episode)
-        self.refs: dict[cf.Future, object] = {}
-        """Refs of the tasks not finished yet (a finished one is let go: its episode is in the object store)."""
-
-    def submit(self, request: Request, config) -> cf.Future:
-        ref = self.task.remote(request, config)
-        future = ref.future()
-        self.refs[future] = ref
-        future.add_done_callback(lambda f: self.refs.pop(f, None))
-        return future
-
-    def close(self, abort: bool = False) -> None:
-        if abort:
-            for ref in list(self.refs.values()):
-                try:
-                    self.ray.cancel(ref, force=True)
-                except Exception:  # already finished
-                    pass
-        if self.started:
-            self.ray.shutdown()
-
-
-def make_backend(name: str, workers: int):
+def make_backend(name: str, workers: int) -> pool.Backend:
+    """The pool backend that records episodes: `submit(request, config)` runs `make_episode`."""
     if name not in BACKENDS:
         raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
-    return ProcessBackend(workers) if name == "process" else RayBackend(workers)
+    return pool.make_backend(name, workers, make_episode)
 
 
 # -- a run ---------------------------------------------------------------------------------------------
@@ -322,89 +238,39 @@ def generate(cfg: GenerateConfig) -> dict:
     return summary
 
 
-class CtrlC:
-    """While active, the first Ctrl-C (SIGINT) only sets `pressed`: the run loop stops between two results,
-    so no episode is half stored; a second Ctrl-C interrupts at once."""
-
-    def __enter__(self) -> "CtrlC":
-        self.pressed, self.previous = False, None
-        if threading.current_thread() is threading.main_thread():
-            self.previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        if self.pressed:
-            raise KeyboardInterrupt
-        self.pressed = True
-
-    def __exit__(self, *exc) -> None:
-        if self.previous is not None:
-            signal.signal(signal.SIGINT, self.previous)
-
-
 def _run(
     todo: list[Request], config, dataset: Dataset, backend_name: str, workers: int, progress: bool
 ) -> tuple[list[str], list[dict], bool]:
     """Run the requests on a backend; store each episode as it arrives. Returns (new ids, errors, interrupted)."""
     from tqdm import tqdm
 
-    new, errors, interrupted = [], [], False
+    new, errors = [], []
     if not todo:
-        return new, errors, interrupted
-    backend = make_backend(backend_name, workers)
-    queue = iter(todo)
-    in_flight: dict[cf.Future, Request] = {}
+        return new, errors, False
     bar = tqdm(total=len(todo), desc="episodes", unit="ep", file=sys.stderr, disable=not progress, dynamic_ncols=True)
 
-    def submit_more() -> None:
-        # A short queue: Ctrl-C then has little to cancel, and finished work is stored promptly.
-        while len(in_flight) < 2 * backend.capacity:
-            request = next(queue, None)
-            if request is None:
-                return
-            in_flight[backend.submit(request, config)] = request
-
-    def store(future: cf.Future) -> bool:
-        """Store a finished request's episode or error; False when its worker pool broke."""
-        request, broken = in_flight.pop(future), False
-        try:
-            result = future.result()
-        except cf.process.BrokenProcessPool as exc:  # a worker died (segfault, OOM kill): the pool is gone
-            result, broken = EpisodeFailure(request.id, f"a worker process died while this episode ran ({exc})"), True
+    def store(done: pool.Done[Request]) -> None:
+        """Store a finished request's episode or error."""
+        result = done.result
+        if done.broken:
+            result = EpisodeFailure(done.job.id, f"a worker process died while this episode ran ({done.error})")
+        elif done.error is not None:
+            raise done.error
         if isinstance(result, EpisodeFailure):
             errors.append({"id": result.id, "error": result.error})
             bar.write(f"episode {result.id} failed: {result.error}", file=sys.stderr)
         else:
             dataset.write(result)
-            new.append(request.id)
+            new.append(done.job.id)
         bar.update(1)
         bar.set_postfix(failed=len(errors), refresh=False)
-        return not broken
 
-    with CtrlC() as ctrl_c:
-        try:
-            submit_more()
-            while in_flight and not ctrl_c.pressed:
-                done, _ = cf.wait(in_flight, timeout=0.2, return_when=cf.FIRST_COMPLETED)
-                if not all([store(future) for future in done]):
-                    for future in list(in_flight):  # every episode of the broken pool is lost; go on with a new one
-                        store(future)
-                    backend.close(abort=True)
-                    backend = make_backend(backend_name, workers)
-                if not ctrl_c.pressed:
-                    submit_more()
-        except KeyboardInterrupt:  # Ctrl-C where the handler is not installed (not the main thread), or a second one
-            ctrl_c.pressed = True
-        finally:
-            interrupted = ctrl_c.pressed
-            try:
-                if interrupted:
-                    for future in [f for f in in_flight if f.done() and not f.cancelled() and f.exception() is None]:
-                        store(future)  # finished before the interrupt: keep it
-                    bar.write(
-                        f"interrupted: kept {len(new)} new episode(s); {len(in_flight)} in flight lost", file=sys.stderr
-                    )
-            finally:
-                bar.close()
-                backend.close(abort=bool(in_flight))
-    return new, errors, interrupted
+    try:
+        with pool.Pool(lambda: make_backend(backend_name, workers)) as runs:
+            for done in runs.run(todo, lambda request: (request, config)):
+                store(done)
+            if runs.interrupted:
+                bar.write(f"interrupted: kept {len(new)} new episode(s); {runs.lost} in flight lost", file=sys.stderr)
+    finally:
+        bar.close()
+    return new, errors, runs.interrupted

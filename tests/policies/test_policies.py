@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from policies.baselines import Oracle, Rule, RuleConfig, make_policy
+from policies.baselines import Oracle, Rule, RuleConfig
 from policies.env import CONTINUE, PHASES, RETRY, STOP, BaxterRecoveryEnv
-from policies.evaluate import bootstrap_mean, wilson
+from policies.factory import make_policy
 from policies.learned import QPolicy, learned_with, state_key
+from policies.stats import bootstrap_mean, wilson
 from twin.labels import ACTIONS, LABELS
 
 

@@ -1,0 +1,28 @@
+"""`make_policy`: any recovery policy by name (policies.POLICIES), above the modules that define them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from policies import POLICIES
+from policies.baselines import OpenLoop, Oracle, Policy, Rule, RuleConfig
+from policies.learned import QPolicy
+
+
+def make_policy(
+    name: str, env=None, *, rule: RuleConfig | None = None, learned_path: str | Path | None = None
+) -> Policy:
+    """The policy called `name`; the oracle needs the (unwrapped) env it peeks into, `learned` its file."""
+    if name == "open_loop":
+        return OpenLoop()
+    if name == "rule":
+        return Rule(rule)
+    if name == "oracle":
+        if env is None:
+            raise ValueError("the oracle policy needs the env whose evidence it reads")
+        return Oracle(env.unwrapped.peek)
+    if name == "learned":
+        if learned_path is None:
+            raise ValueError("the learned policy needs its file (fino-twin train-policy writes one)")
+        return QPolicy.load(learned_path)
+    raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")
