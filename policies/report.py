@@ -112,7 +112,7 @@ def write_report(out: Path, result: dict) -> Path:
     ]
     checks = goal_checks(result)
     if checks:
-        lines += ["", "## Goals (issue 5)", "", "| goal | measured | met |", "|---|---|---|"]
+        lines += ["", "## Recovery goals", "", "| goal | measured | met |", "|---|---|---|"]
         lines += [f"| {goal} | {measured} | {'yes' if met else 'no'} |" for goal, measured, met in checks]
     lines += ["", "## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots if p is not None]
     gifs = [r["gif"] for rs in result["records"].values() for r in rs if r.get("gif")]
@@ -129,7 +129,9 @@ def write_report(out: Path, result: dict) -> Path:
 
 
 def goal_checks(result: dict) -> list[tuple[str, str, bool]]:
-    """Issue 5's goals for `rule` against `open_loop` and `oracle`, where the comparison holds all three."""
+    """The closed loop's goals (the rule policy near the oracle, far above the open loop, with little damage and
+    few false stops; the learned policy at least as good as the rule), where the comparison holds open_loop, rule
+    and oracle."""
     s = result["summary"]
     if not {"open_loop", "rule", "oracle"} <= set(s):
         return []
