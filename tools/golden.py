@@ -22,10 +22,14 @@ TIMING_KEYS = {"seconds", "wall_s", "elapsed_s"}
 
 
 def _strip_timings(value):
+    """`value` without wall-clock fields, and with absolute paths cut to their file names (a checkout's
+    location is not a result)."""
     if isinstance(value, dict):
         return {k: _strip_timings(v) for k, v in value.items() if k not in TIMING_KEYS}
     if isinstance(value, list):
         return [_strip_timings(v) for v in value]
+    if isinstance(value, str) and value.startswith("/"):
+        return Path(value).name
     return value
 
 
