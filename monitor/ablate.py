@@ -69,8 +69,7 @@ class AblateConfig:
     """Tasks to train each variant for (both for the full table)."""
     class_weights: str = "balanced"
     """Loss weighting of every variant (`TrainConfig.class_weights`). Balanced, because without it a detector
-    on the twin's mixes (70% failures) settles on answering "failure": FINO-Net-RGB on bal2000 held validation
-    F1 at the majority's 0.574 for 6 epochs."""
+    on the twin's mixes (70% failures) settles on answering "failure" (see docs/experiments.md)."""
     model_overrides: dict = field(default_factory=dict)
     """FinoNetConfig fields to change from the preset in every variant."""
     threads: int | None = None

@@ -1,8 +1,8 @@
 """Ensembles of trained runs: FINO-Nets of one config trained apart on one split (another seed, another
 learning-rate schedule) combined into one run whose checkpoint averages their probabilities
 (`monitor.model.FinoNetEnsemble`). Independently trained networks err on different recordings, so their mean
-tends to beat each of them (Lakshminarayanan et al., NeurIPS 2017); on the shipped monitor's test split, two
-networks score weighted F1 0.845 against their 0.821 and 0.818, at twice the cost (policies/assets/README.md).
+tends to beat each of them (Lakshminarayanan et al., NeurIPS 2017), at the cost of running each (measured on
+the shipped monitor: docs/experiments.md).
 
     fino-twin ensemble --runs runs/classify runs/classify-s1 --out runs/ensemble
 

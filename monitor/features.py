@@ -42,9 +42,8 @@ class FeatureConfig:
     """Depth normalisation: metres / depth_max_m, clipped to [0, 1] (0 stays "no reading")."""
     occlusion_depth_m: float = 0.6
     """A frame whose mean crop depth (no-reading pixels count as 0) is nearer than this is taken as
-    occluded by the arm and dropped before sampling. In a twin push (seed 0) the crop's mean depth is
-    ~1.2 m with the arm away and falls to 0.16 m with the arm under the camera (most pixels nearer than
-    the sensor's 0.4 m range read 0)."""
+    occluded by the arm and dropped before sampling: between the crop's mean depth with the arm away and with
+    the arm under the camera (measured in docs/experiments.md)."""
     n_frames: int = 8
     """Frames per sequence: half from the approach part of the execution, half from the retreat part."""
     sample_rate: int = 16000

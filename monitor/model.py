@@ -45,8 +45,8 @@ class FinoNetConfig:
     stem_stride: int = 1
     """Stride of block 1's first conv (the paper's: 1). 2 reads a frame at twice the side for about the cost
     of one at the side: a learnt filter keeps a one-pixel detail (a grain on the table) that resizing the
-    frame down would average away. Not in the paper. On twin data it learnt worse than a 32 px input at stride 1
-    (test weighted F1 0.776 against 0.821, `policies/assets/README.md`): the compact preset keeps stride 1."""
+    frame down would average away. Not in the paper. The compact preset keeps stride 1, which learnt better on
+    twin data (see docs/experiments.md)."""
     pooled: bool = False
     """False: flatten the last ConvLSTM step (paper, 128x24x24); True: global average pool it."""
     n_frames: int = 8
@@ -71,9 +71,8 @@ class FinoNetConfig:
     frame_delta: bool = False
     """Each frame enters the network with its difference from the sequence's first frame as extra channels:
     what changed since the action began (a displaced neighbour, a tipped object, grains on the table) made
-    explicit, not left for the recurrence to find. Not in the paper. Gradient-boosted trees on such first-to-last frame differences
-    reached weighted F1 0.83 (detection) and 0.75 (classification) in 5-fold cross-validation on 498 twin
-    episodes, while the compact FINO-Net without it reached 0.60 and 0.51 on their test split."""
+    explicit, not left for the recurrence to find. Not in the paper. Trees on such first-to-last frame differences
+    beat the compact FINO-Net without it (see docs/experiments.md)."""
     input_norm: bool = False
     """A BatchNorm over the input channels before block 1's first conv, so that each enters at unit scale. Not
     in the paper. Without it a depth change is invisible beside a colour change: depth is metres / 3, so an
@@ -85,7 +84,8 @@ class FinoNetConfig:
     to learn from a few hundred recordings. Not in the paper."""
     spatial_dropout: bool = False
     """Block dropout drops whole feature maps (Dropout2d/1d) instead of single activations (the paper's).
-    On a CPU it is ~10x cheaper: element-wise masks over every pixel cost ~40% of a compact training step."""
+    Much cheaper on a CPU, where element-wise masks over every pixel are a large share of a compact training
+    step (see docs/experiments.md)."""
 
     def __post_init__(self) -> None:
         self.filters = tuple(int(f) for f in self.filters)  # a config read back from JSON holds a list
@@ -170,11 +170,9 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     compact: 32x32 crop, filters (32, 64, 64), padded convs, pooled features, audio filters 32 with kernel 16,
     FC 256, block dropout 0.1 of whole feature maps (0.4 everywhere starves a network this small),
     `frame_delta` (the change since the first frame as input of block 1's ConvLSTM), `input_norm` and
-    `stem_shortcut` (trained alike on 992 twin episodes, with them: validation weighted F1 0.735, test
-    0.652; without: 0.659, 0.609). The crop is area-resized from the data's 64x64 frames: on 1989 twin episodes
-    (classification, 15 epochs, one split) a 32 px input learnt as well as 64 px (best validation weighted F1
-    0.790 against 0.771 for filters (16, 32, 32)) at a third of the time, which bought the wider filters
-    (0.821); flattening the last state instead of pooling it did not help (0.735 at 64 px). Chosen with
+    `stem_shortcut`, which together raised the F1 on twin data. The crop is area-resized from the data's 64x64
+    frames: a 32 px input learnt as well as 64 px at a third of the time, which bought the wider filters;
+    flattening the last state instead of pooling it did not help (see docs/experiments.md). Chosen with
     benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
     CPU thread.
     """
@@ -207,7 +205,7 @@ def _dropout(p: float, spatial: bool = False, kind: type[nn.Module] = nn.Dropout
 
 
 def _channels_last(x: Tensor) -> Tensor:
-    # CPU convs run ~1.7x and max pooling ~10x faster on channels-last (NHWC) tensors than on NCHW ones.
+    # CPU convs and max pooling run faster on channels-last (NHWC) tensors than on NCHW ones (docs/experiments.md).
     return x.contiguous(memory_format=torch.channels_last)
 
 
@@ -239,7 +237,7 @@ class ConvLSTM(nn.Module):
         # x: (B, T, C_in, H, W) -> hidden states of every step (B, T, C_hid, H, W)
         B, T = x.shape[:2]
         # The batched input conv runs fastest channels-last; the per-step recurrence on NCHW-contiguous tensors,
-        # where each gate's chunk is one contiguous block (elementwise ops on strided chunks are ~10x slower).
+        # where each gate's chunk is one contiguous block (elementwise ops on strided chunks are much slower).
         gates_x = self.input_conv(_channels_last(x.flatten(0, 1))).contiguous()
         gates_x = gates_x.unflatten(0, (B, T))  # (B, T, 4*C_hid, H, W)
         h = c = None
