@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from monitor.architecture import FinoNetConfig
 from monitor.fileio import atomic_path
-from monitor.model import FinoNet, FinoNetConfig, FinoNetEnsemble
+from monitor.model import FinoNet, FinoNetEnsemble
 
 FORMAT = "fino-twin/finonet-checkpoint"
 VERSION = 1

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import torch
 
+from monitor.architecture import FinoNetConfig
 from monitor.checkpoint import load_checkpoint
 from monitor.fileio import atomic_path
-from monitor.model import FinoNetConfig
 
 EXPORT_BATCH = 2  # example batch for tracing; the parity check runs another size to prove the axis is dynamic
 CHECK_BATCH = 3

@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from monitor.architecture import FinoNetConfig
 from monitor.cache import default_cache_root
 from monitor.dataset import SequenceDataset
-from monitor.model import FinoNet, FinoNetConfig
+from monitor.model import FinoNet
 from monitor.recordings import RecordSet, load_records
 
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from monitor.architecture import FinoNetConfig, preset
 from monitor.cache import FeatureCache, default_cache_root
 from monitor.calibrate import calibrate, describe
 from monitor.checkpoint import load_checkpoint, save_checkpoint
@@ -32,7 +33,7 @@ from monitor.dataset import SequenceDataset
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import MODALITIES, TASKS, task_labels
-from monitor.model import FinoNet, FinoNetConfig, preset
+from monitor.model import FinoNet
 from monitor.recordings import Recording, RecordSet, crop_side, load_records, needs_audio
 from monitor.runs import batches, collate, predict_proba, resolve_device
 from monitor.splits import apply_split, load_split, make_split, save_split

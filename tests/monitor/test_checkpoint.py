@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from monitor.architecture import preset
 from monitor.checkpoint import load_checkpoint, save_checkpoint
-from monitor.model import FinoNet, preset
+from monitor.model import FinoNet
 
 torch.set_num_threads(1)
 LABELS = ("success", "collision", "miss", "overflow", "spill", "overturn")

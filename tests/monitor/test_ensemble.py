@@ -10,11 +10,12 @@ import pytest
 import torch
 from conftest import TINY, tiny_train_config
 
+from monitor.architecture import preset
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.cli import add_commands
 from monitor.ensemble import build_ensemble, combine
 from monitor.evaluate import evaluate
-from monitor.model import FinoNet, FinoNetEnsemble, preset
+from monitor.model import FinoNet, FinoNetEnsemble
 
 LABELS = ("success", "collision", "miss", "overflow", "spill", "overturn")
 

@@ -8,9 +8,10 @@ import torch
 
 ort = pytest.importorskip("onnxruntime", reason="onnxruntime is not installed: no runtime to check ONNX parity")
 
+from monitor.architecture import preset  # noqa: E402
 from monitor.checkpoint import load_checkpoint, save_checkpoint  # noqa: E402
 from monitor.export import CHECK_BATCH, EXPORT_BATCH, check_onnx, export_onnx  # noqa: E402
-from monitor.model import FinoNet, FinoNetEnsemble, preset  # noqa: E402
+from monitor.model import FinoNet, FinoNetEnsemble  # noqa: E402
 
 torch.set_num_threads(1)
 LABELS = ("success", "failure")

@@ -7,7 +7,8 @@ import pytest
 import torch
 from torch import nn
 
-from monitor.model import MODALITIES, PRESETS, ConvLSTM, FinoNet, FinoNetConfig, estimate_macs, preset
+from monitor.architecture import MODALITIES, PRESETS, FinoNetConfig, preset
+from monitor.model import ConvLSTM, FinoNet, estimate_macs
 
 torch.set_num_threads(1)
 TASK_CLASSES = {"detect": 2, "classify": 6, "cascade": 5}
