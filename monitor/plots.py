@@ -31,27 +31,17 @@ def write_plots(out_dir: Path, metrics: dict, per_sampling: list[dict]) -> dict[
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     curve = metrics["fraction_curve"]
-    ax.plot([100 * c["fraction"] for c in curve], [c["f1"] for c in curve], marker="o", label="weighted F1")
-    ax.plot(
-        [100 * c["fraction"] for c in curve], [c["precision"] for c in curve], ls="--", alpha=0.6, label="precision"
-    )
-    ax.plot([100 * c["fraction"] for c in curve], [c["recall"] for c in curve], ls=":", alpha=0.6, label="recall")
-    if "f1_so_far" in curve[0]:
-        ax.plot(
-            [100 * c["fraction"] for c in curve],
-            [c["f1_so_far"] for c in curve],
-            marker="s",
-            alpha=0.8,
-            label="weighted F1 against what had happened by then",
-        )
-    if "f1_anticipated" in curve[0]:
-        ax.plot(
-            [100 * c["fraction"] for c in curve],
-            [c["f1_anticipated"] for c in curve],
-            marker="^",
-            alpha=0.8,
-            label=f"... or would within {metrics['anticipation_s']:g} s (the run's horizon)",
-        )
+    observed = [100 * c["fraction"] for c in curve]
+    ax.plot(observed, [c["f1"] for c in curve], marker="o", label="weighted F1")
+    ax.plot(observed, [c["precision"] for c in curve], ls="--", alpha=0.6, label="precision")
+    ax.plot(observed, [c["recall"] for c in curve], ls=":", alpha=0.6, label="recall")
+    so_far = {
+        "f1_so_far": ("s", "weighted F1 against what had happened by then"),
+        "f1_anticipated": ("^", f"... or would within {metrics.get('anticipation_s', 0):g} s (the run's horizon)"),
+    }
+    for key, (marker, label) in so_far.items():
+        if key in curve[0]:
+            ax.plot(observed, [c[key] for c in curve], marker=marker, alpha=0.8, label=label)
     if "onset_fraction" in metrics:
         ax.axvline(100 * metrics["onset_fraction"]["median"], color="tab:red", alpha=0.5, label="median failure onset")
     ax.set(xlabel="execution observed (%)", ylabel="score", ylim=(0, 1.02), title=f"{title}: on-demand prediction")
