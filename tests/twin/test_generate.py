@@ -18,6 +18,7 @@ import pytest
 from test_dataset import fake_episode
 
 from monitor import data as monitor_data
+from twin import fileio
 from twin import generate as gen
 from twin.dataset import Dataset, DatasetError, pack_episode
 from twin.fileio import file_sha256
@@ -149,22 +150,20 @@ def test_domain_file_and_failure_format(tmp_path, monkeypatch):
 
 
 def test_disk_full_stops_the_run_with_the_folder_named(tmp_path, monkeypatch):
-    from twin import dataset as ds
-
     monkeypatch.setattr(gen, "make_backend", FakeBackend())
     out = tmp_path / "set"
     generate(GenerateConfig(out=out, episodes=2, progress=False))
-    real_fsync = ds._fsync
+    real_fsync = fileio.fsync
 
     def full_after_one_more(path):  # the 4th file is renamed into place, then its folder cannot be synced
         if str(path).endswith("episodes") and len(list((out / "episodes").glob("*.npz"))) >= 4:
             raise OSError(28, "No space left on device")
         real_fsync(path)
 
-    monkeypatch.setattr(ds, "_fsync", full_after_one_more)
+    monkeypatch.setattr(fileio, "fsync", full_after_one_more)
     with pytest.raises(DatasetError, match=f"cannot write to output folder {out}/episodes: the disk is full"):
         generate(GenerateConfig(out=out, episodes=6, progress=False))
-    monkeypatch.setattr(ds, "_fsync", real_fsync)
+    monkeypatch.setattr(fileio, "fsync", real_fsync)
     data = Dataset(out)
     assert len(data.entries) == 3 and not data.problems() and not list((out / "episodes").glob(".tmp-*"))
     assert sorted(p.name for p in (out / "episodes").iterdir()) == sorted(f"{i}.npz" for i in data.entries)
