@@ -32,8 +32,8 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from twin import audio, camera, dataset, world  # noqa: E402
-from twin.episode import record_episode  # noqa: E402
 from twin.generate import GenerateConfig, episode_config, generate, plan  # noqa: E402
+from twin.recording import record_episode  # noqa: E402
 
 
 def throughput(episodes: int, workers: int, seed: int, root: Path) -> dict:

@@ -28,14 +28,11 @@ import zipfile
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from twin.episode import Episode
 from twin.fileio import TMP_PREFIX, atomic_write, file_sha256
-
-if TYPE_CHECKING:  # twin.episode pulls in PyBullet; reading and writing files does not need it
-    from twin.episode import Episode
 
 FORMAT = "fino-twin-native"
 VERSION = 1
@@ -144,8 +141,6 @@ def check_arrays(arrays: dict[str, np.ndarray], where: str) -> None:
 
 def read_episode(path: str | os.PathLike, sha256: str | None = None) -> Episode:
     """Load and validate one episode file (against `sha256` when given, e.g. its manifest's)."""
-    from twin.episode import Episode
-
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"episode file {path} is missing")

@@ -37,15 +37,12 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from twin.dataset import Dataset, DatasetError, read_episode, to_json
+from twin.episode import Episode
 from twin.fileio import atomic_write
-
-if TYPE_CHECKING:
-    from twin.episode import Episode
 
 FAILURE_FOLDERS = {
     "pick_place": "place",

@@ -28,7 +28,11 @@ import numpy as np
 
 from twin import pool
 from twin.dataset import Dataset, PackedEpisode, pack_episode
+from twin.domain import load_domain_config
+from twin.episode import episode_id
+from twin.export import export_failure
 from twin.labels import ACTIONS, TABLE_II, check_action, possible_labels
+from twin.recording import EpisodeConfig, record_episode
 
 MIXES = ("paper", "balanced")
 BACKENDS = ("process", "ray")
@@ -98,8 +102,6 @@ def plan(episodes: int, mix: str = "paper", actions: tuple[str, ...] = ACTIONS, 
     Request i goes to the pair furthest behind its share after i + 1 requests, so every prefix of the
     plan holds each pair's share to within one episode; the seed orders the pairs for ties.
     """
-    from twin.episode import episode_id
-
     if not 0 <= episodes <= SEED_STRIDE:
         raise ValueError(f"episodes must be between 0 and {SEED_STRIDE}, got {episodes}")
     if seed < 0:
@@ -133,8 +135,6 @@ class EpisodeFailure:
 
 def make_episode(request: Request, config) -> PackedEpisode | EpisodeFailure:
     """Record one requested episode and encode its file (runs in a worker)."""
-    from twin.episode import record_episode
-
     try:
         episode = record_episode(request.action, request.seed, request.intended, config, request.id)
         return pack_episode(episode)
@@ -154,9 +154,6 @@ def make_backend(name: str, workers: int) -> pool.Backend:
 
 def episode_config(cfg: GenerateConfig):
     """The EpisodeConfig a run records with (domain file and camera size applied)."""
-    from twin.domain import load_domain_config
-    from twin.episode import EpisodeConfig
-
     config = EpisodeConfig()
     if cfg.domain is not None:
         config.domain = load_domain_config(cfg.domain)
@@ -211,7 +208,7 @@ def generate(cfg: GenerateConfig) -> dict:
         dataset = Dataset(cfg.out)  # read under the lock: what the last writer left
         dataset.remove_stale_temporaries()
         damaged = dataset.drop_damaged()
-        for episode_id, problem in damaged.items():
+        for problem in damaged.values():
             print(f"{problem}: dropped from the manifest (made again when planned)", file=sys.stderr)
         todo = [r for r in requests if r.id not in dataset.entries]
         new, errors, interrupted = _run(
@@ -231,8 +228,6 @@ def generate(cfg: GenerateConfig) -> dict:
         "workers": workers,
     }
     if cfg.format == "failure" and not interrupted:
-        from twin.export import export_failure
-
         summary["failure_export"] = export_failure(cfg.out, Path(cfg.out) / FAILURE_EXPORT_DIR)["out"]
     summary["seconds"] = round(time.perf_counter() - start, 3)
     return summary

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from twin.camera import CameraConfig
-from twin.episode import EpisodeConfig, SensorConfig, record_episode
 from twin.failures import CAUSES, FailureSpec, causes_for, sample_failure
 from twin.labels import TABLE_II, check_failure
+from twin.recording import EpisodeConfig, SensorConfig, record_episode
 
 
 def small() -> EpisodeConfig:
