@@ -69,8 +69,7 @@ from twin.kinematics import IKError
 from twin.labels import ACTIONS, LABELS, TABLE_II, check_action, possible_labels
 from twin.materials import MaterialMap
 from twin.oracle import OutcomeOracle, tilt_deg
-from twin.primitives import Primitive
-from twin.put_back import PutBack
+from twin.primitives import Primitive, PutBack
 
 COMPOUND = ("pour", "put_in_container", "push")
 """The paper's compound scenario, in order."""

@@ -1,5 +1,6 @@
-"""The five tabletop actions of the paper as stepwise, interruptible state machines (`base`), the four short
-ones (`simple`) and the pour with its route planner (`pour`); `make_primitive` builds one by action name."""
+"""The five tabletop actions of the paper as stepwise, interruptible state machines: the base class (`base`),
+the four short ones (`simple`), the pour with its route planner (`pour`), and putting a held object back
+before a retry (`put_back`); `make_primitive` builds one by action name."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from twin.primitives.base import (
     side_orientation,
 )
 from twin.primitives.pour import Pour
+from twin.primitives.put_back import PutBack
 from twin.primitives.simple import PickPlace, Push, PutInContainer, StackTower
 from twin.targets import Targets
 
@@ -42,6 +44,7 @@ __all__ = [
     "Pour",
     "Primitive",
     "Push",
+    "PutBack",
     "PutInContainer",
     "StackTower",
     "Targets",

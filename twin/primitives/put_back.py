@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.primitives import Primitive
+from twin.primitives.base import Primitive
 
 
 class PutBack(Primitive):
