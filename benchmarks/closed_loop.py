@@ -35,10 +35,11 @@ GOAL = 3.0
 
 def compact_checkpoint(folder: Path) -> Path:
     """An untrained compact RGB-D-A classifier (the CPU default architecture)."""
+    from monitor.architecture import preset
     from monitor.checkpoint import save_checkpoint
     from monitor.features import FeatureConfig
     from monitor.labels import task_labels
-    from monitor.model import FinoNet, preset
+    from monitor.model import FinoNet
 
     labels = task_labels("classify")
     config = preset("compact", "rgbda", len(labels))

@@ -27,7 +27,8 @@ import time
 import numpy as np
 import torch
 
-from monitor.model import MODALITIES, PRESETS, FinoNet, FinoNetEnsemble, count_parameters, estimate_macs, preset
+from monitor.architecture import MODALITIES, PRESETS, preset
+from monitor.model import FinoNet, FinoNetEnsemble, count_parameters, estimate_macs
 
 GOALS_MS = {"frame_stem_ms": 10.0, "decision_ms": 30.0}
 

@@ -29,7 +29,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from monitor.model import FinoNet, preset
+from monitor.architecture import preset
+from monitor.model import FinoNet
 from monitor.train import seed_everything, train_step
 
 
@@ -62,17 +63,19 @@ def data_throughput(items: int, seed: int) -> float:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "monitor"))
     from conftest import balanced, write_native  # the synthetic episodes of the tests
 
-    from monitor import data as D
+    from monitor.cache import FeatureCache
+    from monitor.dataset import SequenceDataset
     from monitor.features import FeatureConfig
     from monitor.labels import CLASSES
+    from monitor.recordings import load_records
 
     with tempfile.TemporaryDirectory() as tmp:
         root = write_native(Path(tmp) / "data", balanced(CLASSES, 2), seed=seed)
-        recset = D.load_records(root)
+        recset = load_records(root)
         features = FeatureConfig.from_model(preset("compact", "rgbda", 6))
         features.mfcc_mean, features.mfcc_std = (0.0,) * 20, (1.0,) * 20
-        ds = D.SequenceDataset(
-            recset.records, "classify", "rgbda", D.FeatureCache(Path(tmp) / "cache", features), train=True, seed=seed
+        ds = SequenceDataset(
+            recset.records, "classify", "rgbda", FeatureCache(Path(tmp) / "cache", features), train=True, seed=seed
         )
         for i in range(len(ds)):  # fill the cache
             ds[i]

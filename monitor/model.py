@@ -22,7 +22,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from monitor.architecture import MODALITIES, PRESETS, FinoNetConfig, preset
+from monitor.architecture import FinoNetConfig
 
 
 def _dropout(p: float, spatial: bool = False, kind: type[nn.Module] = nn.Dropout2d) -> nn.Module:
@@ -316,17 +316,3 @@ def estimate_macs(config: FinoNetConfig) -> dict[str, int]:
             model(frames if config.uses_vision else None, mfcc if config.uses_audio else None)
         out["forward"] = counter.get_total_flops() // 2
     return out
-
-
-# MODALITIES, PRESETS and preset are monitor.architecture's, named here for benchmarks/ and tests/policies/.
-__all__ = [
-    "MODALITIES",
-    "PRESETS",
-    "ConvLSTM",
-    "FinoNet",
-    "FinoNetConfig",
-    "FinoNetEnsemble",
-    "count_parameters",
-    "estimate_macs",
-    "preset",
-]

@@ -32,10 +32,11 @@ def _one_thread():
 def save_tiny_checkpoint(
     path, modalities: str = "rgbda", task: str = "classify", image_size: int = 16, source_size: int | None = None
 ):
+    from monitor.architecture import preset
     from monitor.checkpoint import save_checkpoint
     from monitor.features import FeatureConfig
     from monitor.labels import task_labels
-    from monitor.model import FinoNet, preset
+    from monitor.model import FinoNet
 
     labels = task_labels(task)
     config = replace(preset("compact", modalities, len(labels)), **{**TINY, "image_size": image_size})

@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pytest
 
-from monitor import data as monitor_data
+from monitor import recordings
 from twin import dataset as ds
 from twin import fileio
 from twin.dataset import Dataset, DatasetError, read_episode, write_episode
@@ -91,9 +91,9 @@ def test_round_trip_and_the_monitor_reads_it(tmp_path):
     info = json.loads((tmp_path / "dataset.json").read_text())
     assert (info["format"], info["version"]) == ("fino-twin-native", 1)
 
-    records = monitor_data.load_records(tmp_path)
+    records = recordings.load_records(tmp_path)
     assert records.kind == "native" and [r.id for r in records.records] == [ep.id for ep in episodes]
-    loaded = monitor_data.read_episode(records.by_id()[episodes[1].id])
+    loaded = recordings.read_episode(records.by_id()[episodes[1].id])
     assert np.array_equal(loaded.rgb, episodes[1].rgb) and loaded.region == tuple(REGION)
     assert loaded.sample_rate == 16_000 and loaded.phases == episodes[1].phases
 
@@ -198,7 +198,7 @@ def test_a_half_written_manifest_line_is_ignored_and_repaired(tmp_path):
     assert Dataset(tmp_path).finished_ids() == {"push-success-000001", "push-success-000003"}
     Dataset(tmp_path).drop_damaged()
     assert len((tmp_path / "manifest.jsonl").read_text().splitlines()) == 2
-    assert len(monitor_data.load_records(tmp_path).records) == 2
+    assert len(recordings.load_records(tmp_path).records) == 2
 
 
 def test_an_episode_is_stored_once(tmp_path):
@@ -242,13 +242,13 @@ def test_failure_export_is_read_back_by_the_monitor(tmp_path):
         write_episode(native, ep)
     assert export_failure(native, out) == {"out": str(out), "recordings": 3, "written": 3}
 
-    records = monitor_data.load_records(out, need_audio=True)
+    records = recordings.load_records(out, need_audio=True)
     assert records.kind == "failure"
     by_id = records.by_id()
     for ep in episodes:
         rec = by_id[f"{FAILURE_FOLDERS[ep.action]}/{ep.id}"]
         assert (rec.action, rec.label, rec.onset_s) == (ep.action, ep.label, ep.onset_s)
-        loaded = monitor_data.read_episode(rec)
+        loaded = recordings.read_episode(rec)
         assert loaded.rgb.shape == (len(ep.frame_t), 480, 640, 3) and loaded.depth.dtype == np.uint16
         np.testing.assert_allclose(loaded.frame_t, ep.frame_t)
         assert loaded.sample_rate == 16_000

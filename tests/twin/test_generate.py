@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from test_dataset import fake_episode
 
-from monitor import data as monitor_data
+from monitor import recordings
 from twin import fileio
 from twin import generate as gen
 from twin.dataset import Dataset, DatasetError, pack_episode
@@ -138,7 +138,7 @@ def test_domain_file_and_failure_format(tmp_path, monkeypatch):
     out = tmp_path / "set"
     summary = generate(GenerateConfig(out=out, episodes=5, domain=domain, format="failure", progress=False))
     assert json.loads((out / "dataset.json").read_text())["domain"]["audio_snr_db"] == [5.0, 10.0]
-    exported = monitor_data.load_records(Path(summary["failure_export"]))
+    exported = recordings.load_records(Path(summary["failure_export"]))
     assert exported.kind == "failure" and len(exported.records) == 5
 
     domain.write_text(json.dumps({"audio_snr_db": [30.0, 40.0]}))
@@ -250,7 +250,7 @@ def test_killed_and_interrupted_runs_resume_without_duplicates(resumed):
     assert sorted(ids) == sorted(r.id for r in plan(REAL["episodes"], actions=REAL["actions"]))  # all, once
     assert summary["episodes"] == REAL["episodes"] and not summary["errors"] and not summary["interrupted"]
     assert sum(summary["counts"].values()) == REAL["episodes"]
-    records = monitor_data.load_records(out)
+    records = recordings.load_records(out)
     assert len(records.records) == REAL["episodes"] and {r.action for r in records.records} == {"push"}
 
 
