@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from monitor.cli import choice_list
+from monitor.cli import choice_list, common_options
 from policies import ENV_IDS, LEARNED_BASES, TASKS
 from policies import POLICIES as POLICY_NAMES
 
@@ -93,6 +93,7 @@ def add_commands(subparsers) -> None:
     """Register `recover` and `train-policy` on the top-level parser's subparsers."""
     p = subparsers.add_parser(
         "recover",
+        parents=[common_options(torch_options=False, json_line=True)],
         formatter_class=_FORMATTER,
         help="run closed-loop episodes with a recovery policy and report",
         description="Run episodes of the recovery env (the monitor watching, a policy choosing continue, stop or "
@@ -129,11 +130,11 @@ def add_commands(subparsers) -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="report folder")
     p.add_argument("--gifs", type=int, default=2, help="episodes per policy saved as GIFs in the report (needs --out)")
-    p.add_argument("--json", action="store_true", help="end with the figures as one JSON line")
     p.set_defaults(func=_recover)
 
     p = subparsers.add_parser(
         "train-policy",
+        parents=[common_options(torch_options=False, json_line=True)],
         formatter_class=_FORMATTER,
         help="learn the recovery policy (tabular Monte Carlo control)",
         description="Every-visit Monte Carlo control of a tabular action-value function on the recovery env, with "
@@ -165,7 +166,6 @@ def add_commands(subparsers) -> None:
         metavar="Z",
         help="standard errors by which an action's mean return must beat the base's to overrule it (0: plain greedy)",
     )
-    p.add_argument("--json", action="store_true", help="end with the summary as one JSON line")
     p.set_defaults(func=_train_policy)
 
 
@@ -186,7 +186,7 @@ def _resolve_monitor(args, needed: bool) -> Path | None:
         return None
     path = Path(args.monitor)
     if path.is_dir():  # a run folder, as train and ensemble write it: its best.pt, else last.pt
-        from monitor.evaluate import resolve_run
+        from monitor.runs import resolve_run
 
         return resolve_run(path)[1]
     if not path.is_file():
