@@ -6,10 +6,10 @@ regenerated); `load_domain_config(path)` overrides any range from a JSON or TOML
 (`fino-twin generate --domain FILE`), so a test set can come from conditions a model never saw.
 
 Who reads what:
-- `twin/scene.py`: `table_*` (through `apply_table_appearance`) and `object_*` (per object i:
+- `twin/scene`: `table_*` (through `apply_table_appearance`) and `object_*` (per object i:
   `Domain.object_rgb(i, default)`, `Domain.object_scales(i)`).
-- `twin/camera.py`: `light_*` and `camera_*` (lighting of the renderer, head-camera mount jitter).
-- `twin/audio.py`: `audio_snr_db`, `room_noise_dbfs`, `room_noise_exponent`.
+- `twin/camera`: `light_*` and `camera_*` (lighting of the renderer, head-camera mount jitter).
+- `twin/audio`: `audio_snr_db`, `room_noise_dbfs`, `room_noise_exponent`.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ Range = tuple[float, float]
 class DomainConfig:
     """Ranges of every randomised quantity. A range `(lo, hi)` is drawn uniformly; `lo == hi` fixes it."""
 
-    # --- table appearance (twin/scene.py, via apply_table_appearance) -------------------------
+    # --- table appearance (twin/scene, via apply_table_appearance) -------------------------
     table_hue: Range = (0.04, 0.12)
     """Table colour hue, HSV in [0, 1] turns (wraps around, so (0.95, 1.05) straddles red); default wood tones."""
     table_saturation: Range = (0.2, 0.6)
@@ -56,7 +56,7 @@ class DomainConfig:
     table_texture_tiles: tuple[int, int] = (4, 16)
     """Checker squares / noise cells across the table top (integers, inclusive)."""
 
-    # --- objects (twin/scene.py; object i uses entry i mod max_objects) ------------------------
+    # --- objects (twin/scene; object i uses entry i mod max_objects) ------------------------
     max_objects: int = 8
     """How many per-object draws a Domain holds."""
     object_hue: Range = (0.0, 1.0)
@@ -72,7 +72,7 @@ class DomainConfig:
     object_friction_scale: Range = (0.7, 1.3)
     """Multiplies each object's nominal lateral friction."""
 
-    # --- lighting (twin/camera.py: TinyRenderer's single directional light) --------------------
+    # --- lighting (twin/camera: TinyRenderer's single directional light) --------------------
     light_azimuth_deg: Range = (0.0, 360.0)
     """Direction towards the light, angle about world z from +x (deg)."""
     light_elevation_deg: Range = (40.0, 85.0)
@@ -88,13 +88,13 @@ class DomainConfig:
     light_specular: Range = (0.0, 0.15)
     """TinyRenderer `lightSpecularCoeff`."""
 
-    # --- head-camera mount (twin/camera.py) ---------------------------------------------------
+    # --- head-camera mount (twin/camera) ---------------------------------------------------
     camera_position_jitter_mm: float = 10.0
     """Each axis of the camera's mount position is offset uniformly within +- this (mm, head frame)."""
     camera_angle_jitter_deg: float = 1.5
     """Roll, pitch and yaw of the mount are each offset uniformly within +- this (deg)."""
 
-    # --- sound (twin/audio.py) ----------------------------------------------------------------
+    # --- sound (twin/audio) ----------------------------------------------------------------
     audio_snr_db: Range = (15.0, 35.0)
     """Signal-to-noise ratio of the synthesised sound (contacts, ego-noise) over the room noise, dB."""
     room_noise_dbfs: Range = (-60.0, -40.0)
