@@ -7,8 +7,9 @@ import pytest
 
 from twin.assets import baxter_urdf
 from twin.kinematics import ArmKinematics, IKError
-from twin.motion import ArmController, MotionLimits, plan_brake, plan_joint, plan_line, run, sample_trajectory
+from twin.motion import ArmController, run
 from twin.robot import READY_RIGHT, Baxter
+from twin.trajectory import MotionLimits, plan_brake, plan_joint, plan_line, sample_trajectory
 from twin.world import World
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # gripper z pointing at the table

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from twin.kinematics import IKError
-from twin.motion import MotionLimits, PathTrajectory, plan_joint, plan_line
+from twin.trajectory import MotionLimits, PathTrajectory, plan_joint, plan_line
 from twin.primitives.base import Primitive, end_of, level_orientation, side_orientation
 from twin.robot import GRIPPER_GAP_CLOSED_M, GRIPPER_GAP_OPEN_M, PAD_CENTRE_M
 from twin.sweep import ArmSweep, support_z, upright_obstacles
