@@ -170,6 +170,7 @@ def test_retry_puts_a_held_object_back_first():
     env.close()
 
 
+@pytest.mark.slow
 def test_vector_env_runs_in_subprocesses():
     envs = gym.vector.AsyncVectorEnv(
         [

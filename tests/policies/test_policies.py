@@ -26,6 +26,7 @@ def play(env, policy, seed, options):
             return total, info
 
 
+@pytest.mark.slow
 def test_oracle_beats_open_loop_on_faulty_pushes(fast):
     env = BaxterRecoveryEnv(sensors="rgbd", fault_persist_prob=0.0, **fast)
     open_loop, oracle = make_policy("open_loop"), make_policy("oracle", env)

@@ -11,6 +11,7 @@ import pytest
 from policies.cli import main
 
 
+@pytest.mark.slow
 def test_train_then_recover_writes_the_report(tiny_monitor, tmp_path, capsys):
     table = tmp_path / "q.json"
     assert (

@@ -18,6 +18,7 @@ def small() -> EpisodeConfig:
 PAIRS = [(action, label) for action, row in TABLE_II.items() for label in row if label != "success"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("action, failure", PAIRS)
 def test_every_table_ii_pair_can_be_produced(action: str, failure: str) -> None:
     labels = []

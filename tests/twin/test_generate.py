@@ -169,6 +169,7 @@ def test_disk_full_stops_the_run_with_the_folder_named(tmp_path, monkeypatch):
     assert sorted(p.name for p in (out / "episodes").iterdir()) == sorted(f"{i}.npz" for i in data.entries)
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_what_finished(tmp_path, monkeypatch):
     backend = FakeBackend(interrupt_at=5)
     monkeypatch.setattr(gen, "make_backend", backend)
@@ -244,6 +245,7 @@ def resumed(tmp_path_factory) -> dict:
     return {"out": out, "summary": summary, "damaged": damaged, "sha256": entry["sha256"]}
 
 
+@pytest.mark.slow
 def test_killed_and_interrupted_runs_resume_without_duplicates(resumed):
     out, summary = resumed["out"], resumed["summary"]
     ids = [json.loads(line)["id"] for line in (out / "manifest.jsonl").read_text().splitlines()]
@@ -254,6 +256,7 @@ def test_killed_and_interrupted_runs_resume_without_duplicates(resumed):
     assert len(records.records) == REAL["episodes"] and {r.action for r in records.records} == {"push"}
 
 
+@pytest.mark.slow
 def test_a_damaged_file_is_made_again_bit_for_bit(resumed):
     out, summary, damaged = resumed["out"], resumed["summary"], resumed["damaged"]
     assert summary["damaged"] == [damaged] and summary["new"] >= 1
@@ -261,6 +264,7 @@ def test_a_damaged_file_is_made_again_bit_for_bit(resumed):
     assert entry["sha256"] == resumed["sha256"] == file_sha256(out / entry["file"])
 
 
+@pytest.mark.slow
 def test_ray_backend_makes_the_same_episodes(resumed, tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(
