@@ -266,3 +266,19 @@ def check_joints(q, name: str) -> np.ndarray:
     if q.shape != (7,) or not np.all(np.isfinite(q)):
         raise ValueError(f"{name} must be 7 finite joint angles (rad), got {q!r}")
     return q
+
+
+class Reversed:
+    """A trajectory played backwards: the same path and limits, velocities negated."""
+
+    def __init__(self, trajectory) -> None:
+        self.trajectory = trajectory
+        self.duration_s = trajectory.duration_s
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, dq, ddq = self.trajectory.sample(self.duration_s - t)
+        return q, -dq, ddq
+
+    def samples(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, dq, ddq = self.trajectory.samples(self.duration_s - np.asarray(times))
+        return q, -dq, ddq

@@ -5,86 +5,16 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterator
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from twin.kinematics import IKError
-from twin.trajectory import MotionLimits, PathTrajectory, plan_joint, plan_line
 from twin.primitives.base import Primitive, end_of, level_orientation, side_orientation
+from twin.primitives.pour_plan import PourGeometry, PourPlan
 from twin.robot import GRIPPER_GAP_CLOSED_M, GRIPPER_GAP_OPEN_M, PAD_CENTRE_M
 from twin.sweep import ArmSweep, support_z, upright_obstacles
-
-
-@dataclass
-class _PourPlan:
-    """One pour's route: its joint-space motions, each planned from where the previous one ends."""
-
-    motions: dict[str, object]
-    """Name -> `twin.motion` trajectory, in the order of `Pour.ROUTE`; lines of zero length are absent."""
-    direction: float
-    """+1: the cup stands on the target's -v side (v: the gripper's y axis) and tilts towards +v; -1: mirrored."""
-    cup_centre_below_m: float
-    """How far the held cup's centre lies below the gripper frame, along the gripper's x axis."""
-
-    @property
-    def duration_s(self) -> float:
-        return sum(m.duration_s for m in self.motions.values())
-
-
-@dataclass
-class _PourGeometry:
-    """The poses of one pour (world frame), from the perceived cup and target and the parameters."""
-
-    grasp: np.ndarray
-    """Gripper frame at the grasp: the pads on the cup's axis."""
-    grasp_orientation: np.ndarray
-    """Side grasp pointing away from the shoulder (or turned to clear the other objects)."""
-    above_z: float
-    """Height above the grasp where the fingers clear the cup's rim: where the free moves start and end."""
-    target_xy: np.ndarray
-    u: np.ndarray
-    """Unit horizontal direction from the shoulder to the target: where the gripper points while pouring."""
-    pour_orientation: np.ndarray
-    axis_offset: float
-    """Distance of the upright cup's axis from the target's centre at the pour pose, along the gripper's y: the
-    lip's reach when tilted and the stream's throw, plus `pour_offset_m`."""
-    pour_z: float
-    """Gripper height at the pour pose (the cup's bottom `pour_height_m` above the target's rim)."""
-    over_all_z: float
-    """Gripper height that carries the cup and the wrist above every object."""
-    hang: tuple[float, float]
-    """(depth below the gripper frame, radius) of the held cup's bottom."""
-    centre_below: float
-    """How far the held cup's centre lies below the gripper frame."""
-    unpark: object
-    """Straight up from the arm's start to the transit height (None if it is there)."""
-    ready_up: object
-    """Straight up from the ready pose to the transit height."""
-
-    def pour_at(self, direction: float, z: float) -> np.ndarray:
-        """Gripper position of the pour pose on the target's -direction * v side (v: the gripper's y axis;
-        turning about u by -a tilts the cup's mouth towards +v), at height z."""
-        v = np.array([-self.u[1], self.u[0]])
-        return np.r_[self.target_xy - direction * v * self.axis_offset + self.u * PAD_CENTRE_M, z]
-
-
-class _Reversed:
-    """A trajectory played backwards: the same path and limits, velocities negated."""
-
-    def __init__(self, trajectory) -> None:
-        self.trajectory = trajectory
-        self.duration_s = trajectory.duration_s
-
-    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        q, dq, ddq = self.trajectory.sample(self.duration_s - t)
-        return q, -dq, ddq
-
-    def samples(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        q, dq, ddq = self.trajectory.samples(self.duration_s - np.asarray(times))
-        return q, -dq, ddq
-
+from twin.trajectory import MotionLimits, PathTrajectory, Reversed, plan_joint, plan_line
 
 SIDE_GRASP_POSTURES = ((1.55, 0.85, -0.2, 1.28, -2.2, 1.8, -2.6), (0.0, 0.87, 0.3, 1.23, 1.93, 1.58, 2.55))
 """Right-arm postures (rad) of side grasps on the table whose pours came out fastest in a search over all IK
@@ -145,7 +75,7 @@ class Pour(Primitive):
     """Spacing of the IK waypoints of the tilt."""
     untilt_speed_deg_s = 115.0
     """Speed of turning the emptied cup back upright (the controller's wrist speed)."""
-    _pour_plan: _PourPlan | None = None
+    _pour_plan: PourPlan | None = None
     _leg: str = "lift"
     """The planned motion followed last (where an abort with the cup in hand starts its way back)."""
 
@@ -198,11 +128,11 @@ class Pour(Primitive):
             yield from ctl.move_line(*ctl.kinematics.fk(end), speed_m_s=self.params.line_speed_m_s)
 
     # --- planning ------------------------------------------------------------------------
-    def _plan(self) -> _PourPlan:
+    def _plan(self) -> PourPlan:
         """The first clean route (no line slowed by a near-singular posture) through the grasp's IK branches,
         in the order `_grasp_branches` finds them, else the fastest route found (see the class doc)."""
         g = self._geometry()
-        best: _PourPlan | None = None
+        best: PourPlan | None = None
         for q_grasp in self._grasp_branches(g.grasp, g.grasp_orientation):
             try:
                 plan = self._route(g, q_grasp, bound_s=np.inf if best is None else best.duration_s)
@@ -223,7 +153,7 @@ class Pour(Primitive):
             )
         return best
 
-    def _clean(self, plan: _PourPlan) -> bool:
+    def _clean(self, plan: PourPlan) -> bool:
         """No line or tilt of `plan` is slowed down by a near-singular posture: each takes at most 1.5x its
         length (angle) at its speed, plus 1 s of ramps."""
         k, p = self.ctx.controller.kinematics, self.params
@@ -233,14 +163,14 @@ class Pour(Primitive):
             "untilt": angle / np.radians(self.untilt_speed_deg_s),
         }
         for name, motion in plan.motions.items():
-            line = motion.trajectory if isinstance(motion, _Reversed) else motion
+            line = motion.trajectory if isinstance(motion, Reversed) else motion
             if isinstance(line, PathTrajectory):
                 length = np.linalg.norm(k.fk(end_of(line))[0] - k.fk(line.sample(0.0)[0])[0])
                 if line.duration_s > 1.5 * nominal.get(name, length / p.line_speed_m_s) + 1.0:
                     return False
         return True
 
-    def _geometry(self) -> _PourGeometry:
+    def _geometry(self) -> PourGeometry:
         """The pour's poses, from the perceived cup and target and the parameters."""
         t, p = self.targets, self.params
         cup = np.asarray(t.object_position, dtype=float)
@@ -265,7 +195,7 @@ class Pour(Primitive):
         rim = target[2] + t.goal_size[2]
         hang = grasp_z - bottom
         tallest = max([top for _, _, top, _ in upright_obstacles(self.targets)] + [rim])
-        return _PourGeometry(
+        return PourGeometry(
             grasp=grasp,
             grasp_orientation=side_orientation(np.arctan2(toward[1], toward[0])),
             above_z=bottom + height + self.above_rim_m,
@@ -281,7 +211,7 @@ class Pour(Primitive):
             ready_up=self._raised(self.ctx.ready_q),
         )
 
-    def _route(self, g: _PourGeometry, q_grasp: np.ndarray, bound_s: float) -> _PourPlan | None:
+    def _route(self, g: PourGeometry, q_grasp: np.ndarray, bound_s: float) -> PourPlan | None:
         """The fastest route through one grasp branch, if it beats `bound_s`; None where no free move in or
         out, carry or tilt sweeps clear. Every motion is planned from where the previous one ends."""
         ctl, p = self.ctx.controller, self.params
@@ -297,7 +227,7 @@ class Pour(Primitive):
             descend, upright_obstacles(self.targets), table=False
         ):
             return None
-        best: _PourPlan | None = None
+        best: PourPlan | None = None
         for carry_z in (g.pour_z, g.over_all_z)[: 1 if g.over_all_z <= g.pour_z else 2]:  # as low as is clear
             lift = line(end_of(descend), np.r_[g.grasp[:2], carry_z], g.grasp_orientation)
             if not self._sweep.clear(lift, upright_obstacles(self.targets), hang=g.hang, table=False):
@@ -322,7 +252,7 @@ class Pour(Primitive):
         return best
 
     def _pour_leg(
-        self, g: _PourGeometry, motions: dict, direction: float, carry_z: float, bound_s: float, outbound: list
+        self, g: PourGeometry, motions: dict, direction: float, carry_z: float, bound_s: float, outbound: list
     ):
         """`motions` (in to the lift) continued: carry to the `direction` side of the target, tilt, back, out
         (`outbound` caches the way out from the lift). None where the carry, every tilt or the way out is not
@@ -356,21 +286,21 @@ class Pour(Primitive):
         else:
             return None
         if "lower" in motions:
-            motions["raise"] = _Reversed(motions["lower"])
-        motions["back"] = _Reversed(carry)
+            motions["raise"] = Reversed(motions["lower"])
+        motions["back"] = Reversed(carry)
         if sum(m.duration_s for m in motions.values()) >= bound_s:
             return None  # slower than a route already found before even leaving
         if not outbound:  # the cup goes down the way it came up, to stand where it stood when released
-            put_down = _Reversed(lift)
+            put_down = Reversed(lift)
             out = self._free_out(g, end_of(put_down))
             outbound.append(None if out is None else {"put_down": put_down, **out})
         if outbound[0] is None:
             return None
         motions.update(outbound[0])
-        plan = _PourPlan({name: motions[name] for name in self.ROUTE if name in motions}, direction, g.centre_below)
+        plan = PourPlan({name: motions[name] for name in self.ROUTE if name in motions}, direction, g.centre_below)
         return plan if plan.duration_s < bound_s else None
 
-    def _carry(self, q: np.ndarray, position: np.ndarray, orientation: np.ndarray, g: _PourGeometry):
+    def _carry(self, q: np.ndarray, position: np.ndarray, orientation: np.ndarray, g: PourGeometry):
         """The held cup from above its place to above the pour pose: a joint move where it keeps the cup within
         `carry_tilt_deg` of upright (the fastest way), else a straight line; None where neither sweeps clear."""
         ctl, obstacles = self.ctx.controller, upright_obstacles(self.targets)
@@ -390,7 +320,7 @@ class Pour(Primitive):
         line = plan_line(ctl.kinematics, q, position, orientation, ctl.limits, self.params.line_speed_m_s)
         return line if self._sweep.clear(line, obstacles, hang=g.hang) else None
 
-    def _free_in(self, g: _PourGeometry, q_grasp: np.ndarray) -> dict | None:
+    def _free_in(self, g: PourGeometry, q_grasp: np.ndarray) -> dict | None:
         """The free move to above the grasp (or higher, where that sweeps through something), straight from
         the arm or after rising from it, whichever is clear first: from the ready pose (pointing down, 15 cm
         above the table) a joint move to a low side grasp can swing the finger tips through the table."""
@@ -404,7 +334,7 @@ class Pour(Primitive):
                     return {"approach": approach} if unpark is None else {"unpark": unpark, "approach": approach}
         return None
 
-    def _free_out(self, g: _PourGeometry, q_down: np.ndarray) -> dict | None:
+    def _free_out(self, g: PourGeometry, q_down: np.ndarray) -> dict | None:
         """Straight up past the cup's sides, then the free move home (likewise, descending into the ready pose
         last where a direct move is not clear)."""
         ctl = self.ctx.controller
