@@ -12,6 +12,9 @@ Writes into the run folder (or `out`):
     sampling.png               weighted F1 of each of `samplings` random frame samplings, mean +/- std
     reliability.png            reliability diagram with the expected calibration error
 
+On binary-labelled data (the real FAILURE release's annotation files carry only success/failure) a classifier
+is scored as that detector (`scored_as`: detect); a cascade run is refused there.
+
 Another split file's test part may be evaluated instead (`split`: several monitors on the very same
 recordings); one that the run trained or validated on is refused, as far as its own split.json tells.
 
@@ -36,7 +39,7 @@ from monitor.checkpoint import Checkpoint, load_checkpoint
 from monitor.dataset import audio_input, audio_windows_heard, frame_indices, observed_label, until_fraction
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_write
-from monitor.labels import CLASSES, DETECT, in_task, task_target
+from monitor.labels import CLASSES, DETECT, UNTYPED_FAILURE, in_task, task_target
 from monitor.plots import write_plots
 from monitor.recordings import Recording, RecordSet
 from monitor.runs import read_train_config, resolve_device, resolve_run, run_data
@@ -224,14 +227,26 @@ def evaluate(
     cache = FeatureCache(cache_root, predictor.features)
 
     rows = _predict_all(predictor, cache, records, samplings, seed, progress)
-    task_mask = np.array([in_task(ckpt.task, r.label) for r in records])
-    y_true = np.array([task_target(ckpt.task, r.label) for r in np.array(records, dtype=object)[task_mask]])
-    labels = ckpt.labels
+    # Binary labels (the real FAILURE release's annotations carry only success/failure): a classifier is scored
+    # as the detector the recovery loop reads it as, failure when p(success) < 0.5.
+    untyped = any(r.label == UNTYPED_FAILURE for r in records)
+    if untyped and ckpt.task == "cascade":
+        raise ValueError(
+            f"{data} labels its failures only as failures (no failure type): a cascade run, which names the type, "
+            "cannot be scored on it; evaluate a detect or classify run"
+        )
+    scored_as = "detect" if untyped and ckpt.task == "classify" else ckpt.task
+    if scored_as != ckpt.task:
+        rows = {k: (_as_detection(v) if k in ("full", "fractions", "samplings") else v) for k, v in rows.items()}
+    task_mask = np.array([in_task(scored_as, r.label) for r in records])
+    y_true = np.array([task_target(scored_as, r.label) for r in np.array(records, dtype=object)[task_mask]])
+    labels = DETECT if scored_as == "detect" else ckpt.labels
     full = rows["full"][task_mask]
     metrics = {
         "run": str(run_dir),
         "checkpoint": str(ckpt_path),
         "task": ckpt.task,
+        "scored_as": scored_as,
         "modalities": ckpt.config.modalities,
         "labels": list(labels),
         "data": str(data),
@@ -254,7 +269,7 @@ def evaluate(
         }
         for action in sorted(set(actions))
     }
-    if ckpt.task == "classify":  # the verdict as the recovery loop reads it: failure when p(success) < 0.5
+    if scored_as == "classify":  # the verdict as the recovery loop reads it: failure when p(success) < 0.5
         metrics["as_detection"] = summary((y_true != 0).astype(int), (full[:, 0] < 0.5).astype(int), DETECT)
     metrics["fraction_curve"] = [
         {
@@ -273,7 +288,7 @@ def evaluate(
         for i, point in enumerate(metrics["fraction_curve"]):
             for key, ahead in targets.items():  # f1_anticipated: against what happened by then + the run's horizon
                 expected = [
-                    task_target(ckpt.task, observed_label(r.label, r.onset_s, until, ahead))
+                    task_target(scored_as, observed_label(r.label, r.onset_s, until, ahead))
                     for r, until in zip(records, rows["untils"][:, i])
                 ]
                 point[key] = summary(np.array(expected), rows["fractions"][i].argmax(1), labels)["f1"]
@@ -306,6 +321,11 @@ def evaluate(
     metrics["plots"] = write_plots(out_dir, metrics, per_sampling)
     atomic_write(out_dir / "metrics.json", json.dumps(metrics, indent=1))
     return metrics
+
+
+def _as_detection(probs: np.ndarray) -> np.ndarray:
+    """Class probabilities (..., 6) as (p(success), p(failure)) (..., 2)."""
+    return np.stack([probs[..., 0], 1.0 - probs[..., 0]], axis=-1)
 
 
 def _predict_all(
@@ -394,6 +414,8 @@ def print_summary(metrics: dict) -> None:
         f"{metrics['task']} / {metrics['modalities']} on {metrics['test_set']['n']} test recordings "
         f"({metrics['test_set']['source']})"
     )
+    if metrics.get("scored_as", metrics["task"]) != metrics["task"]:
+        print("  scored as a detector (failure when p(success) < 0.5): the data's labels are only success/failure")
     print(
         f"  weighted precision {metrics['precision']:.4f}  recall {metrics['recall']:.4f}  F1 {metrics['f1']:.4f}  "
         f"accuracy {metrics['accuracy']:.4f}  ECE {metrics['ece']:.4f} (temperature {metrics['temperature']:.3g})"

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import tiny_train_config
+from conftest import tiny_train_config, write_failure
 
 from monitor.evaluate import FRACTIONS, evaluate
 from monitor.train import train
@@ -120,3 +120,20 @@ def test_all_of_the_execution_observed_is_the_whole_recording(trained_run, tmp_p
     feat, requests = asked[0]
     assert requests[len(FRACTIONS)] == (None, None) and requests[len(FRACTIONS) - 1][0] < feat.frame_t[-1]
     assert m["fraction_curve"][-1]["f1"] == m["f1"]
+
+
+def test_a_classifier_is_scored_as_a_detector_on_binary_labels(trained_run, tmp_path):
+    """The real FAILURE release's annotation files carry only success/failure (no type column)."""
+    rows = {
+        "pour": [("a", "success"), ("b", "overflow"), ("c", "spill"), ("d", "success")],
+        "push": [("a", "success"), ("b", "collision"), ("c", "miss"), ("d", "overturn")],
+    }
+    data = write_failure(tmp_path / "real", rows, header="name,label")
+    metrics = evaluate(trained_run, data, out=tmp_path / "eval", samplings=2, progress=False)
+    assert metrics["task"] == "classify" and metrics["scored_as"] == "detect"
+    assert metrics["labels"] == ["success", "failure"] and metrics["test_set"]["n"] == 8
+    typed = write_failure(tmp_path / "typed", rows)  # the same recordings with their failure types
+    as_classifier = evaluate(trained_run, typed, out=tmp_path / "typed-eval", samplings=2, progress=False)
+    assert as_classifier["scored_as"] == "classify"
+    assert metrics["f1"] == pytest.approx(as_classifier["as_detection"]["f1"])
+    assert (tmp_path / "eval" / "metrics.json").is_file()
