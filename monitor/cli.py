@@ -103,7 +103,8 @@ def add_commands(subparsers) -> None:
         default=None,
         metavar="CKPT",
         help="start from this checkpoint's weights and feature parameters (same --config and "
-        "--modalities; e.g. fine-tune the shipped monitor with --anticipate)",
+        "--modalities; e.g. fine-tune the shipped monitor with --anticipate, or on real FAILURE data whose "
+        "annotations say only success/failure: a classifier then learns from p(success) alone)",
     )
     p.add_argument(
         "--no-calibrate",

@@ -237,7 +237,7 @@ def evaluate(
         )
     scored_as = "detect" if untyped and ckpt.task == "classify" else ckpt.task
     if scored_as != ckpt.task:
-        rows = {k: (_as_detection(v) if k in ("full", "fractions", "samplings") else v) for k, v in rows.items()}
+        rows = {k: (as_detection(v) if k in ("full", "fractions", "samplings") else v) for k, v in rows.items()}
     task_mask = np.array([in_task(scored_as, r.label) for r in records])
     y_true = np.array([task_target(scored_as, r.label) for r in np.array(records, dtype=object)[task_mask]])
     labels = DETECT if scored_as == "detect" else ckpt.labels
@@ -323,7 +323,7 @@ def evaluate(
     return metrics
 
 
-def _as_detection(probs: np.ndarray) -> np.ndarray:
+def as_detection(probs: np.ndarray) -> np.ndarray:
     """Class probabilities (..., 6) as (p(success), p(failure)) (..., 2)."""
     return np.stack([probs[..., 0], 1.0 - probs[..., 0]], axis=-1)
 

@@ -13,7 +13,9 @@ MODALITIES = ("rgb", "depth", "rgbd", "audio", "rgbda")
 AUDIO_MODALITIES = ("audio", "rgbda")
 UNTYPED_FAILURE = "failure"
 """Label of a recording known to fail but of unknown type (a FAILURE annotation without a failure-type
-column): usable for detection only."""
+column): a detection target, and in the classify task the target `ANY_FAILURE`."""
+ANY_FAILURE = -1
+"""Classify target of a failure of unknown type: the loss asks only p(success) to be low (monitor.losses)."""
 
 # Action folder names of the real FAILURE release -> the twin's action names.
 FAILURE_ACTIONS = {
@@ -34,12 +36,15 @@ def task_labels(task: str) -> tuple[str, ...]:
 
 
 def task_target(task: str, label: str) -> int:
-    """Index of an outcome label (one of CLASSES) among `task_labels(task)`.
+    """Index of an outcome label (one of CLASSES) among `task_labels(task)`; a failure of unknown type is
+    detection's 1 and classify's `ANY_FAILURE`.
 
     A success has no index in the cascade task (it is trained on failures only): ValueError.
     """
-    if task == "detect" and label == UNTYPED_FAILURE:
-        return 1
+    if label == UNTYPED_FAILURE and task in ("detect", "classify"):
+        return 1 if task == "detect" else ANY_FAILURE
+    if label == UNTYPED_FAILURE:
+        raise ValueError(f"a failure of unknown type has no class in task {task!r} (it names failure types)")
     if label not in CLASSES:
         raise ValueError(f"unknown label {label!r}; expected one of {CLASSES}")
     if task == "detect":

@@ -18,12 +18,12 @@ import json
 import math
 import random
 import time
+from collections.abc import Callable
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
 from monitor.architecture import FinoNetConfig, preset
 from monitor.cache import FeatureCache, default_cache_root
@@ -32,7 +32,8 @@ from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.dataset import SequenceDataset
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_path, atomic_write
-from monitor.labels import MODALITIES, TASKS, task_labels
+from monitor.labels import ANY_FAILURE, MODALITIES, TASKS, task_labels
+from monitor.losses import partial_cross_entropy
 from monitor.model import FinoNet
 from monitor.recordings import Recording, RecordSet, crop_side, load_records, needs_audio
 from monitor.runs import batches, collate, predict_proba, resolve_device
@@ -184,6 +185,15 @@ def model_config(cfg: TrainConfig) -> FinoNetConfig:
         raise ValueError(f"TrainConfig.model_overrides has a field FinoNetConfig lacks: {exc}") from exc
 
 
+def validation_f1(targets, probs: np.ndarray, num_classes: int) -> float:
+    """Weighted F1 of the predictions; where some targets are failures of unknown type (`ANY_FAILURE`), of the
+    verdict as a detector (failure when p(success) < 0.5), the one score such labels allow."""
+    targets = np.asarray(targets)
+    if (targets == ANY_FAILURE).any():
+        return weighted_f1(targets != 0, probs[:, 0] < 0.5, 2)
+    return weighted_f1(targets, probs.argmax(1), num_classes)
+
+
 def weighted_f1(y_true, y_pred, num_classes: int) -> float:
     from sklearn.metrics import f1_score
 
@@ -312,9 +322,11 @@ def train(cfg: TrainConfig) -> Path:
     if resumed and state["epoch"] < cfg.epochs:
         print(f"{out}: resuming after epoch {state['epoch']}")
 
-    loss_fn = nn.CrossEntropyLoss(
-        weight=class_weights(train_set.targets, len(labels), device) if cfg.class_weights == "balanced" else None
-    )
+    weight = class_weights(train_set.targets, len(labels), device) if cfg.class_weights == "balanced" else None
+
+    def loss_fn(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return partial_cross_entropy(logits, target, weight)
+
     for epoch in range(state["epoch"] + 1, cfg.epochs + 1):
         started = time.perf_counter()
         seed_everything(cfg.seed * 100_003 + epoch)  # dropout and shuffling of this epoch, independent of resumes
@@ -331,7 +343,7 @@ def train(cfg: TrainConfig) -> Path:
             progress.set_postfix(loss=f"{loss:.3f}")
         progress.close()
         val_probs = predict_proba(model, val_set, cfg.batch_size)
-        val_f1 = weighted_f1(val_set.targets, val_probs.argmax(1), len(labels))
+        val_f1 = validation_f1(val_set.targets, val_probs, len(labels))
         improved = val_f1 > state["best_f1"]
         state.update(epoch=epoch, bad_epochs=0 if improved else state["bad_epochs"] + 1)
         if improved:
@@ -392,7 +404,9 @@ def cosine_factor(epochs_done: int, horizon: int) -> float:
 
 def class_weights(targets, num_classes: int, device: torch.device | str = "cpu") -> torch.Tensor:
     """Inverse-frequency class weights (scikit-learn's "balanced": n / (classes x count)); absent classes weigh 0."""
-    counts = np.bincount(np.asarray(targets, dtype=int), minlength=num_classes).astype(np.float64)
+    targets = np.asarray(targets, dtype=int)
+    targets = targets[targets >= 0]  # failures of unknown type weigh 1 (monitor.losses)
+    counts = np.bincount(targets, minlength=num_classes).astype(np.float64)
     weights = np.divide(len(targets), num_classes * counts, out=np.zeros(num_classes), where=counts > 0)
     return torch.tensor(weights, dtype=torch.float32, device=device)
 
@@ -405,7 +419,7 @@ def _stops(state: dict, cfg: TrainConfig) -> bool:
 def train_step(
     model: FinoNet,
     optimizer: torch.optim.Optimizer,
-    loss_fn: nn.Module,
+    loss_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
     frames: torch.Tensor | None,
     mfcc: torch.Tensor | None,
     target: torch.Tensor,
@@ -416,7 +430,9 @@ def train_step(
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
-    return loss.item(), int((logits.argmax(1) == target).sum())
+    predicted = logits.argmax(1)
+    right = (predicted == target) | ((target == ANY_FAILURE) & (predicted != 0))
+    return loss.item(), int(right.sum())
 
 
 def _check_resume(cfg: TrainConfig) -> None:

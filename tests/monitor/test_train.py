@@ -3,14 +3,15 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import TINY, balanced, tiny_train_config, write_native
+from conftest import TINY, balanced, tiny_train_config, write_failure, write_native
 
 from monitor.cache import FeatureCache
 from monitor.checkpoint import load_checkpoint
 from monitor.dataset import SequenceDataset
 from monitor.evaluate import evaluate
 from monitor.features import FeatureConfig
-from monitor.labels import CLASSES, FAILURES
+from monitor.labels import ANY_FAILURE, CLASSES, FAILURES
+from monitor.losses import partial_cross_entropy
 from monitor.recordings import load_records
 from monitor.runs import predict_proba
 from monitor.splits import apply_split, load_split, make_split, save_split
@@ -179,3 +180,38 @@ def test_init_starts_from_a_checkpoints_weights_and_features(small_dir, tmp_path
         )
     with pytest.raises(ValueError, match="prefixes"):
         tiny_train_config(small_dir, tmp_path / "ahead", anticipation_s=1.0)
+
+
+def test_the_loss_of_an_untyped_failure_asks_only_p_success_to_be_low():
+    logits = torch.tensor([[2.0, 0.5, -1.0, 0.0, 0.3, -0.2], [0.1, 1.5, 0.2, -0.3, 0.0, 0.4]], requires_grad=True)
+    typed = torch.tensor([0, 3])
+    weight = torch.tensor([1.0, 2.0, 0.5, 1.5, 1.0, 1.0])
+    for w in (None, weight):  # typed batches: exactly torch's weighted mean
+        assert partial_cross_entropy(logits, typed, w).item() == pytest.approx(
+            torch.nn.functional.cross_entropy(logits, typed, weight=w).item()
+        )
+    untyped = torch.tensor([ANY_FAILURE, ANY_FAILURE])
+    p_success = torch.softmax(logits, dim=1)[:, 0]
+    assert partial_cross_entropy(logits, untyped).item() == pytest.approx(-torch.log(1 - p_success).mean().item())
+    partial_cross_entropy(logits, untyped).backward()
+    grad = logits.grad
+    assert (grad[:, 0] > 0).all()  # descending it lowers the success logit ...
+    failure_share = torch.softmax(logits[:, 1:], dim=1)
+    assert torch.allclose(-grad[:, 1:], failure_share * grad[:, :1], atol=1e-6)  # ... and keeps the types' odds
+
+
+def test_a_classifier_fine_tunes_on_binary_labels(small_dir, tmp_path):
+    """The real data's annotations carry only success/failure: `--init` fine-tunes a twin-trained classifier."""
+    base = train(tiny_train_config(small_dir, tmp_path / "twin", epochs=2))
+    rows = {
+        folder: [(f"rec_{i}", label) for i, label in enumerate(balanced(("success", *failures), 3))]
+        for folder, failures in (("pour", ("overflow", "spill")), ("push", ("collision", "overturn")))
+    }
+    real = write_failure(tmp_path / "real", rows, header="name,label")
+    assert {r.label for r in load_records(real).records} == {"success", "failure"}
+    run = train(tiny_train_config(real, tmp_path / "fine-tuned", epochs=2, init=base / "best.pt"))
+    ckpt = load_checkpoint(run / "best.pt")
+    assert ckpt.task == "classify" and ckpt.labels == CLASSES  # still names the failure types
+    history = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert len(history) == 2 and all(0.0 <= e["val_f1"] <= 1.0 and np.isfinite(e["train_loss"]) for e in history)
+    assert evaluate(run, real, samplings=1, progress=False)["scored_as"] == "detect"
