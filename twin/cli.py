@@ -125,6 +125,15 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
     show.add_argument("--gif", type=Path, default=None, help="also write an animated GIF of the frames")
     show.add_argument("--mp4", type=Path, default=None, help="also write an MP4 of the frames")
     show.add_argument("--frames", type=int, default=8, help="frames on the contact sheet (default 8)")
+    show.add_argument(
+        "--real",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="a FAILURE-layout folder: also write OUT-vs-real.png, the episode's frames over those of a real "
+        "recording of the same action, in the same crop at the same pixel size",
+    )
+    show.add_argument("--real-id", default=None, metavar="ID", help="that recording (default: the action's first)")
     show.set_defaults(func=_show)
 
     export = sub.add_parser(
@@ -183,7 +192,13 @@ def _show(args: argparse.Namespace) -> int:
     from twin.show import load_episode, show
 
     episode = load_episode(args.episode, args.id)
-    written = show(episode, args.out or Path(f"{episode.id}.png"), gif=args.gif, mp4=args.mp4, frames=args.frames)
+    out = args.out or Path(f"{episode.id}.png")
+    written = show(episode, out, gif=args.gif, mp4=args.mp4, frames=args.frames)
+    if args.real is not None:
+        from twin.real_frames import compare_with_real
+
+        real_png = out.with_name(f"{out.stem}-vs-real.png")
+        written["real"] = str(compare_with_real(episode, args.real, real_png, args.real_id))
     print(" ".join(written.values()))
     return 0
 

@@ -9,6 +9,8 @@ from test_dataset import fake_episode
 
 from policies.cli import main
 from twin.dataset import DatasetError, write_episode
+from twin.export import export_failure
+from twin.real_frames import comparison_frames, real_recording
 from twin.show import load_episode, phase_at, show
 
 
@@ -46,3 +48,23 @@ def test_show_command_reads_a_data_set_folder_and_an_id(tmp_path, capsys):
     assert "name an episode id too" in capsys.readouterr().err
     with pytest.raises(DatasetError, match="lists no episode 'nope'"):
         load_episode(tmp_path / "set", "nope")
+
+
+def test_an_episode_beside_its_own_failure_export_shows_the_same_pixels(tmp_path, capsys):
+    """The real-frames check on a FAILURE-layout folder: here the episode's own export, so the two rows agree."""
+    ep = fake_episode("pour", 4, frames=6, size=16)
+    write_episode(tmp_path / "set", ep)
+    export_failure(tmp_path / "set", tmp_path / "real")
+    twin_views, real_views = comparison_frames(ep, real_recording(tmp_path / "real", "pour"))
+    assert len(twin_views) == len(real_views) == 4 and twin_views[0].shape == (224, 224, 3)
+    for twin_view, real_view in zip(twin_views, real_views):  # the export enlarged with smoothing, the view without
+        assert np.abs(twin_view.astype(int) - real_view.astype(int)).mean() < 40
+    assert np.abs(twin_views[0].astype(int) - real_views[-1].astype(int)).mean() > 60  # other frames differ
+    out = tmp_path / "sheet.png"
+    assert main(["show", str(tmp_path / "set"), ep.id, "--out", str(out), "--real", str(tmp_path / "real")]) == 0
+    assert iio.imread(tmp_path / "sheet-vs-real.png")[..., :3].std() > 20
+    assert capsys.readouterr().out.split() == [str(out), str(tmp_path / "sheet-vs-real.png")]
+    assert main(["show", str(tmp_path / "set"), ep.id, "--out", str(out), "--real", str(tmp_path / "set")]) == 2
+    assert "has no pour recordings" in capsys.readouterr().err
+    with pytest.raises(DatasetError, match="has no recording 'nope'"):
+        real_recording(tmp_path / "real", "pour", "nope")
