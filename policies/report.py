@@ -46,14 +46,17 @@ def summary_table(result: dict) -> str:
 
 
 def fault_table(result: dict) -> str:
-    """The Markdown table of `result["by_fault"]`: per task, per policy `successes/episodes (damage)`."""
+    """The Markdown table of `result["by_fault"]`: per task, per policy `successes/episodes (damage, cm)`: the
+    mean damage cost and the mean displacement of secondary objects."""
     policies = list(result["summary"])
     rows = ["| task | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
     for task, cells in result["by_fault"].items():
         rows.append(
             f"| {task} | "
             + " | ".join(
-                f"{c['successes']}/{c['episodes']} ({c['damage']:.2f})" if (c := cells.get(p)) else "-"
+                f"{c['successes']}/{c['episodes']} ({c['damage']:.2f}, {c.get('displacement_cm', 0.0):.1f} cm)"
+                if (c := cells.get(p))
+                else "-"
                 for p in policies
             )
             + " |"
@@ -92,21 +95,27 @@ def write_report(out: Path, result: dict) -> Path:
         "",
         "## Damage terms (mean per episode)",
         "",
-        "| policy | spilled fraction | displaced | tipped | objects hit |",
-        "|---|---|---|---|---|",
+        "Counts priced by the reward, then measured continuously: the secondary objects' summed displacement, "
+        "the largest tilt of an object the action did not mean to tilt, the contact impulse on the secondaries.",
+        "",
+        "| policy | spilled fraction | displaced | tipped | objects hit | displacement (cm) | peak tilt (deg) "
+        "| impulse (N s) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for policy, s in result["summary"].items():
         t = s["damage_terms"]
         lines.append(
             f"| {policy} | {fmt(t['spilled_fraction'], digits=3)} | {fmt(t['displaced'])} | {fmt(t['tipped'])} "
-            f"| {fmt(t['collisions'])} |"
+            f"| {fmt(t['collisions'])} | {fmt(t['displacement_cm'], digits=1)} | {fmt(t['peak_tilt_deg'], digits=1)} "
+            f"| {fmt(t['impulse_ns'], digits=3)} |"
         )
     lines += [
         "",
         "## By fault",
         "",
         "Episodes of each task (action: the outcome asked for) that each policy turned into a "
-        "task success, and its mean damage there: where reacting helps, and where even the oracle cannot.",
+        "task success, its mean damage cost there and the mean displacement of secondary objects: where reacting "
+        "helps, and where even the oracle cannot.",
         "",
         fault_table(result),
     ]

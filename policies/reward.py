@@ -7,9 +7,21 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Protocol
 
-DAMAGE_TERMS = ("spilled_fraction", "displaced", "tipped", "collisions")
+DAMAGE_TERMS = (
+    "spilled_fraction",
+    "displaced",
+    "tipped",
+    "collisions",
+    "displacement_cm",
+    "peak_tilt_deg",
+    "impulse_ns",
+)
 """What damage counts: content outside both containers (fraction), secondaries displaced, manipulated objects
-overturned, secondaries hit."""
+overturned, secondaries hit; and measured continuously: the secondaries' summed displacement (cm), the largest
+tilt of an object the action did not mean to tilt (deg), the contact impulse on the secondaries (N s). The
+reward prices the first four."""
+PEAK_TERMS = ("peak_tilt_deg",)
+"""Terms that combine over an episode's actions by their maximum, not their sum."""
 
 
 class DamageWeights(Protocol):
@@ -29,13 +41,19 @@ def damage_terms(evidence: dict, particles: int, collisions: int) -> dict:
         "displaced": len(evidence["displaced_secondaries"]),
         "tipped": len(evidence["tipped"]),
         "collisions": collisions,
+        "displacement_cm": float(sum(evidence.get("secondary_shift_cm", {}).values())),
+        "peak_tilt_deg": float(max(evidence.get("peak_tilt_deg", {}).values(), default=0.0)),
+        "impulse_ns": float(sum(evidence.get("secondary_impulse_ns", {}).values())),
     }
 
 
 def total_damage(terms: Iterable[dict]) -> dict:
-    """The damage terms of several actions, summed (floats)."""
+    """The damage terms of several actions, summed (floats; the peak terms' maximum)."""
     terms = list(terms)
-    return {k: float(sum(t[k] for t in terms)) for k in DAMAGE_TERMS}
+    return {
+        k: float(max((t[k] for t in terms), default=0.0) if k in PEAK_TERMS else sum(t[k] for t in terms))
+        for k in DAMAGE_TERMS
+    }
 
 
 def damage_cost(weights: DamageWeights, damage: dict) -> float:

@@ -20,6 +20,8 @@ import math
 import numpy as np
 from scipy.stats import binomtest, bootstrap
 
+from policies.reward import DAMAGE_TERMS
+
 
 def wilson(successes: int, n: int, confidence: float = 0.95) -> dict:
     """A rate with its Wilson score interval."""
@@ -53,10 +55,7 @@ def summarise(records: list[dict], seed: int = 0) -> dict:
     ok = [r for r in records if "error" not in r]
     failures = [r for r in ok if r["failure_onset"]]
     nominal = [r for r in ok if r["nominal"]]
-    terms = {
-        k: bootstrap_mean([r["damage"][k] for r in ok], seed)
-        for k in ("spilled_fraction", "displaced", "tipped", "collisions")
-    }
+    terms = {k: bootstrap_mean([r["damage"][k] for r in ok], seed) for k in DAMAGE_TERMS}
     return {
         "episodes": len(ok),
         "errors": len(records) - len(ok),
@@ -75,19 +74,24 @@ def summarise(records: list[dict], seed: int = 0) -> dict:
 
 def by_fault(records: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
     """Task (action:outcome asked for, `+` between the actions of a compound task) -> policy -> episodes, successes
-    and mean damage cost: which faults each policy turns into a success. Episodes with an error are left out."""
+    and mean damage cost and displacement of secondaries (cm): which faults each policy turns into a success.
+    Episodes with an error are left out."""
     table: dict[str, dict[str, dict]] = {}
     for policy, rows in records.items():
         for r in rows:
             if "error" in r:
                 continue
-            cell = table.setdefault(r["tasks"], {}).setdefault(policy, {"episodes": 0, "successes": 0, "damage": 0.0})
+            cell = table.setdefault(r["tasks"], {}).setdefault(
+                policy, {"episodes": 0, "successes": 0, "damage": 0.0, "displacement_cm": 0.0}
+            )
             cell["episodes"] += 1
             cell["successes"] += int(r["success"])
             cell["damage"] += r["damage_cost"]
+            cell["displacement_cm"] += r["damage"].get("displacement_cm", 0.0)
     for cells in table.values():
         for cell in cells.values():
-            cell["damage"] = round(cell["damage"] / cell["episodes"], 4)
+            for key in ("damage", "displacement_cm"):
+                cell[key] = round(cell[key] / cell["episodes"], 4)
     return dict(sorted(table.items()))
 
 

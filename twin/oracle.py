@@ -168,6 +168,13 @@ class OutcomeOracle:
         """The gripper has been open while this oracle watched (a later closing is a grasp of this execution)."""
         self._settling = {name for name in scene.secondary if self._speed(name) > self.config.rest_speed_m_s}
         """Secondaries still moving from an earlier attempt: their `start` is taken once they are at rest."""
+        tilted_on_purpose = {scene.primary} if action == "pour" else set()
+        self.peak_tilt = {o.name: 0.0 for o in scene.spec.objects if o.name not in tilted_on_purpose}
+        """Largest tilt seen of every object the action does not mean to tilt (the pour's cup excepted), deg."""
+        self.impulse = {name: 0.0 for name in scene.secondary}
+        """Contact impulse on each secondary object from anything but the table and the floor, N s (the normal
+        forces sampled every `period_s`, times the period)."""
+        self._supports = {self._ids[scene.table], self._ids[scene.floor]}
 
     def _speed(self, name: str) -> float:
         """An upper bound on the speed of the body's points within 5 cm of its centre, m/s."""
@@ -191,6 +198,10 @@ class OutcomeOracle:
                 p0, _ = self.start[name]
                 if np.linalg.norm(world.pose(name)[0] - p0) > self.config.hit_m:
                     self.first_touch[name] = t
+            force = sum(p[9] for p in c.getContactPoints(bodyA=ids[name]) if p[2] not in self._supports)
+            self.impulse[name] += force * self.every * world.config.timestep_s
+        for name in self.peak_tilt:
+            self.peak_tilt[name] = max(self.peak_tilt[name], tilt_deg(world.pose(name)[1]))
         grip = self.robot.gripper_pose("right")[0]
         fingers = set(self.robot.finger_links("right"))
         gripper_closed = self.robot.gripper_opening("right") < 0.5
@@ -241,10 +252,11 @@ class OutcomeOracle:
         world, cfg = self.world, self.config
         success, detail = judge_success(self.action, world, self.scene, targets)
         candidates: dict[str, float] = {}
-        displaced = {}
+        displaced, shifts = {}, {}
         for name in self.scene.secondary:
             (p0, _), (p1, o1) = self.start[name], world.pose(name)
             shift = float(np.linalg.norm(p1[:2] - p0[:2]))
+            shifts[name] = round(100.0 * shift, 2)
             if shift > cfg.displaced_m or tilt_deg(o1) > cfg.displaced_tilt_deg:
                 displaced[name] = round(shift, 4)
                 if name in self.first_touch:
@@ -262,6 +274,9 @@ class OutcomeOracle:
             "displaced_secondaries": displaced,
             "tipped": {k: round(v, 4) for k, v in self.tipped.items()},
             "max_rise_m": {k: round(v, 4) for k, v in self.max_rise.items()},
+            "secondary_shift_cm": shifts,
+            "peak_tilt_deg": {k: round(v, 2) for k, v in self.peak_tilt.items()},
+            "secondary_impulse_ns": {k: round(v, 4) for k, v in self.impulse.items()},
             "success_check": detail,
         }
         if self.scene.particles:

@@ -218,3 +218,48 @@ def test_content_that_never_left_the_containers_falls_back_to_overflow_when_full
     assert outcome.evidence["particles_spilled"] == 0 and outcome.evidence["fallback"]
     assert int(scene.particles_inside(world, scene.primary).sum()) == 3
     assert outcome.label == label
+
+
+def test_damage_is_measured_continuously(make) -> None:
+    """A neighbour nudged by under the `displaced_m` threshold counts no displaced object, but its displacement
+    in cm, its tilt and the impulse it took are measured."""
+    world, robot, scene, oracle = make("push", 0)
+    neighbour = scene.secondary[0]
+    watch(world, oracle, 0.3)
+    calm = oracle.outcome(None).evidence
+    assert calm["secondary_shift_cm"][neighbour] < 0.05 and calm["secondary_impulse_ns"][neighbour] < 1e-3
+    assert scene.primary in calm["peak_tilt_deg"] and max(calm["peak_tilt_deg"].values()) < 1.0
+    pos, orn = world.pose(neighbour)
+    world.client.resetBasePositionAndOrientation(world.body(neighbour), (pos + [0.006, 0.0, 0.0]).tolist(), orn)
+    primary = world.body(scene.primary)
+    ppos, _ = world.pose(scene.primary)
+    size = scene.spec.object(scene.primary).size
+    world.client.resetBasePositionAndOrientation(
+        primary,
+        [ppos[0], ppos[1], scene.spec.table.top_z + 0.5 * min(size) + 0.01],
+        pybullet.getQuaternionFromEuler([0.4, 0, 0]),
+    )
+    watch(world, oracle, 0.5)
+    evidence = oracle.outcome(None).evidence
+    assert evidence["displaced_secondaries"] == {}  # under the 1 cm of a displaced object ...
+    assert evidence["secondary_shift_cm"][neighbour] == pytest.approx(0.6, abs=0.15)  # ... yet measured
+    assert evidence["peak_tilt_deg"][scene.primary] > 15.0  # the pushed object was tipped, then fell back or not
+
+
+def test_a_hit_neighbour_takes_a_contact_impulse(make) -> None:
+    world, robot, scene, oracle = make("push", 0)
+    neighbour = scene.secondary[0]
+    pos, _ = world.pose(neighbour)
+    primary = world.body(scene.primary)
+    size = scene.spec.object(scene.primary).size
+    world.client.resetBasePositionAndOrientation(
+        primary, [pos[0] - 0.08, pos[1], scene.spec.table.top_z + 0.5 * size[2] + 0.002], [0, 0, 0, 1]
+    )
+    watch(world, oracle, 0.1)
+    assert oracle.impulse[neighbour] == 0.0  # standing on the table is no impulse
+    world.client.resetBaseVelocity(primary, [2.5, 0.0, 0.0])
+    watch(world, oracle, 1.0)
+    evidence = oracle.outcome(None).evidence
+    mass = scene.spec.object(scene.primary).mass
+    assert 0.01 < evidence["secondary_impulse_ns"][neighbour] < 10 * mass * 2.5  # of the order of the blow
+    assert evidence["secondary_shift_cm"][neighbour] > 1.0
