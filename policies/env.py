@@ -684,8 +684,10 @@ def _no_verdict() -> np.ndarray:
 
 
 def _pour_stopped_full(action: str, evidence: dict) -> bool:
-    """A pour that ended with the target full and nothing spilled did all a too-small target allows."""
-    return action == "pour" and evidence.get("particles_spilled", 1) == 0 and bool(evidence.get("target_full"))
+    """A pour that ended with the target full and nothing spilled (no more than stray grains) did all a too-small
+    target allows."""
+    spilled, allowed = evidence.get("particles_spilled", 1), evidence.get("spill_min_particles", 1)
+    return action == "pour" and spilled < allowed and bool(evidence.get("target_full"))
 
 
 register_envs()

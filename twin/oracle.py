@@ -6,6 +6,7 @@ building blocks the full outcome oracle (collision, miss, overflow, spill, overt
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,13 @@ class SuccessTolerances:
     """A stacked block's centre may be off the one below by this fraction of the lower block's narrow side."""
     push_goal_margin_m: float = 0.0
     """Extra slack on a push goal's radius."""
+    spill_min_fraction: float = 0.05
+    """Content outside the target counts (a spill or an overflow, a pour short of success) from this share of it
+    on, and at least one particle: a stray grain of a large content is no failure."""
+
+    def spill_min(self, particles: int) -> int:
+        """Particles outside the target that make a failure, of a content of `particles`."""
+        return max(1, math.ceil(round(self.spill_min_fraction * particles, 6)))
 
 
 def tilt_deg(orientation) -> float:
@@ -66,8 +74,11 @@ def judge_success(action: str, world, scene, targets, tol: SuccessTolerances | N
         inside = scene.particles_inside(world, scene.target)
         if not is_upright(world, primary, tol):
             return False, f"the source cup {primary} is not upright"
-        if not inside.all():
-            return False, f"{int((~inside).sum())} of {len(inside)} particles are outside {scene.target}"
+        outside = int((~inside).sum())
+        if outside >= tol.spill_min(len(inside)):
+            return False, f"{outside} of {len(inside)} particles are outside {scene.target}"
+        if outside:
+            return True, f"{len(inside) - outside} of {len(inside)} particles inside {scene.target} ({outside} stray)"
         return True, f"all {len(inside)} particles inside {scene.target}"
     if action == "put_in_container":
         if not inside_container(world, scene, scene.target, position):
@@ -159,6 +170,8 @@ class OutcomeOracle:
         self.miss_onset: float | None = None
         self.closest_pass: tuple[float, float] = (np.inf, 0.0)  # push: (distance, time)
         self.spill_onset: float | None = None
+        self.tolerances = SuccessTolerances()
+        """The success check's tolerances (its bound on stray content is the spill's too)."""
         if scene.particles:
             target = scene.spec.object(scene.target)
             radius = scene.spec.particles.radius
@@ -175,6 +188,11 @@ class OutcomeOracle:
         """Contact impulse on each secondary object from anything but the table and the floor, N s (the normal
         forces sampled every `period_s`, times the period)."""
         self._supports = {self._ids[scene.table], self._ids[scene.floor]}
+
+    @property
+    def spill_min(self) -> int:
+        """Particles outside both containers that make a spill or an overflow."""
+        return self.tolerances.spill_min(len(self.scene.particles))
 
     def _speed(self, name: str) -> float:
         """An upper bound on the speed of the body's points within 5 cm of its centre, m/s."""
@@ -235,8 +253,7 @@ class OutcomeOracle:
                 if closed_empty and grip[2] > top + 0.04:
                     self.miss_onset = t
         if self.scene.particles and self.spill_onset is None:
-            spilled = self._spilled()
-            if spilled.any():
+            if int(self._spilled().sum()) >= self.spill_min:
                 self.spill_onset = t
 
     def _spilled(self) -> np.ndarray:
@@ -250,7 +267,7 @@ class OutcomeOracle:
     def outcome(self, targets, phases: dict | None = None) -> Outcome:
         """The label now (call once the execution and its settling are over)."""
         world, cfg = self.world, self.config
-        success, detail = judge_success(self.action, world, self.scene, targets)
+        success, detail = judge_success(self.action, world, self.scene, targets, self.tolerances)
         candidates: dict[str, float] = {}
         displaced, shifts = {}, {}
         for name in self.scene.secondary:
@@ -287,11 +304,12 @@ class OutcomeOracle:
                 {
                     "particles_in_target": inside,
                     "particles_spilled": spilled,
+                    "spill_min_particles": self.spill_min,
                     "target_capacity": self.capacity,
                     "target_full": bool(full),
                 }
             )
-            if spilled:
+            if spilled >= self.spill_min:
                 candidates["overflow" if full else "spill"] = (
                     self.spill_onset if self.spill_onset is not None else world.time_s
                 )

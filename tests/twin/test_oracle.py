@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from twin.bullet import pybullet
-from twin.oracle import OutcomeOracle, tilt_deg
+from twin.oracle import OutcomeOracle, SuccessTolerances, tilt_deg
 from twin.robot import Baxter
 from twin.scene import build_scene, sample_scene
 from twin.world import World
@@ -263,3 +263,34 @@ def test_a_hit_neighbour_takes_a_contact_impulse(make) -> None:
     mass = scene.spec.object(scene.primary).mass
     assert 0.01 < evidence["secondary_impulse_ns"][neighbour] < 10 * mass * 2.5  # of the order of the blow
     assert evidence["secondary_shift_cm"][neighbour] > 1.0
+
+
+def test_a_stray_grain_of_a_large_content_is_no_spill(make) -> None:
+    """Spilled content counts from 5% of it on (at least one particle): with the scene's content that is one
+    grain; of 40 grains, two."""
+    world, robot, scene, oracle = make("pour", 1)
+    tolerances = SuccessTolerances()
+    assert oracle.spill_min == tolerances.spill_min(len(scene.particles)) == 1  # 12-16 grains: one is a spill
+    assert [tolerances.spill_min(n) for n in (20, 21, 40, 120)] == [1, 2, 2, 6]
+    target = scene.spec.object(scene.target)
+    tpos, _ = world.pose(scene.target)
+    r = scene.spec.particles.radius
+    n = len(scene.particles)
+    oracle.capacity = 4 * n
+    oracle.tolerances = SuccessTolerances(spill_min_fraction=2.0 / n)  # two grains, as of 40 at 5%
+    assert oracle.spill_min == 2
+    bottom = tpos[2] - 0.5 * target.size[2] + target.wall
+    ring = np.linspace(0, 2 * np.pi, n - 1, endpoint=False)
+    inside = np.column_stack(
+        [
+            tpos[0] + 0.4 * target.inner_radius * np.cos(ring),
+            tpos[1] + 0.4 * target.inner_radius * np.sin(ring),
+            bottom + r + 0.001 + 2.2 * r * np.arange(n - 1) / (n - 1),
+        ]
+    )
+    stray = [[tpos[0] + 0.5 * target.size[0] + 0.03, tpos[1], scene.spec.table.top_z + r + 0.001]]
+    _place_particles(world, scene, np.vstack([inside, stray]))
+    watch(world, oracle, 0.3)
+    outcome = oracle.outcome(None)
+    assert outcome.evidence["particles_spilled"] == 1 and oracle.spill_onset is None
+    assert outcome.label == "success"  # one grain short of two: a stray one
