@@ -34,7 +34,6 @@ The reward comes from the oracle only, never from the monitor (weights in `EnvCo
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
@@ -44,6 +43,14 @@ from monitor.checkpoint import load_checkpoint
 from monitor.features import FeatureConfig
 from monitor.link import MonitorLink
 from policies import ENV_IDS, register_envs
+from policies.action_run import (
+    ActionRun,
+    can_retry,
+    held_object,
+    oracle_view,
+    phase,
+    progress,
+)
 from policies.env_config import (
     ACTION_NAMES,
     CONTINUE,
@@ -60,26 +67,19 @@ from policies.env_config import (
 from policies.reward import damage_terms, total_damage
 from twin.audio import Microphone
 from twin.bullet import pybullet
-from twin.camera import CameraConfig, Frame, HeadCamera
+from twin.camera import CameraConfig, HeadCamera
 from twin.domain import Domain, sample_domain
 from twin.execution import Execution
-from twin.failures import FailureSpec, sample_failure
+from twin.failures import sample_failure
 from twin.generate import mix_weights
 from twin.kinematics import IKError
 from twin.labels import ACTIONS, LABELS, TABLE_II, check_action, possible_labels
 from twin.materials import MaterialMap
-from twin.oracle import OutcomeOracle, tilt_deg
+from twin.oracle import OutcomeOracle
 from twin.primitives import Primitive, PutBack
 
 COMPOUND = ("pour", "put_in_container", "push")
 """The paper's compound scenario, in order."""
-NOMINAL_DURATION_S = {"push": 8.5, "pick_place": 12.0, "pour": 19.6, "put_in_container": 11.3, "stack_tower": 20.6}
-"""Median duration of each nominal primitive, s of simulated time (start to the arm back at ready; measured,
-docs/experiments.md); the observation's `progress` is the attempt's elapsed time over this."""
-TILTING_DEG = 8.0
-"""A manipulated object (not held) tilted more than this is starting to tip (the oracle policy's early sign)."""
-RETRY_TILT_DEG = 20.0
-"""A manipulated object tilted more than this (the oracle's overturn onset) rules a retry out."""
 
 __all__ = [  # what the env's users import from here (the config and vocabulary live in policies.env_config)
     "ACTION_NAMES",
@@ -105,43 +105,6 @@ def make_env(env_id: str = "fino_twin/BaxterRecovery-v0", **kwargs) -> gym.Env:
     if env_id not in ENV_IDS:
         raise ValueError(f"unknown environment id {env_id!r}; valid: {', '.join(ENV_IDS)}")
     return gym.make(env_id, **kwargs)
-
-
-# --- one action of an episode --------------------------------------------------------------------------------
-
-
-@dataclass
-class ActionRun:
-    """The state of one action of the episode while it runs, and its record once it ended."""
-
-    action: str
-    intended: str
-    failure: FailureSpec
-    seed: int
-    domain: Domain
-    execution: Execution
-    camera: HeadCamera
-    microphone: Microphone | None
-    start_s: float
-    """Episode time at which this action began."""
-    attempt_oracle: OutcomeOracle
-    """Judges the current attempt alone (the execution's own oracle judges the whole action)."""
-    attempt_start: float
-    """World time at which the current attempt began."""
-    retries: int = 0
-    stopped: bool = False
-    retry_refused: bool = False
-    planner_errors: list[str] = field(default_factory=list)
-    """What the arm's planner could not do (each made the primitive abort into its safe retreat)."""
-    first_alarm_s: float | None = None
-    """Time (from the action's start) the monitor's failure probability first reached the threshold."""
-    last_frame_t: float = 0.0
-    frame: Frame | None = None
-    ended: bool = False
-    success: bool = False
-    summary: dict = field(default_factory=dict)
-    touched: dict[str, float] = field(default_factory=dict)
-    """Secondaries the robot or a manipulated object touched during the current attempt -> first world time."""
 
 
 class BaxterRecoveryEnv(gym.Env):
@@ -235,7 +198,7 @@ class BaxterRecoveryEnv(gym.Env):
         action = int(action)
         reward = 0.0
         before = self._time_s
-        if action == RETRY and not self._can_retry(run):
+        if action == RETRY and not can_retry(run, self.config.max_retries):
             run.retry_refused = True
             action = STOP
         if action == CONTINUE:
@@ -278,50 +241,8 @@ class BaxterRecoveryEnv(gym.Env):
 
     # --- the oracle's view (for the oracle policy, never for the reward's sake) --------------------------------
     def peek(self) -> dict:
-        """The live evidence of the current attempt, as a perfect monitor would perceive it now: secondaries the
-        arm or its load touched and moved, manipulated objects starting to tip, a miss, content leaving the
-        cup beside the target (only the failures the action can show, Table II)."""
-        run = self.runs[-1]
-        oracle, execution = run.attempt_oracle, run.execution
-        world, scene = execution.world, execution.scene
-        possible = set(possible_labels(run.action))
-        attempt = oracle.outcome(execution.true_targets, execution.primitive.phases)
-        evidence = attempt.evidence
-        held = self._held_object(run)
-        tilting = (
-            [name for name in scene.primaries if name != held and tilt_deg(world.pose(name)[1]) > TILTING_DEG]
-            if "overturn" in possible
-            else []
-        )
-        hit = sorted(set(run.touched) & set(oracle.first_touch)) if "collision" in possible else []
-        return {
-            "action": run.action,
-            "phase": self._phase(run),
-            "hit": hit,
-            "tilting": tilting,
-            "tipped": sorted(oracle.tipped) if "overturn" in possible else [],
-            "missed": self._missed(run, attempt.label),
-            "spilled": int(evidence.get("particles_spilled", 0)),
-            "spilling": self._spilling(run),
-            "in_target": int(evidence.get("particles_in_target", 0)),
-            "particles": len(scene.particles),
-            "target_full": bool(evidence.get("target_full", False)),
-            "holding": held is not None,
-            "can_retry": self._can_retry(run),
-        }
-
-    def _spilling(self, run: ActionRun) -> int:
-        """Particles out of both containers and beside the target's footprint: content on its way to the table."""
-        scene, world = run.execution.scene, run.execution.world
-        if not scene.particles:
-            return 0
-        positions = scene.particle_positions(world)
-        loose = ~scene.particles_inside(world, scene.target, positions) & ~scene.particles_inside(
-            world, scene.primary, positions
-        )
-        centre = world.pose(scene.target)[0]
-        radius = 0.5 * scene.spec.object(scene.target).size[0]
-        return int((loose & (np.hypot(*(positions[:, :2] - centre[:2]).T) > radius)).sum())
+        """The live evidence of the current attempt (`policies.action_run.oracle_view`), for the oracle policy."""
+        return oracle_view(self.runs[-1], self.config.max_retries)
 
     def _note_contacts(self, run: ActionRun) -> None:
         """Remember the secondaries the robot, or an object it handles, touches now (the attempt's collisions)."""
@@ -498,7 +419,7 @@ class BaxterRecoveryEnv(gym.Env):
             primitive.request_stop()
             if not self._run_primitive(run, primitive):
                 return False
-        held = self._held_object(run)
+        held = held_object(run)
         if held is not None:
             start_position = run.attempt_oracle.start[held][0]
             size = execution.scene.spec.object(held).size
@@ -512,7 +433,7 @@ class BaxterRecoveryEnv(gym.Env):
                 start_position[:2],
                 start_position[2] - size[2] / 2,
             )
-            if not self._run_primitive(run, put_back) or self._held_object(run) is not None:
+            if not self._run_primitive(run, put_back) or held_object(run) is not None:
                 return False
         persists = not run.failure.nominal and self.np_random.random() < self.config.fault_persist_prob
         execution.retry(run.failure if persists else None)
@@ -569,10 +490,10 @@ class BaxterRecoveryEnv(gym.Env):
         obs = {
             "probs": self._probs.copy(),
             "action_id": ACTIONS.index(run.action),
-            "phase": PHASES.index(self._phase(run)),
-            "progress": np.array([self._progress(run)], np.float32),
+            "phase": PHASES.index(phase(run)),
+            "progress": np.array([progress(run)], np.float32),
             "retries": run.retries,
-            "can_retry": int(self._can_retry(run)),
+            "can_retry": int(can_retry(run, self.config.max_retries)),
         }
         if self.config.obs_mode == "sensors":
             obs["rgb"] = run.frame.rgb.copy()
@@ -608,50 +529,7 @@ class BaxterRecoveryEnv(gym.Env):
             info["episode"] = [r.summary for r in self.runs]
         return info
 
-    def _phase(self, run: ActionRun) -> str:
-        primitive = run.execution.primitive
-        if primitive.done or run.ended:
-            return "idle"
-        return primitive.phase or "approach"
-
-    def _progress(self, run: ActionRun) -> float:
-        if run.execution.primitive.done or run.ended:
-            return 1.0
-        elapsed = run.execution.world.time_s - run.attempt_start
-        return float(np.clip(elapsed / NOMINAL_DURATION_S[run.action], 0.0, 1.0))
-
     # --- the scene's state -------------------------------------------------------------------------------------
-    def _held_object(self, run: ActionRun) -> str | None:
-        """The manipulated object both fingers touch, if any."""
-        execution = run.execution
-        robot, world = execution.robot, execution.world
-        fingers = set(robot.finger_links("right"))
-        for name in execution.scene.primaries:
-            touching = world.client.getContactPoints(bodyA=robot.id, bodyB=world.body(name))
-            if len({p[3] for p in touching} & fingers) == 2:
-                return name
-        return None
-
-    def _can_retry(self, run: ActionRun) -> bool:
-        """Whether a retry is possible now: retries left, nothing tipped, no pour cup in the gripper."""
-        if run.ended or run.retries >= self.config.max_retries:
-            return False
-        execution = run.execution
-        if run.action == "pour" and self._held_object(run) is not None:
-            return False  # an aborted pour carries the cup home; the twin has no way to set it down again
-        held = self._held_object(run)
-        return all(
-            name == held or tilt_deg(execution.world.pose(name)[1]) <= RETRY_TILT_DEG
-            for name in execution.scene.primaries
-        )
-
-    def _missed(self, run: ActionRun, label: str) -> bool:
-        """The attempt has missed its object: a grasp rose without it, or a push stroke is over and the attempt
-        oracle labels it (`label`) a miss: its object untouched, or short of the goal after a glancing contact."""
-        if run.action == "push":
-            return self._phase(run) in ("retreat", "idle") and label == "miss"
-        return run.attempt_oracle.miss_onset is not None
-
     def _damage(self, run: ActionRun) -> dict:
         execution = run.execution
         return damage_terms(

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import policies.env  # noqa: F401  (registers the ids)
+from policies.action_run import held_object
 from policies.env import CONTINUE, RETRY, STOP, BaxterRecoveryEnv, EnvConfig, make_env
 
 
@@ -157,13 +158,13 @@ def test_retry_puts_a_held_object_back_first():
     env = BaxterRecoveryEnv(task="pick_place", sensors="rgbd", randomise_domain=False, camera_size=16)
     env.reset(seed=2, options={"intended": "success"})
     run = env.unwrapped.runs[-1]
-    while env.unwrapped._held_object(run) is None:  # until the object is lifted
+    while held_object(run) is None:  # until the object is lifted
         env.step(CONTINUE)
     name = run.execution.scene.primary
     start = run.attempt_oracle.start[name][0]
     obs, *_ = env.step(RETRY)
     assert obs["retries"] == 1 and obs["can_retry"] == 1
-    assert env.unwrapped._held_object(run) is None
+    assert held_object(run) is None
     position = run.execution.world.pose(name)[0]
     assert np.hypot(*(position[:2] - start[:2])) < 0.02 and abs(position[2] - start[2]) < 0.01  # back where it stood
     assert run.execution.targets.object_position[2] == pytest.approx(start[2], abs=0.01)  # perceived there again
