@@ -73,7 +73,7 @@ def export_failure(native_root: str | os.PathLike, out_root: str | os.PathLike) 
         if state_path.exists():
             exported = json.loads(state_path.read_text())
         rows: dict[str, list[list]] = {folder: [] for folder in FAILURE_FOLDERS.values()}
-        for episode_id, entry in dataset.entries.items():
+        for episode_id, entry in sorted(dataset.entries.items()):  # by id: the manifest's order is the workers'
             folder = FAILURE_FOLDERS[entry["action"]]
             done = exported.get(episode_id, {})
             if done.get("sha256") != entry["sha256"] or not (out / "rgb_imgs" / folder / episode_id).is_dir():

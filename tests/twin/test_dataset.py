@@ -264,3 +264,14 @@ def test_failure_export_is_read_back_by_the_monitor(tmp_path):
     header = (out / "pour_annotation.txt").read_text().splitlines()
     assert header == ["name,label,type,start", "pour-overflow-000002,1,overflow,0.2500"]
     assert export_failure(native, out)["written"] == 0  # unchanged recordings are skipped
+
+
+def test_the_export_does_not_depend_on_the_order_episodes_were_stored(tmp_path):
+    """The generator's workers store episodes in the order they finish: the FAILURE export is sorted by id."""
+    episodes = [fake_episode("push", seed) for seed in (3, 1, 2)]
+    for name, order in (("a", episodes), ("b", episodes[::-1])):
+        for ep in order:
+            write_episode(tmp_path / name, ep)
+        export_failure(tmp_path / name, tmp_path / f"{name}-failure")
+    a, b = ((tmp_path / f"{n}-failure" / "push_annotation.txt").read_bytes() for n in ("a", "b"))
+    assert a == b and a.decode().splitlines()[1].startswith("push-success-000001,")
