@@ -17,8 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,6 +25,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
+from reference import DEFAULT as REFERENCE  # noqa: E402
+from reference import cpu_reference_s  # noqa: E402
 
 import policies.env  # noqa: E402,F401  (registers the env ids)
 from policies.env_config import CONTINUE, DEFAULT_MONITOR  # noqa: E402
@@ -67,13 +67,6 @@ def measure(mode: str, workers: int, decisions: int, interval: float, seed: int)
     }
 
 
-def _reference_s(script: Path) -> float | None:
-    if not script.is_file():
-        return None
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True)
-    return float(out.stdout.split()[-1])
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--decisions", type=int, default=40, help="decisions per env and setting")
@@ -81,15 +74,15 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", choices=("state", "sensors"), default=["state", "sensors"])
     parser.add_argument("--interval", type=float, default=0.5, help="decision interval, s of simulated time")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--reference", type=Path, default=Path("../shared/tools/cpu-reference.py"))
+    parser.add_argument("--reference", type=Path, default=REFERENCE)
     args = parser.parse_args()
     if args.decisions < 1 or any(w < 1 for w in args.workers):
         parser.error("--decisions and every --workers must be >= 1")
     if not DEFAULT_MONITOR.is_file():
         parser.error(f"the shipped monitor {DEFAULT_MONITOR} is missing")
-    reference = [_reference_s(args.reference)]
+    reference = [cpu_reference_s(args.reference)]
     runs = [measure(m, w, args.decisions, args.interval, args.seed) for m in args.modes for w in args.workers]
-    reference.append(_reference_s(args.reference))
+    reference.append(cpu_reference_s(args.reference))
     state = [r["decisions_per_s_per_core"] for r in runs if r["mode"] == "state"]
     print(
         json.dumps(

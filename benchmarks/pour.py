@@ -27,13 +27,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from reference import DEFAULT as REFERENCE
+from reference import cpu_reference_s
 from scipy.spatial.transform import Rotation
 
 from twin import shapes
@@ -254,25 +254,17 @@ def main() -> None:
     parser.add_argument(
         "--reference",
         type=Path,
-        default=Path("../shared/tools/cpu-reference.py"),
+        default=REFERENCE,
         help="the fixed PyBullet workload timed before and after the runs (skipped where the file is missing)",
     )
     args = parser.parse_args()
     if not 0.0 < args.stop_fraction < 1.0:
         parser.error(f"--stop-fraction must be in (0, 1), got {args.stop_fraction}")
     setup = PourSetup()
-    reference = [_reference_s(args.reference)]
+    reference = [cpu_reference_s(args.reference)]
     runs = [measure(n, args.stop_fraction, seed, setup) for n in args.grains for seed in args.seeds]
-    reference.append(_reference_s(args.reference))
+    reference.append(cpu_reference_s(args.reference))
     print(json.dumps({"setup": setup.__dict__, "runs": runs, "worst": _worst(runs), "cpu_reference_s": reference}))
-
-
-def _reference_s(script: Path) -> float | None:
-    """Seconds the reference workload took (its one printed number), or None without the script."""
-    if not script.is_file():
-        return None
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True)
-    return float(out.stdout.split()[-1])
 
 
 def _worst(runs: list[dict]) -> dict:
