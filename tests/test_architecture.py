@@ -69,12 +69,15 @@ def test_pybullet_is_imported_only_through_twin_bullet(graph):
     assert direct == {"twin.bullet"}
 
 
-@pytest.mark.parametrize("leaf", ["twin.labels", "twin.fileio", "twin.bullet", "twin.targets", "twin.audio.synth"])
+@pytest.mark.parametrize("leaf", ["twin.labels", "twin.fileio", "twin.targets", "twin.audio.synth"])
 def test_leaf_modules_import_no_simulator(graph, leaf):
     """The leaves below the simulator (labels, file writes, perceived targets, sound synthesis) stay light."""
     imported = graph.find_upstream_modules(leaf)
-    if leaf != "twin.bullet":
-        assert "twin.bullet" not in imported and "pybullet" not in imported
+    assert "twin.bullet" not in imported and "pybullet" not in imported
+
+
+def test_the_pybullet_gateway_imports_nothing_of_the_twin(graph):
+    assert not {m for m in graph.find_upstream_modules("twin.bullet") if m.split(".")[0] == "twin"}
 
 
 def _loaded_after_importing(package: str) -> set[str]:
