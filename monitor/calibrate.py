@@ -27,9 +27,8 @@ from scipy.optimize import minimize_scalar
 from monitor.cache import FeatureCache
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.dataset import SequenceDataset
-from monitor.evaluate import as_detection, calibration
+from monitor.evaluate import calibration, scored_view
 from monitor.features import FeatureConfig
-from monitor.labels import ANY_FAILURE
 from monitor.losses import partial_cross_entropy
 from monitor.runs import predict_logits, read_train_config, resolve_device, resolve_run, run_data
 from monitor.splits import apply_split, load_split
@@ -84,13 +83,6 @@ def fit_temperature(logits, targets) -> float:
 def _nll(logits: torch.Tensor, targets: torch.Tensor, temperature: float) -> float:
     """Mean negative log-likelihood of softmax(logits / temperature) (of p(failure) for a failure of unknown type)."""
     return float(partial_cross_entropy(logits / temperature, targets))
-
-
-def _scored(probs: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Probabilities and targets as calibrated: as a detector's where failure types are unknown."""
-    if (targets == ANY_FAILURE).any():
-        return as_detection(probs), (targets != 0).astype(int)
-    return probs, targets
 
 
 def calibration_items(dataset: SequenceDataset, cuts: tuple[float, ...]) -> list[dict]:
@@ -154,7 +146,7 @@ def calibrate(
     def scores(t: float) -> dict:
         return {
             "nll": _nll(logits, targets, t),
-            "ece": calibration(*_scored(torch.softmax(logits / t, dim=1).numpy(), targets.numpy()))["ece"],
+            "ece": calibration(*scored_view(torch.softmax(logits / t, dim=1).numpy(), targets.numpy()))["ece"],
         }
 
     # At a bound the validation split is too small or too easy to say (every item right: the NLL falls as T -> 0).

@@ -39,7 +39,7 @@ from monitor.checkpoint import Checkpoint, load_checkpoint
 from monitor.dataset import audio_input, audio_windows_heard, frame_indices, observed_label, until_fraction
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_write
-from monitor.labels import CLASSES, DETECT, UNTYPED_FAILURE, in_task, task_target
+from monitor.labels import ANY_FAILURE, CLASSES, DETECT, UNTYPED_FAILURE, in_task, task_target
 from monitor.plots import write_plots
 from monitor.recordings import Recording, RecordSet
 from monitor.runs import read_train_config, resolve_device, resolve_run, run_data
@@ -326,6 +326,15 @@ def evaluate(
 def as_detection(probs: np.ndarray) -> np.ndarray:
     """Class probabilities (..., 6) as (p(success), p(failure)) (..., 2)."""
     return np.stack([probs[..., 0], 1.0 - probs[..., 0]], axis=-1)
+
+
+def scored_view(probs: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Probabilities and targets as they can be scored: a detector's where some targets are failures of unknown
+    type (`ANY_FAILURE`), the classes' otherwise."""
+    targets = np.asarray(targets)
+    if (targets == ANY_FAILURE).any():
+        return as_detection(probs), (targets != 0).astype(int)
+    return probs, targets
 
 
 def _predict_all(

@@ -30,6 +30,7 @@ from monitor.cache import FeatureCache, default_cache_root
 from monitor.calibrate import calibrate, describe
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.dataset import SequenceDataset
+from monitor.evaluate import scored_view
 from monitor.features import FeatureConfig
 from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import ANY_FAILURE, MODALITIES, TASKS, task_labels
@@ -185,13 +186,11 @@ def model_config(cfg: TrainConfig) -> FinoNetConfig:
         raise ValueError(f"TrainConfig.model_overrides has a field FinoNetConfig lacks: {exc}") from exc
 
 
-def validation_f1(targets, probs: np.ndarray, num_classes: int) -> float:
+def validation_f1(targets, probs: np.ndarray) -> float:
     """Weighted F1 of the predictions; where some targets are failures of unknown type (`ANY_FAILURE`), of the
     verdict as a detector (failure when p(success) < 0.5), the one score such labels allow."""
-    targets = np.asarray(targets)
-    if (targets == ANY_FAILURE).any():
-        return weighted_f1(targets != 0, probs[:, 0] < 0.5, 2)
-    return weighted_f1(targets, probs.argmax(1), num_classes)
+    probs, targets = scored_view(probs, targets)
+    return weighted_f1(targets, probs.argmax(1), probs.shape[1])
 
 
 def weighted_f1(y_true, y_pred, num_classes: int) -> float:
@@ -343,7 +342,7 @@ def train(cfg: TrainConfig) -> Path:
             progress.set_postfix(loss=f"{loss:.3f}")
         progress.close()
         val_probs = predict_proba(model, val_set, cfg.batch_size)
-        val_f1 = validation_f1(val_set.targets, val_probs, len(labels))
+        val_f1 = validation_f1(val_set.targets, val_probs)
         improved = val_f1 > state["best_f1"]
         state.update(epoch=epoch, bad_epochs=0 if improved else state["bad_epochs"] + 1)
         if improved:

@@ -122,10 +122,9 @@ def can_retry(run: ActionRun, max_retries: int) -> bool:
     """Whether a retry is possible now: retries left, nothing tipped, no pour cup in the gripper."""
     if run.ended or run.retries >= max_retries:
         return False
-    execution = run.execution
-    if run.action == "pour" and held_object(run) is not None:
+    execution, held = run.execution, held_object(run)
+    if run.action == "pour" and held is not None:
         return False  # an aborted pour carries the cup home; the twin has no way to set it down again
-    held = held_object(run)
     return all(
         name == held or tilt_deg(execution.world.pose(name)[1]) <= RETRY_TILT_DEG for name in execution.scene.primaries
     )

@@ -54,7 +54,7 @@ def fault_table(result: dict) -> str:
         rows.append(
             f"| {task} | "
             + " | ".join(
-                f"{c['successes']}/{c['episodes']} ({c['damage']:.2f}, {c.get('displacement_cm', 0.0):.1f} cm)"
+                f"{c['successes']}/{c['episodes']} ({c['damage']:.2f}, {c['displacement_cm']:.1f} cm)"
                 if (c := cells.get(p))
                 else "-"
                 for p in policies

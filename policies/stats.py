@@ -87,7 +87,7 @@ def by_fault(records: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
             cell["episodes"] += 1
             cell["successes"] += int(r["success"])
             cell["damage"] += r["damage_cost"]
-            cell["displacement_cm"] += r["damage"].get("displacement_cm", 0.0)
+            cell["displacement_cm"] += r["damage"]["displacement_cm"]
     for cells in table.values():
         for cell in cells.values():
             for key in ("damage", "displacement_cm"):
