@@ -70,6 +70,13 @@ ARRAYS: dict[str, tuple[str, int]] = {
 }
 
 
+OPTIONAL_ARRAYS: dict[str, tuple[str, int]] = {
+    "hand_rgb": ("uint8", 4),
+    "hand_depth": ("uint16", 3),
+    "hand_region": ("int32", 2),
+}
+"""Arrays of the hand-centred window, stored when the camera renders one (all three or none)."""
+
 _EPISODE_ARRAYS = ("rgb", "depth", "frame_t", "audio", "joint_t", "joint_q")
 """Arrays stored as the Episode holds them."""
 
@@ -97,6 +104,7 @@ def pack_episode(episode: Episode) -> PackedEpisode:
     """Validate an Episode and encode it as an npz in memory."""
     arrays = {
         **{k: getattr(episode, k) for k in _EPISODE_ARRAYS},
+        **{k: getattr(episode, k) for k in OPTIONAL_ARRAYS if getattr(episode, k) is not None},
         "audio_t0": np.float64(episode.audio_t0),
         "phases": np.array(to_json(episode.phases)),
         "meta": np.array(to_json({**episode.meta, "episode": {k: getattr(episode, k) for k in EPISODE_SCALARS}})),
@@ -132,10 +140,31 @@ def check_arrays(arrays: dict[str, np.ndarray], where: str) -> None:
             f"{where}: rgb {rgb.shape}, depth {depth.shape} and frame_t {frame_t.shape} do not "
             "agree (expected (T, H, W, 3), (T, H, W), (T,))"
         )
+    hand = [k for k in OPTIONAL_ARRAYS if k in arrays]
+    if hand:
+        _check_hand(arrays, hand, where)
     if arrays["joint_q"].shape[0] != arrays["joint_t"].shape[0]:
         raise DatasetError(
             f"{where}: joint_q {arrays['joint_q'].shape} and joint_t {arrays['joint_t'].shape} "
             "have different numbers of samples"
+        )
+
+
+def _check_hand(arrays: dict[str, np.ndarray], present: list[str], where: str) -> None:
+    if len(present) != len(OPTIONAL_ARRAYS):
+        missing = sorted(set(OPTIONAL_ARRAYS) - set(present))
+        raise DatasetError(f"{where} has hand-window array(s) {present} but lacks {missing}")
+    for name, (dtype, ndim) in OPTIONAL_ARRAYS.items():
+        a = np.asarray(arrays[name])
+        if a.dtype != np.dtype(dtype) or a.ndim != ndim:
+            raise DatasetError(
+                f"{where}: array {name!r} is {a.dtype} with shape {a.shape}, expected {dtype} with {ndim} dimension(s)"
+            )
+    rgb, depth, region, frames = arrays["hand_rgb"], arrays["hand_depth"], arrays["hand_region"], len(arrays["rgb"])
+    if rgb.shape[3] != 3 or depth.shape != rgb.shape[:3] or region.shape != (frames, 4) or len(rgb) != frames:
+        raise DatasetError(
+            f"{where}: hand_rgb {rgb.shape}, hand_depth {depth.shape} and hand_region {region.shape} do not agree "
+            f"with {frames} frames (expected (T, h, h, 3), (T, h, h), (T, 4))"
         )
 
 
@@ -152,7 +181,7 @@ def read_episode(path: str | os.PathLike, sha256: str | None = None) -> Episode:
     try:
         with np.load(path, allow_pickle=False) as npz:
             present = set(npz.files)
-            arrays = {k: npz[k] for k in ARRAYS if k in present}
+            arrays = {k: npz[k] for k in (*ARRAYS, *OPTIONAL_ARRAYS) if k in present}
     except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError: all "unreadable"
         raise DatasetError(f"episode file {path} is not a readable npz ({type(exc).__name__}: {exc})") from exc
     check_arrays(arrays, f"episode file {path}")
@@ -166,6 +195,7 @@ def read_episode(path: str | os.PathLike, sha256: str | None = None) -> Episode:
     return Episode(
         **{k: scalars[k] for k in EPISODE_SCALARS},
         **{k: arrays[k] for k in _EPISODE_ARRAYS},
+        **{k: arrays[k] for k in OPTIONAL_ARRAYS if k in arrays},
         audio_t0=float(arrays["audio_t0"]),
         phases=phases,
         meta=meta,

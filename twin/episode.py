@@ -42,6 +42,12 @@ class Episode:
     """{phase: [start, end]} in sim seconds from the start of the execution."""
     meta: dict
     """Full config (scene spec, action params, failure, domain, sensors), outcome evidence, seed."""
+    hand_rgb: np.ndarray | None = None
+    """(T, h, h, 3) uint8 colour of the hand-centred window of each frame, when the camera renders one."""
+    hand_depth: np.ndarray | None = None
+    """(T, h, h) uint16 depth of the hand window, mm, 0 = no reading."""
+    hand_region: np.ndarray | None = None
+    """(T, 4) int32 (x0, y0, x1, y1) of the 640x480 image each hand window covers."""
 
     @property
     def detection_label(self) -> str:

@@ -26,10 +26,11 @@ from twin.robot import arm_joint_names
 
 @dataclass
 class SensorConfig:
-    camera: CameraConfig = field(default_factory=lambda: CameraConfig(size=(64, 64)))
-    """Head camera; by default the FINO-Net crop rendered at 64x64 (what the compact monitor is trained from; it
-    area-resizes the crop to its 32x32 input), ~10x cheaper than 224x224; ask for (224, 224) for the paper
-    configuration."""
+    camera: CameraConfig = field(default_factory=lambda: CameraConfig(size=(64, 64), hand_window_px=72, hand_size=48))
+    """Head camera; by default the FINO-Net crop rendered at 64x64 and the 72 px window around the gripper at
+    48x48 (what the compact monitor is trained from; it area-resizes both to its 32x32 input: a 10 mm grain is
+    ~0.7 px of the crop there but ~2.2 px of the hand window), ~10x cheaper than 224x224; ask for (224, 224)
+    for the paper configuration."""
     audio: AudioConfig = field(default_factory=AudioConfig)
     """Torso microphone."""
     joint_rate_hz: float = 50.0
@@ -132,9 +133,21 @@ def record_episode(
             joint_q=np.array(joint_q, dtype=np.float32),
             phases=result.phases,
             meta=meta,
+            **_hand_arrays(frames),
         )
     finally:
         execution.close()
+
+
+def _hand_arrays(frames: list) -> dict[str, np.ndarray]:
+    """The Episode's hand-window fields from frames that carry one (none when the camera renders none)."""
+    if frames[0].hand is None:
+        return {}
+    return {
+        "hand_rgb": np.stack([f.hand.rgb for f in frames]),
+        "hand_depth": np.stack([f.hand.depth for f in frames]),
+        "hand_region": np.array([f.hand.region for f in frames], dtype=np.int32),
+    }
 
 
 def robot_joint_names() -> list[str]:

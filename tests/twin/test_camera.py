@@ -312,3 +312,30 @@ def test_pixel_noise_is_standard_normal_and_colour_noise_has_its_deviation():
     assert sense_rgb(grey, 0.0, rng) is grey
     dark = sense_rgb(np.zeros((50, 50, 3), np.uint8), 2.0, rng)
     assert dark.min() == 0 and dark.max() < 20 and dark.dtype == np.uint8  # clipped, not wrapped around
+
+
+# --- the hand window -------------------------------------------------------------------------
+def test_the_hand_window_is_the_full_image_around_the_gripper(scene, full_frame):
+    cam = scene.camera(hand_window_px=72, hand_size=72, **IDEAL)
+    uv, _ = cam.project(scene.robot.gripper_pose("right")[0][None])
+    region, rgb, depth = cam.render_hand()
+    x0, y0, x1, y1 = region
+    assert (x1 - x0, y1 - y0) == (72, 72) and rgb.shape == (72, 72, 3)
+    inside = 36 <= uv[0, 0] <= 640 - 36 and 36 <= uv[0, 1] <= 480 - 36
+    if inside:  # centred on the gripper's end point (else shifted into the image)
+        assert np.allclose(((x0 + x1) / 2, (y0 + y1) / 2), uv[0], atol=1.0)
+    assert np.mean(np.any(rgb != crop_of(full_frame[0], region), axis=-1)) < 1e-3
+    finite = np.isfinite(depth)
+    assert np.allclose(depth[finite], crop_of(full_frame[1], region)[finite], atol=1e-4)
+    frame = cam.capture()
+    assert frame.hand.region == region and frame.hand.depth.dtype == np.uint16
+    assert scene.camera().capture().hand is None  # none unless asked for
+
+
+def test_the_hand_window_is_shifted_to_lie_inside_the_image():
+    config = CameraConfig(hand_window_px=72)
+    assert config.hand_region((10.0, 470.0)) == (0, 408, 72, 480)
+    assert config.hand_region((700.0, -5.0)) == (568, 0, 640, 72)
+    assert config.hand_region((320.4, 240.6)) == (284, 205, 356, 277)
+    with pytest.raises(ValueError, match="hand_window_px"):
+        CameraConfig(hand_window_px=500)

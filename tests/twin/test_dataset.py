@@ -188,6 +188,37 @@ def test_missing_array_or_wrong_dtype_is_named(tmp_path):
         read_episode(tmp_path / "short_t.npz")
 
 
+def with_hand(ep: Episode, size: int = 5) -> Episode:
+    rng = np.random.default_rng(3)
+    T = len(ep.frame_t)
+    ep.hand_rgb = rng.integers(0, 256, (T, size, size, 3), dtype=np.uint8)
+    ep.hand_depth = rng.integers(0, 2000, (T, size, size), dtype=np.uint16)
+    ep.hand_region = np.tile(np.array([100, 200, 172, 272], np.int32), (T, 1))
+    return ep
+
+
+def test_hand_windows_round_trip_and_come_as_a_whole(tmp_path):
+    episode = with_hand(fake_episode("pour", 4))
+    write_episode(tmp_path / "data", episode)
+    back = Dataset(tmp_path / "data").read(episode.id)
+    for name in ("hand_rgb", "hand_depth", "hand_region"):
+        got, want = getattr(back, name), getattr(episode, name)
+        assert got.dtype == want.dtype and np.array_equal(got, want), name
+    assert (
+        fake_episode().hand_rgb is None
+        and read_episode(Dataset(tmp_path / "data").path_of(episode.id)).hand_rgb is not None
+    )
+    record = recordings.load_records(tmp_path / "data").records[0]
+    assert np.array_equal(recordings.read_episode(record).hand_rgb, episode.hand_rgb)
+    arrays = dict(np.load(io.BytesIO(ds.pack_episode(episode).data)))
+    np.savez(tmp_path / "half.npz", **{k: v for k, v in arrays.items() if k != "hand_depth"})
+    with pytest.raises(DatasetError, match=r"half.npz has hand-window array\(s\) .* but lacks \['hand_depth'\]"):
+        read_episode(tmp_path / "half.npz")
+    np.savez(tmp_path / "short.npz", **{**arrays, "hand_region": arrays["hand_region"][:-1]})
+    with pytest.raises(DatasetError, match="short.npz: hand_rgb .* do not agree"):
+        read_episode(tmp_path / "short.npz")
+
+
 def test_a_half_written_manifest_line_is_ignored_and_repaired(tmp_path):
     write_episode(tmp_path, fake_episode(seed=1))
     with open(tmp_path / "manifest.jsonl", "a") as fh:

@@ -12,7 +12,7 @@ from twin.recording import EpisodeConfig, SensorConfig, record_episode
 
 
 def small() -> EpisodeConfig:
-    return EpisodeConfig(sensors=SensorConfig(camera=CameraConfig(size=(32, 32))))
+    return EpisodeConfig(sensors=SensorConfig(camera=CameraConfig(size=(32, 32), hand_window_px=72, hand_size=16)))
 
 
 PAIRS = [(action, label) for action, row in TABLE_II.items() for label in row if label != "success"]
@@ -56,7 +56,7 @@ def test_every_cause_documents_its_ranges_and_round_trips() -> None:
 def test_same_seed_gives_identical_episode_arrays() -> None:
     a = record_episode("push", 5, "miss", small())
     b = record_episode("push", 5, "miss", small())
-    for name in ("rgb", "depth", "frame_t", "audio", "joint_q"):
+    for name in ("rgb", "depth", "frame_t", "audio", "joint_q", "hand_rgb", "hand_region"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert (a.label, a.cause, a.onset_s, a.meta["failure"]) == (b.label, b.cause, b.onset_s, b.meta["failure"])
     c = record_episode("push", 6, "miss", small())
@@ -67,6 +67,11 @@ def test_streams_share_one_clock_and_sound_rises_at_contacts() -> None:
     episode = record_episode("pick_place", 2, "success", small())
     rate = episode.meta["audio"]["sample_rate"]
     assert episode.rgb.shape[1:] == (32, 32, 3) and episode.depth.dtype == np.uint16
+    assert episode.hand_rgb.shape == (len(episode.rgb), 16, 16, 3) and episode.hand_region.shape == (
+        len(episode.rgb),
+        4,
+    )
+    assert SensorConfig().camera.hand_window_px > 0  # the default data carries the window around the gripper
     np.testing.assert_allclose(np.diff(episode.frame_t), 0.1, atol=1.0 / 240)  # 10 Hz on the sim clock
     assert abs(episode.audio_t0 + len(episode.audio) / rate - episode.duration_s) < 0.05
     assert episode.joint_t[0] <= episode.frame_t[0] and episode.joint_t[-1] >= episode.frame_t[-1] - 0.05

@@ -82,6 +82,14 @@ class CameraConfig:
     """Hide robot links whose bounding sphere is outside the view frustum while rendering."""
     noise: DepthNoiseConfig | None = field(default_factory=DepthNoiseConfig)
     """Depth noise model; None stores the ideal depth (still range-gated and quantised to mm)."""
+    hand_window_px: int = 0
+    """Side, in full-image pixels, of a second square window centred on the gripper's end point as forward
+    kinematics puts it (the robot knows where its hand is: no task knowledge), rendered beside the crop at
+    `hand_size` from the same camera: resolution where the action is (72 px, ~14 cm at the table). 0: none."""
+    hand_size: int = 48
+    """Stored side of the hand window, px."""
+    hand_side: str = "right"
+    """Arm whose gripper centres the hand window."""
 
     def __post_init__(self) -> None:
         x0, y0, x1, y1 = self.region
@@ -98,6 +106,11 @@ class CameraConfig:
             )
         if self.rate_hz <= 0:
             raise ValueError(f"CameraConfig.rate_hz must be positive, got {self.rate_hz}")
+        if not 0 <= self.hand_window_px <= min(self.width, self.height) or self.hand_size < 1:
+            raise ValueError(
+                f"CameraConfig.hand_window_px must be in [0, {min(self.width, self.height)}] and hand_size >= 1, "
+                f"got {self.hand_window_px} and {self.hand_size}"
+            )
 
     def to_meta(self) -> dict:
         """JSON-ready fields for the episode meta; `region` and `size` are what the stored frames cover."""
@@ -125,6 +138,13 @@ class CameraConfig:
     @property
     def principal_point(self) -> tuple[float, float]:
         return 0.5 * self.width, 0.5 * self.height
+
+    def hand_region(self, centre_px: tuple[float, float]) -> tuple[int, int, int, int]:
+        """The hand window around full-image pixel `centre_px`, shifted to lie inside the image."""
+        side = self.hand_window_px
+        x0 = min(max(round(centre_px[0] - side / 2), 0), self.width - side)
+        y0 = min(max(round(centre_px[1] - side / 2), 0), self.height - side)
+        return x0, y0, x0 + side, y0 + side
 
     @property
     def render_region(self) -> tuple[int, int, int, int]:

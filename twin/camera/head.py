@@ -14,6 +14,7 @@ centre at (u + 0.5, v + 0.5) in continuous image coordinates of the full 640x480
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ from twin.camera.config import CameraConfig
 from twin.camera.culling import ShapeCuller
 from twin.camera.noise import sense_depth, sense_rgb
 from twin.domain import Domain
-from twin.robot import Baxter
+from twin.robot import Baxter, gripper_frame
 from twin.world import World
 
 
@@ -42,6 +43,20 @@ class Frame:
     """(H, W) uint16 depth along the optical axis, mm; 0 = no reading."""
     segmentation: np.ndarray | None = None
     """(H, W) int32 PyBullet segmentation (body unique id per pixel, -1 = background), when asked for."""
+    hand: HandView | None = None
+    """The hand-centred window, when the camera renders one (`CameraConfig.hand_window_px`)."""
+
+
+@dataclass
+class HandView:
+    """The head camera's window around the gripper, rendered beside the crop at the same instant."""
+
+    region: tuple[int, int, int, int]
+    """(x0, y0, x1, y1) of the 640x480 image it covers, placed by forward kinematics."""
+    rgb: np.ndarray
+    """(h, h, 3) uint8 colour."""
+    depth: np.ndarray
+    """(h, h) uint16 depth, mm; 0 = no reading."""
 
 
 _CLOCK_SLACK_S = 1e-9  # steps x timestep and t0 + i / rate differ by float rounding only
@@ -123,6 +138,8 @@ class HeadCamera:
         self._mount_rotation = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix() @ optical
         cfg = self.config
         self._culler = ShapeCuller(world, robot.name) if cfg.cull_robot_links and not cfg.shadows else None
+        if cfg.hand_window_px:
+            world.link_pose(robot.name, gripper_frame(cfg.hand_side))  # fail early on an unknown side
 
     # --- geometry ----------------------------------------------------------------------------
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -166,18 +183,33 @@ class HeadCamera:
             hidden += self._culler.never_seen(*pose, self.config, lambda shapes: self._draw(pose, shapes)[:2])
         return self._draw(pose, hidden)
 
+    def hand_region(self) -> tuple[int, int, int, int]:
+        """The full-image window the hand view covers now: centred on the gripper's end point."""
+        uv, _ = self.project(self.robot.gripper_pose(self.config.hand_side)[0])
+        return self.config.hand_region(tuple(uv[0]))
+
+    def render_hand(self) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]:
+        """(region, ideal rgb (h, h, 3) uint8, depth (h, h) m) of the hand window."""
+        pose, region = self.pose(), self.hand_region()
+        side = self.config.hand_size
+        window = dataclasses.replace(self.config, region=region, size=(side, side), full_frame=False)
+        hidden = self._culler.outside(*pose, window) if self._culler else []
+        rgb, depth, _ = self._draw(pose, hidden, window)
+        return region, rgb, depth
+
     def _draw(
-        self, pose: tuple[np.ndarray, np.ndarray], hidden: list[int]
+        self, pose: tuple[np.ndarray, np.ndarray], hidden: list[int], view: CameraConfig | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """One TinyRenderer image from `pose` with the culler's shapes `hidden` transparent."""
-        cfg, d = self.config, self.domain
+        """One TinyRenderer image of `view`'s region (default: the stored one) from `pose`, with the culler's
+        shapes `hidden` transparent."""
+        cfg, d = view or self.config, self.domain
         width, height = cfg.render_size
         with self._culler.hidden(hidden) if self._culler else nullcontext():
             _, _, rgba, buffer, seg = self.world.client.getCameraImage(
                 width,
                 height,
                 self.view_matrix(pose).T.ravel().tolist(),
-                self.projection_matrix().T.ravel().tolist(),
+                self.projection_matrix(cfg.render_region).T.ravel().tolist(),
                 lightDirection=list(d.light_direction),
                 lightColor=list(d.light_color),
                 lightAmbientCoeff=d.light_ambient,
@@ -200,6 +232,11 @@ class HeadCamera:
             depth=sense_depth(depth, self.config, self.rng),
             segmentation=seg,
         )
+        if self.config.hand_window_px:
+            region, rgb, depth = self.render_hand()
+            frame.hand = HandView(
+                region, sense_rgb(rgb, self.config.rgb_noise_std, self.rng), sense_depth(depth, self.config, self.rng)
+            )
         self.clock.tick(frame.t)
         return frame
 
