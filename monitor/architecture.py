@@ -66,6 +66,10 @@ class FinoNetConfig:
     beside the recurrent features (2 x filters[0] more): with `frame_delta` it holds what changed since the
     action began, a short path from the evidence to the verdict that the three stacked ConvLSTMs are slow
     to learn from a few hundred recordings. Not in the paper."""
+    views: int = 1
+    """Images per frame, each of the modality's channels: 1, the FINO-Net crop (the paper); 2, also the window
+    around the gripper (`FeatureConfig.hand_window_px`). The same vision encoder reads every view (its weights
+    shared: a view is one more image, not another task) and their features are concatenated. Not in the paper."""
     spatial_dropout: bool = False
     """Block dropout drops whole feature maps (Dropout2d/1d) instead of single activations (the paper's).
     Much cheaper on a CPU, where element-wise masks over every pixel are a large share of a compact training
@@ -79,7 +83,7 @@ class FinoNetConfig:
             raise ValueError(f"FinoNetConfig.num_classes must be >= 2, got {self.num_classes}")
         if len(self.filters) != 3 or min(self.filters) < 1:
             raise ValueError(f"FinoNetConfig.filters must be 3 positive ints, got {self.filters}")
-        for name in ("stem_stride", "n_frames", "n_mfcc", "audio_filters", "audio_kernel", "fc", "audio_fc"):
+        for name in ("views", "stem_stride", "n_frames", "n_mfcc", "audio_filters", "audio_kernel", "fc", "audio_fc"):
             if getattr(self, name) < 1:
                 raise ValueError(f"FinoNetConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("dropout", "block_dropout"):
@@ -105,19 +109,25 @@ class FinoNetConfig:
         return self.modalities in ("audio", "rgbda")
 
     @property
-    def vision_channels(self) -> int:
-        """Channels of the frames tensor: 3 (rgb), 1 (depth), 4 (rgbd, rgbda), 0 (audio)."""
+    def view_channels(self) -> int:
+        """Channels of one view: 3 (rgb), 1 (depth), 4 (rgbd, rgbda), 0 (audio)."""
         return VISION_CHANNELS[self.modalities]
 
     @property
-    def stem_channels(self) -> int:
-        """Channels block 1's first conv takes: the frame's, doubled by `frame_delta`."""
-        return self.vision_channels * (2 if self.frame_delta else 1)
+    def vision_channels(self) -> int:
+        """Channels of the frames tensor: the views' channels one after the other."""
+        return self.view_channels * self.views
 
     @property
-    def vision_slice(self) -> slice:
-        """Which of the 4 preprocessed R, G, B, D channels this variant takes."""
-        return {"rgb": slice(0, 3), "depth": slice(3, 4)}.get(self.modalities, slice(0, 4))
+    def stem_channels(self) -> int:
+        """Channels block 1's first conv takes (per view): the view's, doubled by `frame_delta`."""
+        return self.view_channels * (2 if self.frame_delta else 1)
+
+    @property
+    def input_channels(self) -> list[int]:
+        """Which of the preprocessed channels (R, G, B, D per view) this variant takes."""
+        per_view = {"rgb": [0, 1, 2], "depth": [3]}.get(self.modalities, [0, 1, 2, 3])
+        return [4 * view + c for view in range(self.views) for c in per_view]
 
     @property
     def block_sizes(self) -> tuple[int, int, int]:
@@ -132,8 +142,8 @@ class FinoNetConfig:
 
     @property
     def stem_shape(self) -> tuple[int, int, int]:
-        """(C, H, W) of one frame's stem (block 1's convs + pool)."""
-        return (self.filters[0], self.block_sizes[0], self.block_sizes[0])
+        """(C, H, W) of one frame's stem (block 1's convs + pool), its views' stems one after the other."""
+        return (self.views * self.filters[0], self.block_sizes[0], self.block_sizes[0])
 
     @property
     def vision_features(self) -> int:
@@ -141,14 +151,16 @@ class FinoNetConfig:
         if not self.uses_vision:
             return 0
         shortcut = 2 * self.filters[0] if self.stem_shortcut else 0
-        return (self.filters[2] if self.pooled else self.filters[2] * self.block_sizes[2] ** 2) + shortcut
+        return self.views * (
+            (self.filters[2] if self.pooled else self.filters[2] * self.block_sizes[2] ** 2) + shortcut
+        )
 
     @property
     def audio_features(self) -> int:
         return self.audio_filters if self.uses_audio else 0
 
 
-def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
+def preset(name: str, modalities: str, num_classes: int, views: int = 1) -> FinoNetConfig:
     """The paper's configuration (GPU scale, ~100 GMAC per decision) or the compact CPU default.
 
     compact: 32x32 crop, filters (32, 64, 64), padded convs, pooled features, audio filters 32 with kernel 16,
@@ -160,7 +172,7 @@ def preset(name: str, modalities: str, num_classes: int) -> FinoNetConfig:
     benchmarks/monitor_latency.py so that one frame's stem takes <= 10 ms and a full decision <= 30 ms on one
     CPU thread.
     """
-    paper = FinoNetConfig(modalities=modalities, num_classes=num_classes)
+    paper = FinoNetConfig(modalities=modalities, num_classes=num_classes, views=views)
     if name == "paper":
         return paper
     if name == "compact":

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.features import FeatureConfig, mean_depth_m, mfcc_windows, preprocess_frames
+from monitor.features import FeatureConfig, mean_depth_m, mfcc_windows, preprocess_views
 from monitor.fileio import TMP_PREFIX
 from monitor.recordings import Episode, Recording, read_episode
 
@@ -27,7 +27,7 @@ class EpisodeFeatures:
     """A recording after the expensive steps (what the cache holds)."""
 
     frames: np.ndarray
-    """(T, 4, S, S) preprocessed frames (float16 when read from the cache)."""
+    """(T, 4 x views, S, S) preprocessed frames (float16 when read from the cache)."""
     frame_t: np.ndarray
     """(T,) frame times, s."""
     mean_depth: np.ndarray
@@ -42,14 +42,24 @@ def episode_features(rec: Recording, cfg: FeatureConfig, episode: Episode | None
     """Decode and preprocess one recording (no cache)."""
     ep = read_episode(rec) if episode is None else episode
     try:
-        frames = preprocess_frames(ep.rgb, ep.depth, cfg, region=ep.region)
+        frames = preprocess_views(ep.rgb, ep.depth, cfg, ep.region, ep.hand_rgb, ep.hand_depth)
         mfcc = None if ep.audio is None else mfcc_windows(ep.audio, ep.sample_rate, cfg, name=f"audio of {rec.id}")
     except ValueError as exc:
         raise ValueError(f"{rec.id} ({rec.path}): {exc}") from exc
     return EpisodeFeatures(frames, ep.frame_t, mean_depth_m(frames, cfg), mfcc, ep.audio_t0, ep.phases)
 
 
-_CACHE_FIELDS = ("region", "image_size", "depth_max_m", "sample_rate", "n_mfcc", "n_mels", "window_s", "hop_s")
+_CACHE_FIELDS = (
+    "region",
+    "hand_window_px",
+    "image_size",
+    "depth_max_m",
+    "sample_rate",
+    "n_mfcc",
+    "n_mels",
+    "window_s",
+    "hop_s",
+)
 
 
 class FeatureCache:
@@ -58,7 +68,8 @@ class FeatureCache:
 
     def __init__(self, root: Path | None, cfg: FeatureConfig):
         self.cfg = cfg
-        key = hashlib.sha1(json.dumps({k: getattr(cfg, k) for k in _CACHE_FIELDS}, sort_keys=True).encode()).hexdigest()
+        settings = {k: getattr(cfg, k) for k in _CACHE_FIELDS if getattr(cfg, k) is not None}  # None: as before it
+        key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()
         self.dir = None if root is None else Path(root) / key[:16]
 
     def features(self, rec: Recording) -> EpisodeFeatures:

@@ -14,6 +14,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from monitor.features import HAND_VIEWS
 from monitor.labels import MODALITIES, TABLE_TASKS, TASKS
 
 _FORMATTER = argparse.ArgumentDefaultsHelpFormatter
@@ -96,6 +97,13 @@ def add_commands(subparsers) -> None:
         metavar="SECONDS",
         help="with --prefixes: label a cut item with a failure whose onset comes within this many "
         "seconds after the cut, so that the monitor warns before the failure happens",
+    )
+    p.add_argument(
+        "--hand-view",
+        choices=HAND_VIEWS,
+        default="auto",
+        help="read the window around the gripper beside the crop: auto (default) when the training data "
+        "carries one (twin data does; real FAILURE data does not), on, or off (the crop alone)",
     )
     p.add_argument(
         "--init",
@@ -343,6 +351,7 @@ def _train(args: argparse.Namespace) -> int:
             class_weights=args.class_weights,
             prefixes=args.prefixes,
             anticipation_s=args.anticipate,
+            hand_view=args.hand_view,
             init=args.init,
             calibrate=not args.no_calibrate,
             split=args.split,

@@ -116,7 +116,7 @@ class SequencePredictor:
             needed, position = np.unique(np.stack([rows.ravel(), refs.ravel()], axis=1), axis=0, return_inverse=True)
 
             def frames_of(rows: np.ndarray) -> torch.Tensor:
-                return torch.from_numpy(np.asarray(feat.frames[rows], np.float32))[:, self.mcfg.vision_slice].to(
+                return torch.from_numpy(np.asarray(feat.frames[rows], np.float32))[:, self.mcfg.input_channels].to(
                     self.device
                 )
 

@@ -1,4 +1,4 @@
-"""Model inputs from raw recordings: frame crop/resize, occlusion drop, frame sampling, MFCCs, augmentation.
+"""Model inputs from raw recordings: frame crop/resize (and the hand window beside the crop), occlusion drop, frame sampling, MFCCs, augmentation.
 
 Everything here works on numpy arrays (no torch), so the data loader, the evaluation and the streaming
 monitor share one definition of what the network sees.
@@ -16,9 +16,12 @@ MFCC: partial executions and the streaming monitor need nothing recomputed.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
+
+HAND_VIEWS = ("auto", "on", "off")
+"""Choices of whether a network reads the hand window (`TrainConfig.hand_view`)."""
 
 FULL_FRAME = (0, 0, 640, 480)
 """The head camera's full image, in the coordinates every region is given in."""
@@ -38,6 +41,15 @@ class FeatureConfig:
     camera that feeds the network live (the recovery env) renders the crop at this size, so that its frames are
     resized as in training: a crop rendered at `image_size` directly is point-sampled, not averaged. None: the
     same as `image_size`."""
+    hand_window_px: int | None = None
+    """Side, in full-image pixels, of the window around the gripper the network also reads (set by training
+    from data whose camera rendered one): resolution where the action is, since a grain or a 1 cm shift is
+    under a pixel of the whole crop at a CPU network's input size. Its frames follow the crop's channels
+    (R, G, B, D of the crop, then of the window). A recording without hand windows (a real FAILURE one: it
+    has no joint states to place one) is read in whole-crop mode: the crop stands in for the window. None:
+    the crop only."""
+    hand_source_size: int | None = None
+    """Stored side of the hand window in the training data, px: a live camera renders it at this size."""
     depth_max_m: float = 3.0
     """Depth normalisation: metres / depth_max_m, clipped to [0, 1] (0 stays "no reading")."""
     occlusion_depth_m: float = 0.6
@@ -80,6 +92,9 @@ class FeatureConfig:
         for name in ("image_size", "sample_rate", "n_mfcc", "n_mels", "audio_windows"):
             if getattr(self, name) < 1:
                 raise ValueError(f"FeatureConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("hand_window_px", "hand_source_size"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"FeatureConfig.{name} must be >= 1 or None, got {getattr(self, name)}")
         if self.source_size is not None and self.source_size < 1:
             raise ValueError(f"FeatureConfig.source_size must be >= 1 or None, got {self.source_size}")
         if self.hop_length < 1 or self.n_fft < 1:
@@ -107,6 +122,11 @@ class FeatureConfig:
                 **overrides,
             }
         )
+
+    @property
+    def views(self) -> int:
+        """Images per frame: the crop, and the hand window when there is one."""
+        return 2 if self.hand_window_px else 1
 
     @property
     def camera_size(self) -> int:
@@ -170,6 +190,30 @@ def preprocess_frames(
     out[:, :3] *= 1.0 / 255.0
     np.clip(out[:, 3] / cfg.depth_max_m, 0.0, 1.0, out=out[:, 3])
     return out
+
+
+def preprocess_views(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    cfg: FeatureConfig,
+    region: tuple | None = None,
+    hand_rgb: np.ndarray | None = None,
+    hand_depth: np.ndarray | None = None,
+) -> np.ndarray:
+    """Frames as the network reads them: `preprocess_frames` of the crop, then, when `cfg` reads the hand
+    window, the window's frames (T, h, h, 3) and (T, h, h) resized whole, or the crop again where there are
+    none (whole-crop mode) -> (T, 4 x cfg.views, S, S)."""
+    crop = preprocess_frames(rgb, depth, cfg, region)
+    if cfg.views == 1:
+        return crop
+    if hand_rgb is None or hand_depth is None:
+        return np.concatenate([crop, crop], axis=1)
+    hand_rgb = np.asarray(hand_rgb)
+    side = hand_rgb.shape[2]
+    hand = preprocess_frames(hand_rgb, hand_depth, replace(cfg, region=(0, 0, side, hand_rgb.shape[1])))
+    if len(hand) != len(crop):
+        raise ValueError(f"{len(hand)} hand windows for {len(crop)} frames")
+    return np.concatenate([crop, hand], axis=1)
 
 
 def depth_metres(depth: np.ndarray) -> np.ndarray:
@@ -339,14 +383,15 @@ def mfcc(audio: np.ndarray, sample_rate: int, cfg: FeatureConfig) -> np.ndarray:
 
 
 def augment(frames: np.ndarray, rng: np.random.Generator, jitter_p: float = 0.2, flip_p: float = 0.5) -> np.ndarray:
-    """The paper's augmentation of one (T, 4, S, S) sequence, the same for every frame and for RGB and depth:
-    with probability jitter_p a colour jitter (brightness, contrast, saturation +-20 %, hue +-0.05 turn) of
-    the RGB channels; with probability flip_p a vertical flip (as the paper) of all channels."""
+    """The paper's augmentation of one (T, 4 x views, S, S) sequence, the same for every frame, every view and
+    for RGB and depth: with probability jitter_p a colour jitter (brightness, contrast, saturation +-20 %, hue
+    +-0.05 turn) of the RGB channels; with probability flip_p a vertical flip (as the paper) of all channels."""
     frames = np.array(frames, np.float32, copy=True)
     if rng.random() < jitter_p:
         brightness, contrast, saturation = rng.uniform(0.8, 1.2, size=3)
         hue = rng.uniform(-0.05, 0.05)
-        frames[:, :3] = _jitter(frames[:, :3], brightness, contrast, saturation, hue)
+        for c in range(0, frames.shape[1], 4):
+            frames[:, c : c + 3] = _jitter(frames[:, c : c + 3], brightness, contrast, saturation, hue)
     if rng.random() < flip_p:
         frames = np.ascontiguousarray(frames[:, :, ::-1, :])
     return frames

@@ -3,7 +3,8 @@
 The network's modules: the ConvLSTM (torch has none), the network and an ensemble of networks; their
 config and presets are `monitor.architecture`'s (re-exported here).
 
-Vision branch, on T frames of C channels (R, G, B, D early-fused by stacking):
+Vision branch, on T frames of C channels (R, G, B, D early-fused by stacking) of each view (the crop, and the
+window around the gripper when `views` is 2, through the same weights):
     3 blocks of  conv3x3-BN-ReLU, conv3x3-BN-ReLU, maxpool 2, ConvLSTM 3x3  (filters 64/128/128),
     then the last ConvLSTM step, flattened (paper: 128x24x24) or global-average-pooled (compact).
 Audio branch, on MFCCs (time-major):
@@ -221,9 +222,13 @@ class FinoNet(nn.Module):
             raise ValueError(f"FinoNet-{self.config.modalities} takes no {name}; pass None")
 
     def _stem(self, x: Tensor, reference: Tensor | None) -> Tensor:
+        # (N, views * C, S, S) -> (N, views * f1, s1, s1): every view through the same convs, as a batch
+        N, V = x.shape[0], self.config.views
+        x = x.unflatten(1, (V, -1)).flatten(0, 1)
         if self.config.frame_delta:
+            reference = reference.expand(N, *reference.shape[1:]).unflatten(1, (V, -1)).flatten(0, 1)
             x = torch.cat([x, x - reference], dim=1)
-        return self.blocks[0].convs(_channels_last(self.input_norm(x)))
+        return self.blocks[0].convs(_channels_last(self.input_norm(x))).unflatten(0, (N, V)).flatten(1, 2)
 
     def _from_stem(self, stem: Tensor | None, mfcc: Tensor | None) -> Tensor:
         cfg = self.config
@@ -241,7 +246,16 @@ class FinoNet(nn.Module):
         return self.head(torch.cat(features, dim=1) if len(features) > 1 else features[0]) / self.temperature
 
     def _vision(self, stem: Tensor) -> Tensor:
-        # stem (B, T, f1, s1, s1) -> (B, vision_features)
+        # stem (B, T, views * f1, s1, s1) -> (B, vision_features): the views as a batch, their features side by side
+        B, V = stem.shape[0], self.config.views
+        return (
+            self._view_features(stem.unflatten(2, (V, -1)).transpose(1, 2).flatten(0, 1))
+            .unflatten(0, (B, V))
+            .flatten(1)
+        )
+
+    def _view_features(self, stem: Tensor) -> Tensor:
+        # stem (B, T, f1, s1, s1) of one view -> (B, vision_features / views)
         B, T = stem.shape[:2]
         x = self.blocks[0].recur(stem)
         for block in self.blocks[1:]:

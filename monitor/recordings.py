@@ -90,6 +90,11 @@ class Episode:
     """Time of the first audio sample on the frames' clock, s."""
     phases: dict | None
     """{"approach": [t0, t1], "manipulate": [...], "retreat": [...]} or None."""
+    hand_rgb: np.ndarray | None = None
+    """(T, h, h, 3) uint8 window around the gripper of each frame (native episodes whose camera rendered
+    one), None otherwise."""
+    hand_depth: np.ndarray | None = None
+    """(T, h, h) depth of the hand window, like `depth`."""
 
 
 # -- telling the two kinds of folder apart ----------------------------------------------------------------------
@@ -184,6 +189,7 @@ def _read_native(rec: Recording) -> Episode:
     try:
         with np.load(rec.path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in ("rgb", "depth", "frame_t", "audio", "audio_t0", "phases", "meta")}
+            hand = {k: npz[k] for k in ("hand_rgb", "hand_depth") if k in npz.files}
     except KeyError as exc:
         raise ValueError(f"{rec.path} lacks array {exc}") from exc
     except (OSError, ValueError) as exc:
@@ -199,8 +205,21 @@ def _read_native(rec: Recording) -> Episode:
     frame_t = np.asarray(arrays["frame_t"], np.float64)
     if frame_t.shape != arrays["rgb"].shape[:1]:
         raise ValueError(f"{rec.path}: frame_t {frame_t.shape} does not match rgb {arrays['rgb'].shape}")
+    if hand and (len(hand) != 2 or hand["hand_rgb"].shape[:3] != hand["hand_depth"].shape[:3]):
+        raise ValueError(f"{rec.path}: hand_rgb and hand_depth are not a pair of (T, h, h) frames")
+    if hand and len(hand["hand_rgb"]) != len(frame_t):
+        raise ValueError(f"{rec.path}: {len(hand['hand_rgb'])} hand windows for {len(frame_t)} frames")
     return Episode(
-        arrays["rgb"], arrays["depth"], frame_t, region, arrays["audio"], sample_rate, float(arrays["audio_t0"]), phases
+        arrays["rgb"],
+        arrays["depth"],
+        frame_t,
+        region,
+        arrays["audio"],
+        sample_rate,
+        float(arrays["audio_t0"]),
+        phases,
+        hand.get("hand_rgb"),
+        hand.get("hand_depth"),
     )
 
 
@@ -338,6 +357,18 @@ def crop_side(rec: Recording, region: tuple) -> int:
     ep = read_episode(rec)
     x0, _, x1, _ = crop_box(region, ep.region, (ep.rgb.shape[2], ep.rgb.shape[1]))
     return x1 - x0
+
+
+def hand_geometry(rec: Recording) -> tuple[int, int] | None:
+    """(window side in full-image px, stored side px) of a recording's hand windows, None when it has none
+    (FAILURE recordings, native ones whose camera rendered no window). Decodes the recording."""
+    if rec.source != "native":
+        return None
+    with np.load(rec.path, allow_pickle=False) as npz:
+        if "hand_rgb" not in npz.files:
+            return None
+        camera = json.loads(str(npz["meta"]))["camera"]
+    return int(camera["hand_window_px"]), int(camera["hand_size"])
 
 
 def _stamp(*paths: Path) -> str:

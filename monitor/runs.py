@@ -62,7 +62,7 @@ def collate(
     """Dataset items -> (frames (B, T, C, S, S) of the variant's channels or None, mfcc (B, W, n) or None, targets)."""
     frames = mfcc = None
     if mcfg.uses_vision:
-        frames = torch.from_numpy(np.stack([it["frames"] for it in items]))[:, :, mcfg.vision_slice].to(device)
+        frames = torch.from_numpy(np.stack([it["frames"] for it in items]))[:, :, mcfg.input_channels].to(device)
     if mcfg.uses_audio:
         mfcc = torch.from_numpy(np.stack([it["mfcc"] for it in items])).to(device)
     return frames, mfcc, torch.tensor([it["target"] for it in items], dtype=torch.long, device=device)

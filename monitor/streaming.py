@@ -63,21 +63,31 @@ class StreamingMonitor:
 
     @torch.no_grad()
     def update(
-        self, rgb: np.ndarray | None, depth: np.ndarray | None, audio_chunk: np.ndarray | None, t: float
+        self,
+        rgb: np.ndarray | None,
+        depth: np.ndarray | None,
+        audio_chunk: np.ndarray | None,
+        t: float,
+        hand: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
-        """Add the frame taken at sim time t (s) and the audio recorded since the previous update."""
+        """Add the frame taken at sim time t (s) and the audio recorded since the previous update. `hand`: the
+        (rgb, depth) of the window around the gripper at that instant, for a monitor that reads one (without
+        it, whole-crop mode: the crop stands in for the window)."""
         if self._times and t <= self._times[-1]:
             raise ValueError(f"update times must increase: got t={t} after t={self._times[-1]}")
         if self.mcfg.uses_vision:
             if rgb is None or depth is None:
                 raise ValueError(f"FinoNet-{self.mcfg.modalities} needs rgb and depth in every update")
-            frame = features.preprocess_frames(
-                np.asarray(rgb)[None], np.asarray(depth)[None], self.features, region=self.region
+            hand_rgb, hand_depth = (
+                (None, None) if hand is None else (np.asarray(hand[0])[None], np.asarray(hand[1])[None])
+            )
+            frame = features.preprocess_views(
+                np.asarray(rgb)[None], np.asarray(depth)[None], self.features, self.region, hand_rgb, hand_depth
             )
             seen = bool(features.visible(features.mean_depth_m(frame, self.features), self.features)[0])
             if seen:
                 i = len(self._times)
-                self._frames[i] = torch.from_numpy(frame)[:, self.mcfg.vision_slice]
+                self._frames[i] = torch.from_numpy(frame)[:, self.mcfg.input_channels]
                 self._stem(
                     i, min(self._frames)
                 )  # now, so that a decision costs little (the first frame is the usual reference)

@@ -31,12 +31,12 @@ from monitor.calibrate import calibrate, describe
 from monitor.checkpoint import load_checkpoint, save_checkpoint
 from monitor.dataset import SequenceDataset
 from monitor.evaluate import scored_view
-from monitor.features import FeatureConfig
+from monitor.features import HAND_VIEWS, FeatureConfig
 from monitor.fileio import atomic_path, atomic_write
 from monitor.labels import ANY_FAILURE, MODALITIES, TASKS, task_labels
 from monitor.losses import partial_cross_entropy
 from monitor.model import FinoNet
-from monitor.recordings import Recording, RecordSet, crop_side, load_records, needs_audio
+from monitor.recordings import Recording, RecordSet, crop_side, hand_geometry, load_records, needs_audio
 from monitor.runs import batches, collate, predict_proba, resolve_device
 from monitor.splits import apply_split, load_split, make_split, save_split
 
@@ -90,6 +90,10 @@ class TrainConfig:
     """With `prefixes`: a cut item is labelled with a failure whose onset comes within this many seconds
     after the cut (`observed_label`'s horizon), so that the streaming verdict warns before the failure
     happens (the paper's future work: a pour stopped before it overflows). 0: what had happened by then."""
+    hand_view: str = "auto"
+    """Whether the network also reads the window around the gripper (`FeatureConfig.hand_window_px`): "auto"
+    when the training data carries one (with `init`: as the checkpoint does), "on" (refused on data without),
+    or "off"."""
     init: Path | None = None
     """Start from this checkpoint's weights and feature parameters instead of a fresh network (its model
     config must be this run's): fine-tuning, e.g. with other labels. Ignored when the run resumes."""
@@ -135,6 +139,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.anticipation_s must be finite and >= 0 s, got {self.anticipation_s}")
         if self.anticipation_s > 0 and self.prefixes == 0:
             raise ValueError("TrainConfig.anticipation_s labels cut items: it needs prefixes > 0")
+        if self.hand_view not in HAND_VIEWS:
+            raise ValueError(f"TrainConfig.hand_view must be one of {HAND_VIEWS}, got {self.hand_view!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"TrainConfig.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not 0 < self.lr_decay <= 1:
@@ -178,8 +184,8 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def model_config(cfg: TrainConfig) -> FinoNetConfig:
-    base = preset(cfg.config, cfg.modalities, len(task_labels(cfg.task)))
+def model_config(cfg: TrainConfig, views: int = 1) -> FinoNetConfig:
+    base = preset(cfg.config, cfg.modalities, len(task_labels(cfg.task)), views)
     try:
         return replace(base, **cfg.model_overrides)
     except TypeError as exc:
@@ -249,6 +255,19 @@ def feature_cache(cfg: TrainConfig, features: FeatureConfig) -> FeatureCache:
     return FeatureCache(root, features)
 
 
+def hand_window(cfg: TrainConfig, run: RunData) -> tuple[int, int] | bool:
+    """The hand window the network reads: (side in full-image px, stored side) from the training data, True for
+    a fine-tuned checkpoint that reads one (it keeps its own), False for none."""
+    if cfg.hand_view == "off" or cfg.modalities == "audio":
+        return False
+    if cfg.init is not None and cfg.hand_view == "auto":
+        return load_checkpoint(cfg.init, map_location="cpu").config.views == 2
+    geometry = hand_geometry(run.parts["train"][0])
+    if cfg.hand_view == "on" and geometry is None:
+        raise ValueError(f"--hand-view on, but the training recordings of {cfg.data} carry no hand window")
+    return geometry or False
+
+
 def train(cfg: TrainConfig) -> Path:
     """Train (or resume) the run `cfg.out`; returns the run folder. best.pt is the early-stopping choice."""
     if cfg.threads:
@@ -259,7 +278,8 @@ def train(cfg: TrainConfig) -> Path:
     atomic_write(out / "train_config.json", json.dumps(cfg.to_json(), indent=1))
     seed_everything(cfg.seed)
     run = prepare_data(cfg)
-    mcfg = model_config(cfg)
+    hand = hand_window(cfg, run)
+    mcfg = model_config(cfg, 2 if hand else 1)
     labels = task_labels(cfg.task)
     device = resolve_device(cfg.device)
 
@@ -281,6 +301,8 @@ def train(cfg: TrainConfig) -> Path:
                 features = replace(features, mfcc_mean=mean, mfcc_std=std)
             if mcfg.uses_vision:  # what a live camera must render for the frames to be resized as here
                 features = replace(features, source_size=crop_side(run.parts["train"][0], features.region))
+            if isinstance(hand, tuple):
+                features = replace(features, hand_window_px=hand[0], hand_source_size=hand[1])
             torch.manual_seed(cfg.seed)
             model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}

@@ -122,13 +122,16 @@ class BaxterRecoveryEnv(gym.Env):
             gui=render_mode == "human",
             max_duration_s=cfg.execution.max_duration_s * (1 + cfg.max_retries),
         )  # every attempt gets its budget
-        checkpoint = None
+        checkpoint, hand = None, {}
         if cfg.monitor is not None:
             checkpoint = load_checkpoint(cfg.monitor)
-            size = cfg.camera_size or FeatureConfig.from_dict(checkpoint.features).camera_size
+            features = FeatureConfig.from_dict(checkpoint.features)
+            size = cfg.camera_size or features.camera_size
+            if features.hand_window_px:  # the window around the gripper, rendered as in its training data
+                hand = {"hand_window_px": features.hand_window_px, "hand_size": features.hand_source_size or 48}
         else:
             size = cfg.camera_size or 64
-        self.camera_config = CameraConfig(size=(size, size), rate_hz=cfg.camera_rate_hz)
+        self.camera_config = CameraConfig(size=(size, size), rate_hz=cfg.camera_rate_hz, **hand)
         self.monitor: MonitorLink | None = None
         if checkpoint is not None:  # checked against the sensors before any episode runs
             camera = self.camera_config
@@ -364,7 +367,8 @@ class BaxterRecoveryEnv(gym.Env):
             chunk = run.microphone.read_chunk(run.last_frame_t, frame.t)
         self._interval_audio.append(chunk if chunk is not None else np.zeros(0, np.float32))
         if feed and self.monitor is not None:
-            self.monitor.stream.update(frame.rgb, frame.depth, chunk, frame.t - run.attempt_start)
+            hand = None if frame.hand is None else (frame.hand.rgb, frame.hand.depth)
+            self.monitor.stream.update(frame.rgb, frame.depth, chunk, frame.t - run.attempt_start, hand)
         run.last_frame_t = frame.t
         if self.config.record:
             self.recording.append((self._time_s, frame.rgb, self._probs.copy()))

@@ -91,17 +91,37 @@ def full_frames(ep: dict) -> dict:
     return {**ep, "rgb": rgb, "depth": depth}
 
 
-def write_native(root: Path, labels: list[str], seed: int = 0) -> Path:
-    """A native data set (docs/native-format.md) with one episode per entry of `labels`."""
+def hand_only(ep: dict) -> dict:
+    """The episode with its evidence moved into a hand window: the crop keeps the arm's occlusion but shows
+    no patch (every unoccluded frame is the first one); the window holds the frames with the patch."""
+    rgb, depth = ep["rgb"].copy(), ep["depth"].copy()
+    plain = ep["frame_t"] >= PHASES["retreat"][0]
+    rgb[plain], depth[plain] = rgb[0], depth[0]
+    T = len(ep["frame_t"])
+    return {
+        **ep,
+        "rgb": rgb,
+        "depth": depth,
+        "hand_rgb": ep["rgb"],
+        "hand_depth": ep["depth"],
+        "hand_region": np.tile(np.array([300, 300, 372, 372], np.int32), (T, 1)),
+    }
+
+
+def write_native(root: Path, labels: list[str], seed: int = 0, hand: bool = False) -> Path:
+    """A native data set (docs/native-format.md) with one episode per entry of `labels`; with `hand`, the
+    evidence is in the hand windows only (`hand_only`)."""
     rng = np.random.default_rng(seed)
     (root / "episodes").mkdir(parents=True, exist_ok=True)
     (root / "dataset.json").write_text(json.dumps({"format": "fino-twin-native", "version": 1}))
     lines = []
     for i, label in enumerate(labels):
         ep = synth_episode(label, rng)
+        ep = hand_only(ep) if hand else ep
         ep_id = f"{ACTION_OF[label]}-{i:04d}"
+        camera = {"hand_window_px": 72, "hand_size": 24} if hand else {}
         meta = {
-            "camera": {"region": [220, 160, 444, 384], "size": [24, 24]},
+            "camera": {"region": [220, 160, 444, 384], "size": [24, 24], **camera},
             "audio": {"sample_rate": SR},
             "label": label,
             "seed": i,
@@ -118,6 +138,7 @@ def write_native(root: Path, labels: list[str], seed: int = 0) -> Path:
             joint_q=np.zeros((0, 7), np.float32),
             phases=np.array(json.dumps(PHASES)),
             meta=np.array(json.dumps(meta)),
+            **{k: ep[k] for k in ("hand_rgb", "hand_depth", "hand_region") if k in ep},
         )
         lines.append(
             json.dumps(
@@ -201,6 +222,12 @@ def balanced(classes, per_class: int) -> list[str]:
 def native_dir(tmp_path_factory) -> Path:
     """60 native episodes, 10 per class."""
     return write_native(tmp_path_factory.mktemp("native"), balanced(CLASSES, 10))
+
+
+@pytest.fixture(scope="session")
+def hand_dir(tmp_path_factory) -> Path:
+    """60 native episodes, 10 per class, whose evidence only the hand windows show."""
+    return write_native(tmp_path_factory.mktemp("hand"), balanced(CLASSES, 10), hand=True)
 
 
 @pytest.fixture(scope="session")

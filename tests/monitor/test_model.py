@@ -123,9 +123,9 @@ def test_convlstm_is_an_lstm_per_pixel():
     assert diff[0, 0, 0] == 0 and diff[1, 0, 0] == 0 and diff[2, 0, 0] > 0  # three away: one more per step
 
 
-@pytest.mark.parametrize("modalities", ["rgb", "rgbda"])
-def test_forward_equals_forward_from_stem(modalities):
-    cfg = preset("compact", modalities, 6)
+@pytest.mark.parametrize("modalities, views", [("rgb", 1), ("rgbda", 1), ("rgbda", 2)])
+def test_forward_equals_forward_from_stem(modalities, views):
+    cfg = preset("compact", modalities, 6, views)
     model = FinoNet(cfg).eval()
     frames, mfcc = inputs(cfg, 3)
     with torch.no_grad():
@@ -136,6 +136,30 @@ def test_forward_equals_forward_from_stem(modalities):
         torch.testing.assert_close(one_by_one, stem, atol=1e-6, rtol=1e-5)
         torch.testing.assert_close(model.forward_from_stem(stem, mfcc), model(frames, mfcc), atol=1e-6, rtol=1e-5)
     assert stem.shape == (3, cfg.n_frames, *cfg.stem_shape)
+
+
+def test_each_view_is_read_by_the_same_encoder_and_its_features_kept_apart():
+    one = preset("compact", "rgbd", 6)
+    two = replace(one, views=2)
+    assert two.vision_channels == 8 and two.input_channels == [0, 1, 2, 3, 4, 5, 6, 7]
+    assert replace(one, modalities="rgb", views=2).input_channels == [0, 1, 2, 4, 5, 6]
+    assert two.vision_features == 2 * one.vision_features and two.stem_shape[0] == 2 * one.stem_shape[0]
+    model = FinoNet(two).eval()
+    assert sum(p.numel() for p in model.blocks.parameters()) == sum(p.numel() for p in FinoNet(one).blocks.parameters())
+    frames, _ = inputs(two, 2)
+    fused = []
+    model.head[0].register_forward_hook(lambda module, args, out: fused.append(args[0]))
+    with torch.no_grad():
+        model(frames, None)
+        crop, hand = fused[0].chunk(2, dim=1)
+        changed = frames.clone()
+        changed[:, :, 4:] = torch.rand_like(changed[:, :, 4:])  # another hand window
+        model(changed, None)
+        swapped = torch.cat([frames[:, :, 4:], frames[:, :, :4]], dim=2)
+        model(swapped, None)
+    torch.testing.assert_close(fused[1][:, : one.vision_features], crop)  # the crop's features are its own
+    assert not torch.allclose(fused[1][:, one.vision_features :], hand)  # the window's are the window's
+    torch.testing.assert_close(fused[2], torch.cat([hand, crop], dim=1), atol=1e-6, rtol=1e-5)  # one encoder
 
 
 def test_stem_shortcut_feeds_the_last_frames_pooled_stem_to_the_fusion():

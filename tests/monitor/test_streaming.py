@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from conftest import CLASSES, PHASES, SR, synth_episode
+from conftest import CLASSES, PHASES, SR, hand_only, synth_episode, tiny_train_config
 
 from monitor import features
 from monitor.checkpoint import load_checkpoint
@@ -15,13 +15,14 @@ from monitor.streaming import StreamingMonitor
 def batch_predict(ckpt, ep, upto: int, phases) -> np.ndarray:
     """What the batch pipeline predicts from frames 0..upto and the audio heard until then."""
     cfg = features.FeatureConfig.from_dict(ckpt.features)
-    frames = features.preprocess_frames(ep["rgb"][: upto + 1], ep["depth"][: upto + 1], cfg)
+    hand = [ep[k][: upto + 1] if k in ep else None for k in ("hand_rgb", "hand_depth")]
+    frames = features.preprocess_views(ep["rgb"][: upto + 1], ep["depth"][: upto + 1], cfg, None, *hand)
     times = ep["frame_t"][: upto + 1]
     idx = features.sample_indices(
         times, features.visible(features.mean_depth_m(frames, cfg), cfg), cfg.n_frames, phases=phases, until=times[-1]
     )
     audio = ep["audio"][: features.samples_until(times[-1], 0.0, SR)]
-    x = torch.from_numpy(frames[idx][None])[:, :, ckpt.config.vision_slice]
+    x = torch.from_numpy(frames[idx][None])[:, :, ckpt.config.input_channels]
     m = torch.from_numpy(features.mfcc(audio, SR, cfg)[None])
     with torch.no_grad():
         return torch.softmax(ckpt.model(x, m), dim=1)[0].numpy()
@@ -61,6 +62,27 @@ def test_streaming_predictions_equal_the_batch_model(trained_run, phases, frame_
     assert set(stems) == {1} and len(stems) == int(
         (ep["depth"].mean(axis=(1, 2)) >= 600).sum()
     )  # one stem per visible frame
+
+
+@pytest.mark.parametrize("with_hand", [True, False])
+def test_streaming_with_a_hand_window_equals_the_batch_model(hand_dir, tmp_path, with_hand):
+    from monitor.train import train
+
+    ckpt = load_checkpoint(train(tiny_train_config(hand_dir, tmp_path / "run", epochs=1)) / "best.pt")
+    assert ckpt.config.views == 2
+    ep = hand_only(synth_episode("spill", np.random.default_rng(5)))
+    if not with_hand:  # whole-crop mode: the crop stands in for the window
+        ep = {k: v for k, v in ep.items() if not k.startswith("hand")}
+    monitor = StreamingMonitor(ckpt)
+    monitor.reset(phases=PHASES)
+    heard = 0
+    for i, t in enumerate(ep["frame_t"]):
+        n = features.samples_until(t, 0.0, SR)
+        hand = (ep["hand_rgb"][i], ep["hand_depth"][i]) if with_hand else None
+        monitor.update(ep["rgb"][i], ep["depth"][i], ep["audio"][heard:n], t, hand)
+        heard = n
+    streamed = list(monitor.predict().values())
+    np.testing.assert_allclose(streamed, batch_predict(ckpt, ep, len(ep["frame_t"]) - 1, PHASES), atol=1e-5)
 
 
 def test_streaming_rejects_bad_input(trained_run):

@@ -63,6 +63,31 @@ def test_resume_continues_from_the_last_epoch_and_ends_as_an_unbroken_run(small_
         train(tiny_train_config(small_dir, tmp_path / "resumed", epochs=4, task="detect", modalities="rgb"))
 
 
+def test_the_hand_window_is_read_when_the_data_carries_one(hand_dir, tmp_path):
+    # the evidence is in the hand windows only (and the audio, left out): a network that reads them learns it
+    scores = {}
+    for view in ("auto", "off"):
+        run = train(
+            tiny_train_config(hand_dir, tmp_path / view, epochs=12, patience=12, modalities="rgbd", hand_view=view)
+        )
+        ckpt = load_checkpoint(run / "best.pt")
+        scores[view] = evaluate_f1(run)
+        assert ckpt.config.views == (2 if view == "auto" else 1)
+        assert ckpt.features["hand_window_px"] == (72 if view == "auto" else None)
+    assert ckpt.features["hand_source_size"] is None
+    assert load_checkpoint(tmp_path / "auto" / "best.pt").features["hand_source_size"] == 24
+    assert scores["auto"] >= 0.7 and scores["off"] < scores["auto"] - 0.4, scores
+
+
+def test_a_hand_window_asked_of_data_without_one_is_refused(small_dir, tmp_path):
+    with pytest.raises(ValueError, match="carry no hand window"):
+        train(tiny_train_config(small_dir, tmp_path / "run", hand_view="on"))
+
+
+def evaluate_f1(run) -> float:
+    return evaluate(run, samplings=1, progress=False)["f1"]
+
+
 def test_cascade_trains_on_failures_only(small_dir, tmp_path):
     run = train(tiny_train_config(small_dir, tmp_path / "cascade", epochs=1, task="cascade", modalities="audio"))
     ckpt = load_checkpoint(run / "best.pt")
@@ -200,9 +225,13 @@ def test_the_loss_of_an_untyped_failure_asks_only_p_success_to_be_low():
     assert torch.allclose(-grad[:, 1:], failure_share * grad[:, :1], atol=1e-6)  # ... and keeps the types' odds
 
 
-def test_a_classifier_fine_tunes_on_binary_labels(small_dir, tmp_path):
-    """The real data's annotations carry only success/failure: `--init` fine-tunes a twin-trained classifier."""
-    base = train(tiny_train_config(small_dir, tmp_path / "twin", epochs=2))
+@pytest.mark.parametrize("twin", ["small_dir", "hand_dir"])
+def test_a_classifier_fine_tunes_on_binary_labels(twin, request, tmp_path):
+    """The real data's annotations carry only success/failure: `--init` fine-tunes a twin-trained classifier
+    (one that reads a hand window keeps it, in whole-crop mode: real recordings have none)."""
+    base = train(tiny_train_config(request.getfixturevalue(twin), tmp_path / "twin", epochs=2))
+    views = load_checkpoint(base / "best.pt").config.views
+    assert views == (2 if twin == "hand_dir" else 1)
     rows = {
         folder: [(f"rec_{i}", label) for i, label in enumerate(balanced(("success", *failures), 3))]
         for folder, failures in (("pour", ("overflow", "spill")), ("push", ("collision", "overturn")))
@@ -212,6 +241,7 @@ def test_a_classifier_fine_tunes_on_binary_labels(small_dir, tmp_path):
     run = train(tiny_train_config(real, tmp_path / "fine-tuned", epochs=2, init=base / "best.pt"))
     ckpt = load_checkpoint(run / "best.pt")
     assert ckpt.task == "classify" and ckpt.labels == CLASSES  # still names the failure types
+    assert ckpt.config.views == views
     history = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert len(history) == 2 and all(0.0 <= e["val_f1"] <= 1.0 and np.isfinite(e["train_loss"]) for e in history)
     assert evaluate(run, real, samplings=1, progress=False)["scored_as"] == "detect"
