@@ -1,6 +1,6 @@
 """How big the twin's objects look to the head camera, beside the real set-up's.
 
-    python benchmarks/scale.py [--seeds 0 1 2] [--size 224]
+    python benchmarks/scale.py [--seeds 0 1 2] [--size 224] [--input 32] [--hand-window 72]
 
 Builds each action's scene (seeds as given, the nominal domain), renders the FINO-Net crop of the head camera
 at `--size` px with PyBullet's segmentation mask, and measures every object's and every grain's visible
@@ -11,7 +11,10 @@ about 4 px.
 
 Prints one JSON object: per object kind and role (`cup:primary`, `container:target`, ...) the number seen and
 the min / median / max of their extent in px, the grains' likewise (the ones in view), and the crop's mm per
-pixel on the table at the primary object.
+pixel on the table at the primary object. `network_input`: what the monitor reads, each view area-resized to
+`--input` px: the crop (224 full-image px) and the window around the gripper (`--hand-window` full-image px),
+their mm per pixel on the table and how many pixels a 10 mm grain and a 1 cm displacement span there (the
+evidence's scale asks for 2 or more).
 """
 
 from __future__ import annotations
@@ -67,13 +70,30 @@ def _stats(values: list[float]) -> dict:
     }
 
 
+CROP_PX = 224
+"""Side of the FINO-Net crop in the full 640x480 image."""
+GRAIN_MM = 10.0
+
+
+def _evidence(mm_per_px: list[float]) -> dict:
+    """mm per px of a view as the network reads it, and a grain's and a 1 cm shift's size there, px."""
+    return {
+        "mm_per_px": _stats(mm_per_px),
+        "grain_px": _stats([GRAIN_MM / m for m in mm_per_px]),
+        "shift_1cm_px": _stats([10.0 / m for m in mm_per_px]),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--size", type=int, default=224, help="rendered crop side, px")
+    parser.add_argument("--input", type=int, default=32, help="side of each view in the network's input, px")
+    parser.add_argument("--hand-window", type=int, default=72, help="side of the hand window, full-image px")
     args = parser.parse_args()
-    if args.size < 8:
-        parser.error(f"--size must be at least 8 px, got {args.size}")
+    for name in ("size", "input", "hand_window"):
+        if getattr(args, name) < 8:
+            parser.error(f"--{name.replace('_', '-')} must be at least 8 px, got {getattr(args, name)}")
     extents: dict[str, list[float]] = defaultdict(list)
     grains: list[float] = []
     scales: list[float] = []
@@ -91,6 +111,10 @@ def main() -> None:
                 "objects_px": {k: _stats(v) for k, v in sorted(extents.items())},
                 "grains_px": _stats(grains),
                 "mm_per_px": _stats(scales),
+                "network_input": {
+                    view: _evidence([m * args.size / CROP_PX * side / args.input for m in scales])
+                    for view, side in (("crop", CROP_PX), ("hand_window", args.hand_window))
+                },
                 "real_set_up": {"cup_px": [25, 50], "grain_px": 4, "mm_per_px": 2},
             }
         )
