@@ -80,8 +80,9 @@ def contact_sheet(ep: Episode, out_png: Path, n_frames: int = SHEET_FRAMES) -> P
     picks = np.unique(np.linspace(0, len(ep.frame_t) - 1, min(n_frames, len(ep.frame_t))).round().astype(int))
     depth_valid = ep.depth[ep.depth > 0]
     depth_range = (np.percentile(depth_valid, 1), np.percentile(depth_valid, 99)) if depth_valid.size else (0, 1)
-    fig = plt.figure(figsize=(2.0 * len(picks), 9.5), layout="constrained")
-    grid = fig.add_gridspec(4, len(picks), height_ratios=[1, 1, 0.8, 1.0])
+    hand = ep.hand_rgb is not None  # the window around the gripper, a row of its own
+    fig = plt.figure(figsize=(2.0 * len(picks), 11.5 if hand else 9.5), layout="constrained")
+    grid = fig.add_gridspec(4 + hand, len(picks), height_ratios=[1, 1, *([1] * hand), 0.8, 1.0])
     for col, i in enumerate(picks):
         t = ep.frame_t[i]
         ax = fig.add_subplot(grid[0, col])
@@ -101,14 +102,19 @@ def contact_sheet(ep: Episode, out_png: Path, n_frames: int = SHEET_FRAMES) -> P
             vmax=depth_range[1],
         )
         ax.axis("off")
-    fig.colorbar(im, ax=fig.axes[-1], label="depth, mm", shrink=0.8)
+        if hand:
+            ax = fig.add_subplot(grid[2, col])
+            ax.imshow(ep.hand_rgb[i])
+            ax.set_title("around the gripper" if col == 0 else "", fontsize=8)
+            ax.axis("off")
+    fig.colorbar(im, ax=fig.axes[-2 if hand else -1], label="depth, mm", shrink=0.8)
     rate = int(ep.meta["audio"]["sample_rate"])
     audio_t = ep.audio_t0 + np.arange(len(ep.audio)) / rate
-    wave = fig.add_subplot(grid[2, :])
+    wave = fig.add_subplot(grid[2 + hand, :])
     wave.plot(audio_t, ep.audio, lw=0.4, color="black")
     wave.set_ylabel("audio")
     wave.vlines(ep.frame_t[picks], *wave.get_ylim(), colors="grey", lw=0.6, linestyles=":")
-    spec = fig.add_subplot(grid[3, :], sharex=wave)
+    spec = fig.add_subplot(grid[3 + hand, :], sharex=wave)
     if len(ep.audio) >= 512:
         spec.specgram(ep.audio, NFFT=512, Fs=rate, noverlap=384, xextent=(audio_t[0], audio_t[-1]), cmap="magma")
     spec.set_ylabel("frequency, Hz")
