@@ -7,9 +7,11 @@ Measures (median over repeats, batch 1, eval mode, no grad):
 each as median wall-clock ms and as median CPU ms of the compute thread (steadier on a shared machine), and
 the parameter count and MACs (torch FlopCounterMode). Goals of the real-time monitor (compact): frame_stem <= 10 ms,
 decision <= 30 ms (judged on wall time). `--members N` times an ensemble of N networks (`FinoNetEnsemble`, as
-`fino-twin ensemble` makes; the shipped monitor is one). Prints one JSON object.
+`fino-twin ensemble` makes; the shipped monitor is one). `--views 2`: the crop and the window around the
+gripper per frame (the shipped monitor's input). Prints one JSON object.
 
-    python benchmarks/monitor_latency.py [--presets compact paper] [--modalities rgbda] [--members 1] [--repeats 25]
+    python benchmarks/monitor_latency.py [--presets compact paper] [--modalities rgbda] [--views 1] [--members 1]
+        [--repeats 25]
 
 (from the repository root, with the project installed or PYTHONPATH=.)
 """
@@ -47,9 +49,11 @@ def median_ms(fn, repeats: int, warmup: int) -> tuple[float, float]:
     return round(1000 * statistics.median(wall), 3), round(1000 * statistics.median(cpu), 3)
 
 
-def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: int, members: int = 1) -> dict:
+def measure(
+    name: str, modalities: str, num_classes: int, repeats: int, seed: int, members: int = 1, views: int = 1
+) -> dict:
     torch.manual_seed(seed)
-    cfg = preset(name, modalities, num_classes)
+    cfg = preset(name, modalities, num_classes, views)
     model = (FinoNet(cfg) if members == 1 else FinoNetEnsemble(cfg, members)).eval()
     S, T = cfg.image_size, cfg.n_frames
     frames = torch.rand(1, T, cfg.vision_channels, S, S) if cfg.uses_vision else None
@@ -66,6 +70,7 @@ def measure(name: str, modalities: str, num_classes: int, repeats: int, seed: in
             "audio_kernel": cfg.audio_kernel,
             "fc": cfg.fc,
             "frame_delta": cfg.frame_delta,
+            "views": cfg.views,
         },
         "members": members,
         "parameters": count_parameters(model),
@@ -97,6 +102,7 @@ def main() -> None:
     parser.add_argument("--num-classes", type=int, default=6)
     parser.add_argument("--repeats", type=int, default=25, help="timed repeats for compact (paper: a fifth, >= 3)")
     parser.add_argument("--members", type=int, default=1, help="networks in the timed model (>= 2: an ensemble)")
+    parser.add_argument("--views", type=int, choices=(1, 2), default=1, help="2: crop and hand window per frame")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     if args.members < 1:
@@ -118,7 +124,7 @@ def main() -> None:
     }
     for name in args.presets:
         repeats = args.repeats if name == "compact" else max(3, args.repeats // 5)
-        report[name] = measure(name, args.modalities, args.num_classes, repeats, args.seed, args.members)
+        report[name] = measure(name, args.modalities, args.num_classes, repeats, args.seed, args.members, args.views)
     report["loadavg_1min_after"] = round(os.getloadavg()[0], 2)  # > 1 on this 2-core box: wall times inflated
     if "compact" in report and "frame_stem_ms" in report["compact"]:
         report["compact_meets_goals"] = all(report["compact"][k] <= goal for k, goal in GOALS_MS.items())
