@@ -296,13 +296,13 @@ def train(cfg: TrainConfig) -> Path:
             model.temperature.fill_(1.0)  # the loss wants raw logits; calibration comes at the end
         else:
             features = FeatureConfig.from_model(mcfg, **cfg.feature_overrides)
+            if isinstance(hand, tuple):  # before the MFCC statistics, which fill the feature cache
+                features = replace(features, hand_window_px=hand[0], hand_source_size=hand[1])
             if mcfg.uses_audio:  # normalise MFCCs by the training set's statistics
                 mean, std = mfcc_statistics(run.parts["train"], feature_cache(cfg, features))
                 features = replace(features, mfcc_mean=mean, mfcc_std=std)
             if mcfg.uses_vision:  # what a live camera must render for the frames to be resized as here
                 features = replace(features, source_size=crop_side(run.parts["train"][0], features.region))
-            if isinstance(hand, tuple):
-                features = replace(features, hand_window_px=hand[0], hand_source_size=hand[1])
             torch.manual_seed(cfg.seed)
             model = FinoNet(mcfg).to(device)
         state = {"epoch": 0, "best_f1": -1.0, "best_epoch": 0, "bad_epochs": 0, "optimizer": None}
