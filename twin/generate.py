@@ -137,6 +137,7 @@ def make_episode(request: Request, config) -> PackedEpisode | EpisodeFailure:
     """Record one requested episode and encode its file (runs in a worker)."""
     try:
         episode = record_episode(request.action, request.seed, request.intended, config, request.id)
+        pool.fault_point(request.id)  # a test may kill the worker here, between recording and sending back
         return pack_episode(episode)
     except Exception as exc:  # one bad episode (PhysicsError, an unreachable pose...) must not end the run
         return EpisodeFailure(request.id, f"{type(exc).__name__}: {exc}", traceback.format_exc())
@@ -199,6 +200,8 @@ def generate(cfg: GenerateConfig) -> dict:
     failure_export (with format "failure"), seconds."""
     start = time.perf_counter()
     check_config(cfg)
+    if cfg.backend == "ray":
+        pool.check_ray_address()  # before the folder is made: an unreachable cluster leaves nothing behind
     requests = plan(cfg.episodes, cfg.mix, tuple(cfg.actions), cfg.seed)
     config = episode_config(cfg)
     settings = generation_settings(cfg, config)
@@ -248,7 +251,7 @@ def _run(
         """Store a finished request's episode or error."""
         result = done.result
         if done.broken:
-            result = EpisodeFailure(done.job.id, f"a worker process died while this episode ran ({done.error})")
+            result = EpisodeFailure(done.job.id, f"a worker died while this episode ran ({done.error})")
         elif done.error is not None:
             raise done.error
         if isinstance(result, EpisodeFailure):

@@ -5,7 +5,8 @@ It lives in twin, below policies, so that the data generator and the closed loop
 short queue (twice the backend's capacity): finished work comes back promptly and Ctrl-C has little to
 cancel. While a run is active the first Ctrl-C only stops it between two results (what finished is kept, what
 is in flight is cancelled); a second one interrupts at once. A worker process that dies breaks its pool: its
-jobs come back with the error and the run goes on with a fresh backend.
+jobs come back with the error and the run goes on with a fresh backend; a Ray worker that dies loses its one
+task.
 """
 
 from __future__ import annotations
@@ -22,6 +23,58 @@ from typing import Any, Generic, Protocol, TypeVar
 
 BACKENDS = ("inline", "process", "ray")
 J = TypeVar("J")
+
+RAY_CONNECT_TIMEOUT_S = 5.0
+"""How long `check_ray_address` waits for the cluster named by $RAY_ADDRESS to answer (Ray itself waits minutes)."""
+FAULT_ENV = "FINO_TWIN_FAULT"
+"""A test hook: `exit:<job key>` makes the worker that runs that job exit at once, as a killed one would
+(`fault_point`); it reaches Ray's workers too."""
+_RAY_LOST = {"WorkerCrashedError", "NodeDiedError", "LocalRayletDiedError", "OutOfMemoryError"}
+"""Ray's errors for a task whose worker or node died under it."""
+
+
+def fault_point(key: str) -> None:
+    """Where a job may be killed on purpose ($FINO_TWIN_FAULT = `exit:<key>`): the worker process ends here."""
+    if os.environ.get(FAULT_ENV) == f"exit:{key}":
+        os._exit(70)
+
+
+def worker_lost(error: BaseException | None) -> bool:
+    """Whether a job's error means its worker died under it (a kill, a segfault, an OOM kill), not that it failed."""
+    if isinstance(error, BrokenProcessPool):
+        return True
+    return type(error).__module__.startswith("ray.") and type(error).__name__ in _RAY_LOST
+
+
+def check_ray_address(timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Refuse a $RAY_ADDRESS (`host:port` or `ray://host:port`) whose server does not answer within `timeout_s`,
+    before anything is written: Ray itself would retry for minutes. Ray's head speaks gRPC, so the probe sends
+    the HTTP/2 client preface and waits for the server's SETTINGS frame (a port that accepts and stays silent,
+    as a firewall or proxy may, is no cluster)."""
+    import socket
+
+    address = os.environ.get("RAY_ADDRESS", "").strip()
+    if not address or address in ("auto", "local"):
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"RAY_ADDRESS {address!r} is not host:port or ray://host:port")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s) as connection:
+            connection.settimeout(timeout_s)
+            connection.sendall(_HTTP2_PREFACE)
+            answer = connection.recv(9)
+    except OSError as exc:
+        raise ValueError(
+            f"RAY_ADDRESS {address!r} is unreachable ({exc or 'no answer'}; waited {timeout_s:g} s)"
+        ) from None
+    if len(answer) < 4 or answer[3] != _HTTP2_SETTINGS:
+        raise ValueError(f"RAY_ADDRESS {address!r} answers, but not as a Ray (gRPC) server")
+
+
+_HTTP2_SETTINGS = 0x4
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, _HTTP2_SETTINGS, 0, 0, 0, 0, 0])
+"""The HTTP/2 client preface and an empty SETTINGS frame: a gRPC server answers with its own SETTINGS frame."""
 
 
 def init_worker() -> None:
@@ -109,7 +162,10 @@ class RayBackend:
         self.started = not ray.is_initialized()
         if self.started:
             # Local workers must import this checkout's packages even when it is not installed.
-            env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+            env_vars = {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+            if FAULT_ENV in os.environ:
+                env_vars[FAULT_ENV] = os.environ[FAULT_ENV]
+            env = {"env_vars": env_vars}
             if os.environ.get("RAY_ADDRESS"):
                 ray.init(runtime_env=env, log_to_driver=False)
             else:
@@ -179,8 +235,8 @@ class Done(Generic[J]):
 
     @property
     def broken(self) -> bool:
-        """Whether the job was lost with its worker process (a segfault, an OOM kill)."""
-        return isinstance(self.error, BrokenProcessPool)
+        """Whether the job was lost with its worker (a kill, a segfault, an OOM kill)."""
+        return worker_lost(self.error)
 
 
 class Pool:
@@ -229,7 +285,8 @@ class Pool:
             while in_flight and not ctrl_c.pressed:
                 done, _ = cf.wait(in_flight, timeout=0.2, return_when=cf.FIRST_COMPLETED)
                 finished = [take(future) for future in done]
-                if any(d.broken for d in finished):  # every job of the broken pool is lost; go on with a new one
+                if any(isinstance(d.error, BrokenProcessPool) for d in finished):
+                    # every job of the broken process pool is lost; go on with a new one (a Ray task dies alone)
                     finished += [take(future) for future in list(in_flight)]
                     self.backend.close(abort=True)
                     self.backend = self.make()

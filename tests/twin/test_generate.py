@@ -8,6 +8,7 @@ import concurrent.futures as cf
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -18,7 +19,7 @@ import pytest
 from test_dataset import fake_episode
 
 from monitor import recordings
-from twin import fileio
+from twin import fileio, pool
 from twin import generate as gen
 from twin.dataset import Dataset, DatasetError, pack_episode
 from twin.fileio import file_sha256
@@ -265,16 +266,62 @@ def test_a_damaged_file_is_made_again_bit_for_bit(resumed):
 
 
 @pytest.mark.slow
-def test_ray_backend_makes_the_same_episodes(resumed, tmp_path):
-    ray = pytest.importorskip("ray")
-    ray.init(
-        num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}}
-    )
-    try:
-        summary = generate(GenerateConfig(out=tmp_path / "ray", backend="ray", **{**REAL, "episodes": 1}))
-    finally:
-        ray.shutdown()
-    assert summary["new"] == 1 and not summary["errors"]
+def test_ray_and_process_backends_make_the_same_bytes_and_resume_each_other(resumed, tmp_path):
+    pytest.importorskip("ray")
+    reference = {i: e["sha256"] for i, e in Dataset(resumed["out"]).entries.items()}
+    for first, then in (("ray", "process"), ("process", "ray")):
+        out = tmp_path / f"{first}-then-{then}"
+        begun = generate(GenerateConfig(out=out, backend=first, **{**REAL, "episodes": 2}))
+        ended = generate(GenerateConfig(out=out, backend=then, **REAL))
+        assert (begun["new"], ended["new"], begun["errors"], ended["errors"]) == (2, 2, [], [])
+        assert {i: e["sha256"] for i, e in Dataset(out).entries.items()} == reference
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["process", "ray"])
+def test_a_killed_worker_loses_no_finished_episode_and_leaves_no_partial_file(backend, resumed, tmp_path, monkeypatch):
+    if backend == "ray":
+        pytest.importorskip("ray")
+    requests = plan(REAL["episodes"], "paper", REAL["actions"])
+    killed = requests[1].id
+    monkeypatch.setenv(pool.FAULT_ENV, f"exit:{killed}")  # that episode's worker exits before sending it back
+    out = tmp_path / backend
+    summary = generate(GenerateConfig(out=out, backend=backend, **{**REAL, "workers": 1}))
+    lost = {e["id"] for e in summary["errors"]}
+    assert killed in lost and all("worker died" in e["error"] for e in summary["errors"])
+    kept = Dataset(out).entries
+    assert requests[0].id in kept and not lost & set(kept) and len(kept) + len(lost) == len(requests)
+    for entry in kept.values():  # every finished episode whole, nothing else in the folder
+        assert file_sha256(out / entry["file"]) == entry["sha256"]
+    assert sorted(p.name for p in (out / "episodes").iterdir()) == sorted(Path(e["file"]).name for e in kept.values())
+    monkeypatch.delenv(pool.FAULT_ENV)
+    again = generate(GenerateConfig(out=out, backend=backend, **REAL))  # the lost ones made, as they would have been
     reference = Dataset(resumed["out"]).entries
-    for episode_id, entry in Dataset(tmp_path / "ray").entries.items():
-        assert entry["sha256"] == reference[episode_id]["sha256"]
+    assert again["new"] == len(lost) and not again["errors"]
+    assert {i: e["sha256"] for i, e in Dataset(out).entries.items()} == {i: e["sha256"] for i, e in reference.items()}
+
+
+def test_an_unreachable_ray_address_is_refused_in_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    from policies.cli import main
+
+    with socket.socket() as probe:  # a port nobody listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{port}")
+    start = time.perf_counter()
+    assert main(["generate", "--out", str(tmp_path / "set"), "--episodes", "1", "--backend", "ray"]) == 2
+    assert time.perf_counter() - start < pool.RAY_CONNECT_TIMEOUT_S + 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"RAY_ADDRESS '127.0.0.1:{port}' is unreachable" in err[0]
+    assert not (tmp_path / "set").exists()
+    with socket.socket() as silent:  # accepts connections and never answers, as a firewall or a dead head may
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        monkeypatch.setenv("RAY_ADDRESS", "ray://127.0.0.1:%d" % silent.getsockname()[1])
+        start = time.perf_counter()
+        with pytest.raises(ValueError, match="unreachable .*waited 0.5 s"):
+            pool.check_ray_address(timeout_s=0.5)
+        assert time.perf_counter() - start < 1.5
+    monkeypatch.setenv("RAY_ADDRESS", "no-port")
+    with pytest.raises(ValueError, match="not host:port"):
+        pool.check_ray_address()
