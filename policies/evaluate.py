@@ -28,6 +28,7 @@ from policies.gifs import write_episode_gif
 from policies.learned import QPolicy, learned_with
 from policies.rollout import check_env_builds, env_for, episode_options, worker_pool
 from policies.stats import by_fault, summarise, wilson
+from twin.pool import check_ray_address
 
 
 @dataclass
@@ -62,8 +63,14 @@ class EvalConfig:
     """Report folder (GIFs are written there by the workers)."""
     progress: bool = True
     """Show a progress bar on stderr."""
+    backend: str = "process"
+    """Where the episodes run: "process" (local worker processes) or "ray" (a local Ray, or $RAY_ADDRESS's)."""
 
     def check(self) -> None:
+        if self.backend not in ("process", "ray"):
+            raise ValueError(f"unknown backend {self.backend!r}; choose one of process, ray")
+        if self.backend == "ray":
+            check_ray_address()  # before the env is built or a report written
         for name in self.policies:
             if name not in POLICY_NAMES:
                 raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICY_NAMES)}")
@@ -217,7 +224,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         for policy in cfg.policies
         for i, (seed, options) in enumerate(episodes)
     ]
-    records = _run_jobs(jobs, cfg.workers or os.cpu_count() or 1, cfg.progress)
+    records = _run_jobs(jobs, cfg.workers or os.cpu_count() or 1, cfg.progress, cfg.backend)
     by_policy = {p: sorted((r for r in records if r["policy"] == p), key=lambda r: r["index"]) for p in cfg.policies}
     summary = {p: summarise(rs, seed=cfg.seed) for p, rs in by_policy.items()}
     if "open_loop" in by_policy:  # the exact count: executions the open loop got right that a policy interrupted
@@ -234,12 +241,12 @@ def evaluate(cfg: EvalConfig) -> dict:
     }
 
 
-def _run_jobs(jobs: list[Job], workers: int, progress: bool) -> list[dict]:
-    """Every job's record (in the order they finish); one worker runs them in this process."""
+def _run_jobs(jobs: list[Job], workers: int, progress: bool, backend: str = "process") -> list[dict]:
+    """Every job's record (in the order they finish); one local worker runs them in this process."""
     bar = tqdm(total=len(jobs), desc="episodes", unit="ep", file=sys.stderr, disable=not progress, dynamic_ncols=True)
     out = []
     try:
-        with worker_pool(run_episode, min(workers, len(jobs)), processes=workers > 1) as pool:
+        with worker_pool(run_episode, min(workers, len(jobs)), workers > 1, backend) as pool:
             for done in pool.run(jobs):
                 if done.error is not None:
                     raise done.error

@@ -51,6 +51,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, default=None, help="parallel processes (default: the number of CPUs)")
     p.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="where the episodes run: local worker processes, or Ray (a local instance, or the cluster "
+        "$RAY_ADDRESS names); the same episodes and figures either way",
+    )
+    p.add_argument(
         "--env",
         type=_env_id,
         default="fino_twin/BaxterRecovery-v0",
@@ -252,6 +259,7 @@ def _recover(args) -> int:
         gifs=args.gifs if args.out is not None else 0,
         out=args.out,
         progress=not args.no_progress,
+        backend=args.backend,
     )
     result = evaluate(cfg)
     from policies.report import summary_table, write_report

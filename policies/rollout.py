@@ -42,7 +42,9 @@ def check_env_builds(overrides: dict) -> None:
     BaxterRecoveryEnv(**overrides).close()
 
 
-def worker_pool(fn: Callable, workers: int, processes: bool) -> Pool:
+def worker_pool(fn: Callable, workers: int, processes: bool, backend: str = "process") -> Pool:
     """A pool running `fn` on `workers` worker processes (spawned, each single-threaded, Ctrl-C left to this
-    process: `twin.pool.init_worker`), or in this process when not `processes`."""
-    return Pool(lambda: make_backend("process" if processes else "inline", workers, fn))
+    process: `twin.pool.init_worker`) or Ray tasks (`backend` "ray": a local Ray, or $RAY_ADDRESS's cluster), or
+    in this process when not `processes` (and not Ray)."""
+    name = backend if processes or backend == "ray" else "inline"
+    return Pool(lambda: make_backend(name, workers, fn))

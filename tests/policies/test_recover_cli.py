@@ -160,3 +160,39 @@ def test_every_command_names_bad_input_in_one_line(tmp_path, capsys, monkeypatch
     monkeypatch.setenv("FINO_TWIN_TRACEBACK", "1")  # the traceback, for whoever debugs it
     with pytest.raises(FileNotFoundError, match="norun"):
         main(["evaluate", "--run", str(tmp_path / "norun")])
+
+
+@pytest.mark.slow
+def test_recover_on_ray_plays_the_same_episodes_as_on_processes(tiny_monitor):
+    pytest.importorskip("ray")
+    from policies.evaluate import EvalConfig, evaluate
+
+    def records(backend: str) -> dict:
+        cfg = EvalConfig(
+            policies=("rule",),
+            monitor=tiny_monitor,
+            episodes=2,
+            task="push",
+            workers=2,
+            env={"randomise_domain": False, "camera_size": 16},
+            progress=False,
+            backend=backend,
+        )
+        result = evaluate(cfg)["records"]
+        return {p: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs] for p, rs in result.items()}
+
+    assert records("ray") == records("process")
+
+
+def test_recover_refuses_an_unreachable_ray_address_before_anything_runs(tmp_path, monkeypatch, capsys):
+    import socket
+
+    with socket.socket() as probe:  # a port nobody listens on
+        probe.bind(("127.0.0.1", 0))
+        address = "127.0.0.1:%d" % probe.getsockname()[1]
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    args = ["recover", "--policy", "open_loop", "--monitor", "none", "--episodes", "1", "--backend", "ray"]
+    assert main([*args, "--out", str(tmp_path / "report")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"RAY_ADDRESS '{address}' is unreachable" in err[0]
+    assert not (tmp_path / "report").exists()
