@@ -289,6 +289,7 @@ def _train_policy(args) -> int:
         min_visits=args.min_visits,
         confidence=args.confidence,
         progress=not args.no_progress,
+        backend=args.backend,
     )
     summary = train_policy(cfg)
     print(f"wrote {summary['out']}: {summary['states']} states from {args.episodes} episodes in {summary['seconds']} s")

@@ -54,6 +54,8 @@ class TrainPolicyConfig:
     env: dict = field(default_factory=dict)
     """EnvConfig fields to override."""
     progress: bool = True
+    backend: str = "process"
+    """Where the episodes run: "process" (local worker processes) or "ray" (a local Ray, or $RAY_ADDRESS's)."""
 
 
 def collect(job) -> dict:
@@ -89,8 +91,9 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
         seed=cfg.seed,
         workers=cfg.workers,
         env=cfg.env,
+        backend=cfg.backend,
     )
-    ev.check()
+    ev.check()  # an unknown backend or an unreachable Ray address named here, before any episode runs
     overrides = ev.env_overrides()
     check_env_builds(overrides)
     episodes = ev.episode_plan()
@@ -105,7 +108,7 @@ def train_policy(cfg: TrainPolicyConfig) -> dict:
     successes = []
     bar = tqdm(total=len(episodes), desc="training", unit="ep", file=sys.stderr, disable=not cfg.progress)
     try:
-        with worker_pool(collect, workers, processes=workers > 1) as pool:
+        with worker_pool(collect, workers, workers > 1, cfg.backend) as pool:
             for start in range(0, len(episodes), workers):
                 jobs = []
                 for i in range(start, min(start + workers, len(episodes))):
