@@ -89,8 +89,8 @@ class RuleConfig:
 
     pour_stop: float = 0.97
     """A pour is stopped once p(overflow) + p(spill) reaches this (at the first sign of either). Stricter than
-    `failure`: the monitor takes some nominal pours for spills for seconds, while in this twin a stop saves no
-    pour (the content leaves in one slug, README known limits; measured: docs/experiments.md)."""
+    `failure`: the monitor takes some nominal pours for spills (policies/assets/README.md), and a false stop
+    ends a pour that would have succeeded."""
     failure: float = 0.8
     """Any other action reacts once its failure probability (1 - p(success)) reaches this."""
     patience: int = 2
