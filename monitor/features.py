@@ -1,4 +1,5 @@
-"""Model inputs from raw recordings: frame crop/resize (and the hand window beside the crop), occlusion drop, frame sampling, MFCCs, augmentation.
+"""Model inputs from raw recordings: frame crop/resize (and the hand window beside the crop), occlusion drop,
+frame sampling, MFCCs, augmentation.
 
 Everything here works on numpy arrays (no torch), so the data loader, the evaluation and the streaming
 monitor share one definition of what the network sees.

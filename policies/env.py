@@ -128,7 +128,9 @@ class BaxterRecoveryEnv(gym.Env):
             features = FeatureConfig.from_dict(checkpoint.features)
             size = cfg.camera_size or features.camera_size
             if features.hand_window_px:  # the window around the gripper, rendered as in its training data
-                hand = {"hand_window_px": features.hand_window_px, "hand_size": features.hand_source_size or 48}
+                hand = {"hand_window_px": features.hand_window_px}
+                if features.hand_source_size:
+                    hand["hand_size"] = features.hand_source_size
         else:
             size = cfg.camera_size or 64
         self.camera_config = CameraConfig(size=(size, size), rate_hz=cfg.camera_rate_hz, **hand)
