@@ -315,7 +315,9 @@ def test_pixel_noise_is_standard_normal_and_colour_noise_has_its_deviation():
 
 
 # --- the hand window -------------------------------------------------------------------------
-def test_the_hand_window_is_the_full_image_around_the_gripper(scene, full_frame):
+def test_the_hand_window_is_the_full_image_around_the_gripper(scene):
+    # the full frame of this instant (other tests step the world after the module's `full_frame` is drawn)
+    full_frame = scene.camera(full_frame=True, **IDEAL).render()
     cam = scene.camera(hand_window_px=72, hand_size=72, **IDEAL)
     uv, _ = cam.project(scene.robot.gripper_pose("right")[0][None])
     region, rgb, depth = cam.render_hand()

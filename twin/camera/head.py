@@ -148,9 +148,12 @@ class HeadCamera:
         link_rot = Rotation.from_quat(link_orn).as_matrix()
         return link_pos + link_rot @ self._mount_xyz, link_rot @ self._mount_rotation
 
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World points (N, 3) -> continuous full-image pixel coordinates (N, 2) and optical depth (N,), m."""
-        position, rotation = self.pose()
+    def project(
+        self, points: np.ndarray, pose: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """World points (N, 3) -> continuous full-image pixel coordinates (N, 2) and optical depth (N,), m, from
+        the camera's `pose` (default: where it is now)."""
+        position, rotation = pose or self.pose()
         local = (np.atleast_2d(points) - position) @ rotation
         f, (cx, cy) = self.config.focal_px, self.config.principal_point
         return np.stack([cx + f * local[:, 0] / local[:, 2], cy + f * local[:, 1] / local[:, 2]], 1), local[:, 2]
@@ -183,14 +186,15 @@ class HeadCamera:
             hidden += self._culler.never_seen(*pose, self.config, lambda shapes: self._draw(pose, shapes)[:2])
         return self._draw(pose, hidden)
 
-    def hand_region(self) -> tuple[int, int, int, int]:
+    def hand_region(self, pose: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[int, int, int, int]:
         """The full-image window the hand view covers now: centred on the gripper's end point."""
-        uv, _ = self.project(self.robot.gripper_pose(self.config.hand_side)[0])
+        uv, _ = self.project(self.robot.gripper_pose(self.config.hand_side)[0], pose)
         return self.config.hand_region(tuple(uv[0]))
 
     def render_hand(self) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]:
         """(region, ideal rgb (h, h, 3) uint8, depth (h, h) m) of the hand window."""
-        pose, region = self.pose(), self.hand_region()
+        pose = self.pose()  # once a frame: the window's place and its render share it
+        region = self.hand_region(pose)
         side = self.config.hand_size
         window = dataclasses.replace(self.config, region=region, size=(side, side), full_frame=False)
         hidden = self._culler.outside(*pose, window) if self._culler else []
