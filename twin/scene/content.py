@@ -124,9 +124,10 @@ class GrainContent:
                 for index in np.flatnonzero(self.frozen_in == k):
                     self._thaw(world, int(index))
         free = np.flatnonzero(~self.held & (self.frozen_in < 0))
-        for index in free:
-            speed = np.linalg.norm(client.getBaseVelocity(self.ids[index])[0])
-            self._still[index] = self._still[index] + 1 if speed < self.rest_speed_m_s else 0
+        if len(free):
+            velocity = np.array([client.getBaseVelocity(self.ids[index])[0] for index in free])
+            still = np.linalg.norm(velocity, axis=1) < self.rest_speed_m_s
+            self._still[free] = np.where(still, self._still[free] + 1, 0)
         resting = free[self._still[free] >= self.rest_checks]
         if not len(resting):
             return
@@ -214,8 +215,11 @@ of 93, 8 without)."""
 
 def _moved(before: tuple, now: tuple, distance_m: float = 0.002, angle_deg: float = 1.0) -> bool:
     """Whether a pose (position, quaternion) moved by more than `distance_m` or turned by more than `angle_deg`."""
-    turned = (Rotation.from_quat(now[1]) * Rotation.from_quat(before[1]).inv()).magnitude()
-    return bool(np.linalg.norm(np.asarray(now[0]) - before[0]) > distance_m or math.degrees(turned) > angle_deg)
+    if np.linalg.norm(np.asarray(now[0]) - before[0]) > distance_m:
+        return True
+    # The angle between two unit quaternions q, p: 2 acos |q . p| (the sign of a quaternion is free).
+    cosine = min(abs(float(np.dot(now[1], before[1]))), 1.0)
+    return math.degrees(2.0 * math.acos(cosine)) > angle_deg
 
 
 def _collide(world: World, body: int, state: str) -> None:
