@@ -13,8 +13,11 @@ from __future__ import annotations
 
 from twin.labels import ACTIONS
 
-POLICIES = ("open_loop", "rule", "oracle", "learned")
-"""The recovery policies (policies.baselines, policies.learned)."""
+POLICIES = ("open_loop", "rule", "oracle", "learned", "ppo")
+"""The recovery policies (policies.baselines, policies.learned, policies.ppo: named `ppo:FILE` on the command
+line, with its checkpoint)."""
+ALGOS = ("table", "ppo")
+"""How `train-policy` learns: the tabular Monte Carlo table (policies.training) or PPO (policies.ppo)."""
 LEARNED_BASES = ("rule", "none")
 """What a learned policy does where its table knows too little: the rule policy's action, or continue."""
 TASKS = ("mix", *ACTIONS, "compound")

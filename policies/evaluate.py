@@ -55,6 +55,8 @@ class EvalConfig:
     """EnvConfig fields to override (e.g. fault_persist_prob, decision_interval_s)."""
     learned: Path | None = None
     """The learned policy's file (for policy "learned")."""
+    ppo: Path | None = None
+    """The PPO checkpoint (for policy "ppo"; `train-policy --algo ppo`)."""
     rule: dict = field(default_factory=dict)
     """RuleConfig fields to override."""
     gifs: int = 0
@@ -95,6 +97,15 @@ class EvalConfig:
                     f"({table.meta['monitor']['file']}); its table may not fit this monitor's verdicts",
                     file=sys.stderr,
                 )
+        if "ppo" in self.policies:
+            if self.ppo is None:
+                raise ValueError("policy 'ppo' needs its checkpoint: ppo:FILE (written by train-policy --algo ppo)")
+            from policies.env import BaxterRecoveryEnv
+            from policies.ppo import check_binding, read_meta
+
+            env = BaxterRecoveryEnv(**self.env_overrides())  # its monitor and spaces, before any episode runs
+            check_binding(Path(self.ppo), read_meta(self.ppo), env.config.monitor, env)
+            env.close()
         if self.monitor is None and any(p in ("rule", "learned") for p in self.policies):
             raise ValueError("the rule and learned policies act on the monitor's verdict: give a monitor checkpoint")
         if self.gifs and self.out is None:
@@ -127,6 +138,7 @@ class Job:
     learned: str | None
     rule: dict
     gif: str | None
+    ppo: str | None = None
 
 
 # --- one episode --------------------------------------------------------------------------------------------
@@ -139,7 +151,7 @@ def run_episode(job: Job) -> dict:
         seed_everything(job.seed)  # random, numpy and torch (cleanrl-style), whatever the policy draws
         env = env_for(job.env)
         env.config.record = job.gif is not None  # only the GIF episodes keep their frames
-        policy = make_policy(job.policy, env, rule=RuleConfig(**job.rule), learned_path=job.learned)
+        policy = make_policy(job.policy, env, rule=RuleConfig(**job.rule), learned_path=job.learned, ppo_path=job.ppo)
         policy.reset(job.seed)
         obs, info = env.reset(seed=job.seed, options=job.options or None)
         total, decisions = 0.0, []
@@ -220,6 +232,7 @@ def evaluate(cfg: EvalConfig) -> dict:
             None if cfg.learned is None else str(cfg.learned),
             cfg.rule,
             str(gif_dir / f"{policy}-{i:04d}.gif") if gif_dir is not None and i < cfg.gifs else None,
+            None if cfg.ppo is None else str(cfg.ppo),
         )
         for policy in cfg.policies
         for i, (seed, options) in enumerate(episodes)

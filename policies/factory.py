@@ -10,9 +10,15 @@ from policies.learned import QPolicy
 
 
 def make_policy(
-    name: str, env=None, *, rule: RuleConfig | None = None, learned_path: str | Path | None = None
+    name: str,
+    env=None,
+    *,
+    rule: RuleConfig | None = None,
+    learned_path: str | Path | None = None,
+    ppo_path: str | Path | None = None,
 ) -> Policy:
-    """The policy called `name`; the oracle needs the (unwrapped) env it peeks into, `learned` its file."""
+    """The policy called `name`; the oracle needs the (unwrapped) env it peeks into, `learned` and `ppo` their
+    files (and `ppo` the env, whose monitor and spaces its checkpoint must match)."""
     if name == "open_loop":
         return OpenLoop()
     if name == "rule":
@@ -25,4 +31,10 @@ def make_policy(
         if learned_path is None:
             raise ValueError("the learned policy needs its file (fino-twin train-policy writes one)")
         return QPolicy.load(learned_path)
+    if name == "ppo":
+        if ppo_path is None or env is None:
+            raise ValueError("the ppo policy needs its checkpoint (ppo:FILE, written by train-policy --algo ppo)")
+        from policies.ppo import PPOPolicy  # stable-baselines3: the [rl] extra
+
+        return PPOPolicy.cached(ppo_path, env.unwrapped)
     raise ValueError(f"unknown policy {name!r}; valid: {', '.join(POLICIES)}")

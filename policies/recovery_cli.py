@@ -11,20 +11,31 @@ import argparse
 import json
 from pathlib import Path
 
-from monitor.cli import choice_list, common_options
-from policies import ENV_IDS, LEARNED_BASES, TASKS
+from monitor.cli import common_options
+from policies import ALGOS, ENV_IDS, LEARNED_BASES, TASKS
 from policies import POLICIES as POLICY_NAMES
 
 _FORMATTER = argparse.ArgumentDefaultsHelpFormatter
+_NAMES = ", ".join(n if n != "ppo" else "ppo:FILE" for n in POLICY_NAMES)
 
 
-_policy_list = choice_list(POLICY_NAMES, "policy")
+def _policy_list(value: str) -> tuple[str, ...]:
+    """Comma-separated policy names; PPO is named with its checkpoint, ppo:FILE."""
+    tokens = tuple(v.strip() for v in value.split(",") if v.strip())
+    for token in tokens or (value,):
+        name, colon, path = token.partition(":")
+        if name not in POLICY_NAMES or (name == "ppo") != bool(colon and path):
+            hint = " (PPO is named with its checkpoint: ppo:FILE)" if name == "ppo" else ""
+            raise argparse.ArgumentTypeError(f"unknown policy {token!r}{hint}; valid: {_NAMES}")
+    if sum(t.startswith("ppo:") for t in tokens) > 1:
+        raise argparse.ArgumentTypeError(f"{value!r}: one PPO checkpoint per run")
+    return tokens
 
 
-def _policy(value: str) -> tuple[str, ...]:
-    if value not in POLICY_NAMES:
-        raise argparse.ArgumentTypeError(f"unknown policy {value!r}; valid: {', '.join(POLICY_NAMES)}")
-    return (value,)
+def _split_ppo(tokens: tuple[str, ...]) -> tuple[tuple[str, ...], Path | None]:
+    """(policy names, the PPO checkpoint or None) of parsed --policy / --compare tokens."""
+    ppo = next((Path(t.partition(":")[2]) for t in tokens if t.startswith("ppo:")), None)
+    return tuple(t.partition(":")[0] for t in tokens), ppo
 
 
 def _env_id(value: str) -> str:
@@ -111,12 +122,13 @@ def add_commands(subparsers) -> None:
         "the last line printed is one JSON object of the figures.",
     )
     group = p.add_mutually_exclusive_group(required=True)
-    group.add_argument("--policy", type=_policy, metavar="NAME", help=f"one of: {', '.join(POLICY_NAMES)}")
+    group.add_argument("--policy", type=_policy_list, metavar="NAME", help=f"one of: {_NAMES}")
     group.add_argument(
         "--compare",
         type=_policy_list,
         metavar="A,B,...",
-        help="comma-separated policies, each run on the same episodes (e.g. open_loop,rule,oracle)",
+        help="comma-separated policies, each run on the same episodes (e.g. open_loop,rule,oracle or "
+        "rule,ppo:runs/ppo/last.zip)",
     )
     _common(p)
     p.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED*1000000+i")
@@ -143,12 +155,31 @@ def add_commands(subparsers) -> None:
         "train-policy",
         parents=[common_options(torch_options=False, json_line=True)],
         formatter_class=_FORMATTER,
-        help="learn the recovery policy (tabular Monte Carlo control)",
-        description="Every-visit Monte Carlo control of a tabular action-value function on the recovery env, with "
-        "the monitor in the loop and epsilon-greedy exploration; writes the table as JSON. "
+        help="learn the recovery policy (a Monte Carlo table, or PPO)",
+        description="--algo table: every-visit Monte Carlo control of a tabular action-value function on the "
+        "recovery env, with the monitor in the loop and epsilon-greedy exploration; writes the table as JSON. "
+        "--algo ppo: stable-baselines3's PPO (the [rl] extra) on the state observation over --workers "
+        "SubprocVecEnv workers, optionally warm-started by cloning the rule policy; writes a run folder "
+        "(last.zip, checkpoints/, monitor CSVs, learning_curve.png) and resumes from it. "
         "Its episodes have other seeds than recover's default ones.",
     )
-    p.add_argument("--out", type=Path, required=True, help="policy file to write (JSON)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="table: the policy file to write (JSON); ppo: the run folder"
+    )
+    p.add_argument("--algo", choices=ALGOS, default="table", help="how the policy is learned")
+    p.add_argument("--steps", type=int, default=50_000, help="ppo: env steps (decisions) to train to")
+    p.add_argument(
+        "--bc-episodes",
+        type=int,
+        default=0,
+        metavar="N",
+        help="ppo: rule-policy episodes cloned into the network before PPO starts (0: none)",
+    )
+    p.add_argument(
+        "--checkpoint-every", type=int, default=10_000, metavar="STEPS", help="ppo: env steps between kept checkpoints"
+    )
+    p.add_argument("--n-steps", type=int, default=256, metavar="N", help="ppo: decisions per worker between updates")
+    p.add_argument("--batch-size", type=int, default=128, metavar="N", help="ppo: minibatch of each update")
     _common(p)
     p.set_defaults(episodes=200)
     p.add_argument("--seed", type=int, default=1, help="training episode i is reset with seed SEED*1000000+i")
@@ -235,7 +266,7 @@ def _recover(args) -> int:
     from policies.evaluate import EvalConfig, evaluate
     from policies.stats import headline
 
-    policies = args.compare or args.policy
+    policies, ppo = _split_ppo(args.compare or args.policy)
     monitor = _resolve_monitor(args, needed=any(p in ("rule", "learned") for p in policies))
     learned = args.learned
     if learned is None and "learned" in policies:
@@ -255,6 +286,7 @@ def _recover(args) -> int:
         env_id=args.env,
         env=_env_overrides(args),
         learned=learned,
+        ppo=ppo,
         rule=_rule_fields(args.rule),
         gifs=args.gifs if args.out is not None else 0,
         out=args.out,
@@ -273,9 +305,11 @@ def _recover(args) -> int:
 
 
 def _train_policy(args) -> int:
+    monitor = _resolve_monitor(args, needed=args.algo == "table")  # PPO may learn blind (--monitor none)
+    if args.algo == "ppo":
+        return _train_ppo(args, monitor)
     from policies.training import TrainPolicyConfig, train_policy
 
-    monitor = _resolve_monitor(args, needed=True)
     cfg = TrainPolicyConfig(
         out=args.out,
         monitor=monitor,
@@ -293,6 +327,36 @@ def _train_policy(args) -> int:
     )
     summary = train_policy(cfg)
     print(f"wrote {summary['out']}: {summary['states']} states from {args.episodes} episodes in {summary['seconds']} s")
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def _train_ppo(args, monitor: Path) -> int:
+    if args.backend != "process":
+        raise ValueError("train-policy --algo ppo runs its workers as SubprocVecEnv processes: --backend process")
+    from policies.ppo import PPOConfig, train_ppo
+
+    cfg = PPOConfig(
+        out=args.out,
+        monitor=monitor,
+        steps=args.steps,
+        workers=args.workers or 2,
+        seed=args.seed,
+        mix=args.mix,
+        task=args.task,
+        env=_env_overrides(args),
+        bc_episodes=args.bc_episodes,
+        checkpoint_every=args.checkpoint_every,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        progress=not args.no_progress,
+    )
+    summary = train_ppo(cfg)
+    print(
+        f"wrote {summary['out']}: {summary['steps']} steps, {summary['episodes']} episodes in {summary['seconds']} s; "
+        f"last 100 episodes {summary['last_100']}; learning curve {summary['plot']}"
+    )
     if args.json:
         print(json.dumps(summary))
     return 0

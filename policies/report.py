@@ -14,7 +14,13 @@ import numpy as np
 from monitor.fileio import atomic_path, atomic_write
 from policies.stats import fmt, headline
 
-POLICY_COLOURS = {"open_loop": "#7f7f7f", "rule": "#1f77b4", "oracle": "#2ca02c", "learned": "#ff7f0e"}
+POLICY_COLOURS = {
+    "open_loop": "#7f7f7f",
+    "rule": "#1f77b4",
+    "oracle": "#2ca02c",
+    "learned": "#ff7f0e",
+    "ppo": "#9467bd",
+}
 
 
 def summary_table(result: dict) -> str:
@@ -176,6 +182,17 @@ def goal_checks(result: dict) -> list[tuple[str, str, bool]]:
                 "learned success >= rule's",
                 f"{100 * (s['learned']['success']['value'] - rate['rule']):+.0f} points",
                 s["learned"]["success"]["value"] >= rate["rule"],
+            )
+        )
+    if "ppo" in s:
+        ppo_stops = s["ppo"].get("false_stops_on_successes") or s["ppo"]["false_stops"]
+        checks.append(
+            (
+                "ppo success within 3 points of the rule's, at no more false stops",
+                f"{100 * (s['ppo']['success']['value'] - rate['rule']):+.0f} points, false stops "
+                f"{fmt(ppo_stops, percent=True)} against {fmt(stops, percent=True)}",
+                s["ppo"]["success"]["value"] >= rate["rule"] - 0.03
+                and (ppo_stops["value"] or 0.0) <= (stops["value"] or 0.0),
             )
         )
     return checks
