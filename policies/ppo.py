@@ -248,11 +248,9 @@ def train_ppo(cfg: PPOConfig) -> dict:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from policies.env import BaxterRecoveryEnv
-    from policies.rollout import check_env_builds
 
     overrides = cfg.env_overrides()
-    check_env_builds(overrides)
-    probe = BaxterRecoveryEnv(**overrides)
+    probe = BaxterRecoveryEnv(**overrides)  # a bad checkpoint or field is refused here, before any worker starts
     bound = {**binding(cfg.monitor, probe), "env": overrides, "config": _jsonable(asdict(cfg))}
     probe.close()
     out = Path(cfg.out)
