@@ -5,8 +5,8 @@ and progress, the retries) over `SubprocVecEnv` workers, each seeded. A warm sta
 from the rule policy gives PPO the rule's behaviour to improve on instead of a uniform one. A checkpoint is
 SB3's zip with one more member, `fino_twin.json`: the monitor's SHA-256, the spaces, the env config and the
 steps done; it is refused against another monitor or another space, since its weights read that monitor's
-verdicts in that space. A run folder holds `last.zip` (resumed from), `checkpoints/`, one SB3 monitor CSV per
-worker and `learning_curve.png`.
+verdicts in that space. A run folder holds `last.zip` (resumed from), `checkpoints/` (`cloned.zip`: the warm
+start before any PPO update), one SB3 monitor CSV per worker and `learning_curve.png`.
 """
 
 from __future__ import annotations
@@ -284,6 +284,7 @@ def train_ppo(cfg: PPOConfig) -> dict:
             if cfg.bc_episodes:  # its episodes: seeds seed * 1e6 + 900_000 + worker, then each env's stream
                 vec_env.seed(cfg.seed * 1_000_000 + 900_000)
                 bc = _clone_rule(model, vec_env, cfg.bc_episodes, cfg.bc_epochs, cfg.seed)
+                save_checkpoint(model, out / "checkpoints" / "cloned.zip", {**bound, "behaviour_cloning": bc})
             save_checkpoint(model, last, {**bound, "behaviour_cloning": bc})
         bc = read_meta(last).get("behaviour_cloning")
         # Worker i's first reset: seed * 1e6 + steps done + i (PPO's own seeding gave seed + i); then its stream.

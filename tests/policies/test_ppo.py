@@ -57,6 +57,7 @@ def test_training_resumes_from_its_checkpoint_and_logs_its_curve(trained):
     assert first["steps"] == 16 and second["steps"] == 32  # the second run went on from the first's 16
     assert second["behaviour_cloning"] == first["behaviour_cloning"]  # cloned once, not again on resume
     assert first["behaviour_cloning"]["decisions"] > 0
+    assert read_meta(out / "checkpoints" / "cloned.zip")["num_timesteps"] == 0  # the warm start, kept
     meta = read_meta(out / "last.zip")
     assert meta["num_timesteps"] == 32
     rows = sum(len(p.read_text().splitlines()) for p in (out / "monitor").glob("*.csv"))
