@@ -232,3 +232,25 @@ def test_the_shipped_learned_policy_was_learned_with_the_shipped_monitor():
         "sha256": hashlib.sha256(DEFAULT_MONITOR.read_bytes()).hexdigest(),
     }
     assert learned_with(table, DEFAULT_MONITOR) is True and learned_with(QPolicy(), DEFAULT_MONITOR) is None
+
+
+def _summary(success: int, false_stops: int, damage: float = 0.3) -> dict:
+    return {
+        "success": wilson(success, 100),
+        "damage": {"value": damage},
+        "false_stops": wilson(false_stops, 40),
+        "false_stops_on_successes": wilson(false_stops, 40),
+    }
+
+
+@pytest.mark.parametrize(
+    "ppo, passes",
+    [((68, 0), True), ((66, 0), False), ((70, 1), False)],
+    ids=["within-3-points", "4-points-short", "more-false-stops"],
+)
+def test_the_ppo_goal_is_the_rule_within_3_points_at_no_more_false_stops(ppo, passes):
+    from policies.report import goal_checks
+
+    summary = {"open_loop": _summary(46, 0), "rule": _summary(70, 0), "oracle": _summary(73, 0), "ppo": _summary(*ppo)}
+    (name, _, met), *_ = [c for c in goal_checks({"summary": summary}) if c[0].startswith("ppo")]
+    assert met is passes
