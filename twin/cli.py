@@ -1,5 +1,6 @@
 """The twin's subcommands: `act` (one action), `demo` (one of each, the outcome table), `generate` (a data
-set), `show` (an episode's contact sheet) and `export-failure` (a data set in the real FAILURE layout)."""
+set), `show` (an episode's contact sheet), `export-failure` (a data set in the real FAILURE layout) and
+`calibrate-reflex` (the reflex's thresholds from nominal runs)."""
 
 from __future__ import annotations
 
@@ -148,6 +149,23 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
     export.add_argument("--out", type=Path, required=True, help="FAILURE-layout folder to write")
     export.set_defaults(func=_export_failure)
 
+    reflex = sub.add_parser(
+        "calibrate-reflex",
+        help="calibrate the reflex's thresholds on nominal runs",
+        description="Run nominal executions of the five actions in turn (the domain randomised as in the recovery "
+        "env, the microphone listening) with the reflex watching only, and write its thresholds: per action "
+        "and (phase, motion, signal), the largest torque residual and microphone onset any run reached, times "
+        "the margin. The recovery env's reflex (EnvConfig.reflex, recover --reflex on) reads the file.",
+    )
+    reflex.add_argument("--out", type=Path, required=True, help="thresholds file to write (JSON)")
+    reflex.add_argument("--episodes", type=int, default=300, help="nominal runs, shared by the actions (default 300)")
+    reflex.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    reflex.add_argument("--seed", type=int, default=0, help="seed of the runs' scenes and sensor noise (default 0)")
+    reflex.add_argument("--margin", type=float, default=1.25, help="threshold = largest nominal value x this")
+    reflex.add_argument("--torque-noise", type=float, default=0.3, help="torque sensors' noise std, N m")
+    reflex.add_argument("--no-progress", action="store_true", help="no progress bar")
+    reflex.set_defaults(func=_calibrate_reflex)
+
 
 def _generate(args: argparse.Namespace) -> int:
     from twin.generate import GenerateConfig, generate
@@ -200,6 +218,18 @@ def _show(args: argparse.Namespace) -> int:
         real_png = out.with_name(f"{out.stem}-vs-real.png")
         written["real"] = str(compare_with_real(episode, args.real, real_png, args.real_id))
     print(" ".join(written.values()))
+    return 0
+
+
+def _calibrate_reflex(args: argparse.Namespace) -> int:
+    from twin.reflex import ReflexConfig
+    from twin.reflex_calibration import CalibrationConfig, calibrate
+
+    reflex = ReflexConfig(margin=args.margin, torque_noise_nm=args.torque_noise)
+    config = CalibrationConfig(args.episodes, args.seed, args.workers, reflex, progress=not args.no_progress)
+    thresholds = calibrate(config)
+    thresholds.save(args.out)
+    print(json.dumps({"out": str(args.out), "runs": thresholds.runs}))
     return 0
 
 

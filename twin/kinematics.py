@@ -81,6 +81,9 @@ class IKError(RuntimeError):
         self.orientation_error_rad = orientation_error_rad
         self.q_best = q_best
 
+    def __reduce__(self):  # a worker's error crosses to its parent whole (the default pickles only `args`)
+        return type(self), (str(self), self.position_error_m, self.orientation_error_rad, self.q_best)
+
 
 def rest_configuration(side: str) -> np.ndarray:
     """The arm's rest configuration from `twin.robot` (ready for the right arm, tucked for the left)."""

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from twin.kinematics import IKError
 from twin.labels import check_action
 from twin.targets import Targets
+from twin.trajectory import MotionLimits
 
 PHASES = ("approach", "manipulate", "retreat")
 TABLE_CLEARANCE_M = 0.006  # lowest the gripper frame (finger-tip ends) may go above a support surface
@@ -94,6 +95,7 @@ class Primitive(abc.ABC):
         self.stopped = False
         self.done = False
         self._stop_requested = False
+        self._backoff_m: float | None = None
         self._gen: Iterator = self._run()
 
     # --- the stepwise interface -----------------------------------------------------
@@ -121,8 +123,11 @@ class Primitive(abc.ABC):
             if max_ticks is not None and ticks >= max_ticks:
                 raise RuntimeError(f"{self.action} did not finish within {max_ticks} ticks")
 
-    def request_stop(self) -> None:
-        """Abort at the next tick into a safe retreat."""
+    def request_stop(self, backoff_m: float | None = None) -> None:
+        """Abort at the next tick into a safe retreat; `backoff_m`: a reflex's stop, which brakes on the emergency
+        limits and first backs the gripper off this far against the way it was moving."""
+        if not self._stop_requested:
+            self._backoff_m = backoff_m
         self._stop_requested = True
 
     @property
@@ -141,12 +146,30 @@ class Primitive(abc.ABC):
     def _abort(self) -> Iterator:
         """Safe retreat: brake within the limits, level the gripper (a tilted cup comes upright), go home."""
         self._mark("retreat")
-        yield from self.ctx.controller.stop()
+        yield from self._halt()
         position, orientation = self.ctx.kinematics_fk()
         level = level_orientation(orientation)
         if rotation_angle(orientation, level) > np.radians(5):
             yield from self._rotate(level, np.radians(45.0))
         yield from self._go_home(lift_m=0.08)
+
+    def _halt(self) -> Iterator:
+        """Brake to rest: within the controller's limits, or for a reflex on the emergency limits, then back off."""
+        ctl = self.ctx.controller
+        if self._backoff_m is None:
+            yield from ctl.stop()
+            return
+        q, dq, _ = ctl.reference()
+        here = ctl.kinematics.fk(q)[0]
+        heading = ctl.kinematics.fk(q + 0.01 * dq)[0] - here  # where the gripper was going, 10 ms on
+        yield from ctl.stop(MotionLimits.emergency(ctl.kinematics.velocity_limits), settle=False)
+        norm = float(np.linalg.norm(heading))
+        if norm > 1e-6 and self._backoff_m > 0:
+            position, orientation = self.ctx.kinematics_fk()
+            try:
+                yield from self._line(position - self._backoff_m * heading / norm, orientation, speed=0.05)
+            except IKError:  # no way back along the line: stay where the stop left the arm
+                pass
 
     def _go_home(self, lift_m: float) -> Iterator:
         """Lift straight up (at least to the safe height), turn the gripper to point down, joint-move to ready.

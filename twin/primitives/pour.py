@@ -481,7 +481,7 @@ class Pour(Primitive):
         plan = self._pour_plan
         tilt = self._tilt(ctl.reference()[0]) if plan is not None and self.holding else None
         if tilt is None:
-            yield from ctl.stop()
+            yield from self._halt()
         else:
             emergency = MotionLimits.emergency(ctl.kinematics.velocity_limits)
             yield from ctl.stop(emergency, settle=False)
