@@ -15,6 +15,7 @@ from twin.execution import Execution
 from twin.failures import FailureSpec
 from twin.labels import possible_labels
 from twin.oracle import OutcomeOracle, tilt_deg
+from twin.reflex import Reflex
 
 NOMINAL_DURATION_S = {"push": 8.5, "pick_place": 12.0, "pour": 19.6, "put_in_container": 11.3, "stack_tower": 20.6}
 """Median duration of each nominal primitive, s of simulated time (start to the arm back at ready; measured,
@@ -55,6 +56,8 @@ class ActionRun:
     ended: bool = False
     success: bool = False
     summary: dict = field(default_factory=dict)
+    reflex: Reflex | None = None
+    """The reflex beneath the policy (EnvConfig.reflex), watching this action's arm and microphone."""
     touched: dict[str, float] = field(default_factory=dict)
     """Secondaries the robot or a manipulated object touched during the current attempt -> first world time."""
 

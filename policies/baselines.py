@@ -60,6 +60,8 @@ class Oracle(Policy):
         evidence = self.peek()
         if evidence["phase"] == "idle":
             return CONTINUE
+        if obs.get("reflex"):
+            return after_reflex(obs)
         return no_stop_after_manipulation(self._choose(evidence), evidence["phase"])
 
     @staticmethod
@@ -73,6 +75,11 @@ class Oracle(Policy):
         if evidence["hit"] or evidence["tilting"] or evidence["missed"]:
             return recover
         return CONTINUE
+
+
+def after_reflex(obs: dict) -> int:
+    """Once the reflex has stopped the arm (it then retreats on its own): a retry where the scene allows one."""
+    return RETRY if obs["can_retry"] else CONTINUE
 
 
 def no_stop_after_manipulation(choice: int, phase: str) -> int:
@@ -125,6 +132,8 @@ class Rule(Policy):
         self._over = 0
 
     def act(self, obs: dict) -> int:
+        if obs.get("reflex"):
+            return after_reflex(obs)
         cfg = self.config
         probs = np.asarray(obs["probs"], dtype=float)
         action = ACTIONS[int(obs["action_id"])]

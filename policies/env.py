@@ -56,6 +56,7 @@ from policies.env_config import (
     CONTINUE,
     DEFAULT_LEARNED,
     DEFAULT_MONITOR,
+    DEFAULT_REFLEX,
     OBS_MODES,
     PHASES,
     RETRY,
@@ -77,6 +78,7 @@ from twin.labels import ACTIONS, LABELS, TABLE_II, check_action, possible_labels
 from twin.materials import MaterialMap
 from twin.oracle import OutcomeOracle
 from twin.primitives import Primitive, PutBack
+from twin.reflex import Reflex, Thresholds, check_thresholds
 
 COMPOUND = ("pour", "put_in_container", "push")
 """The paper's compound scenario, in order."""
@@ -147,6 +149,7 @@ class BaxterRecoveryEnv(gym.Env):
                 cfg.audio.sample_rate,
                 cfg.monitor_threads,
             )
+        self.reflex: Thresholds | None = self._reflex_thresholds() if cfg.reflex else None
         self.audio_samples = round(cfg.decision_interval_s * cfg.audio.sample_rate)
         self.action_space = spaces.Discrete(len(ACTION_NAMES))
         self.observation_space = self._observation_space()
@@ -160,6 +163,20 @@ class BaxterRecoveryEnv(gym.Env):
         self._time_s = 0.0
         self._damage_cost = 0.0
 
+    def _reflex_thresholds(self) -> Thresholds:
+        """The reflex's calibration, with the signals asked for; refused where the env lacks the sense."""
+        cfg = self.config
+        thresholds = Thresholds.load(cfg.reflex_calibration or DEFAULT_REFLEX)
+        check_thresholds(thresholds)
+        if cfg.reflex_signals is not None:
+            thresholds.config = dataclasses.replace(thresholds.config, signals=tuple(cfg.reflex_signals))
+        if "audio" in thresholds.config.signals and cfg.sensors != "rgbda":
+            raise ValueError(
+                f"the reflex listens (signals {', '.join(thresholds.config.signals)}) but EnvConfig.sensors is "
+                f"{cfg.sensors!r}, without a microphone; set reflex_signals=('torque',) or sensors='rgbda'"
+            )
+        return thresholds
+
     # --- spaces ------------------------------------------------------------------------------------------------
     def _observation_space(self) -> spaces.Dict:
         cfg = self.config
@@ -171,6 +188,8 @@ class BaxterRecoveryEnv(gym.Env):
             "retries": spaces.Discrete(cfg.max_retries + 1),
             "can_retry": spaces.Discrete(2),
         }
+        if cfg.reflex:
+            obs["reflex"] = spaces.Discrete(2)
         if cfg.obs_mode == "sensors":
             w, h = self.camera_config.size
             obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
@@ -322,6 +341,8 @@ class BaxterRecoveryEnv(gym.Env):
             self._attempt_oracle(execution),
             now,
         )
+        if self.reflex is not None:
+            run.reflex = Reflex(execution, microphone, self.reflex, np.random.default_rng([seed, 4]))
         self.runs.append(run)
         self._begin_attempt(run)
 
@@ -335,6 +356,8 @@ class BaxterRecoveryEnv(gym.Env):
         run.attempt_start = run.execution.world.time_s
         run.camera.start_clock()
         run.last_frame_t = run.attempt_start
+        if run.reflex is not None:
+            run.reflex.rearm()
         if self.monitor is not None:
             self.monitor.stream.reset()
         self._probs = _no_verdict()
@@ -348,6 +371,8 @@ class BaxterRecoveryEnv(gym.Env):
         while world.time_s < end - 1e-9:
             if not self._step_execution(run):
                 break
+            if run.reflex is not None and run.reflex.tick() is not None:
+                run.execution.primitive.request_stop(backoff_m=run.reflex.config.backoff_m)
             run.attempt_oracle.observe()
             if world.steps % run.attempt_oracle.every == 0:
                 self._note_contacts(run)
@@ -451,6 +476,8 @@ class BaxterRecoveryEnv(gym.Env):
 
     def _after_side_tick(self, run: ActionRun) -> None:
         """Bookkeeping of a physics tick stepped outside `Execution.step` (a retreat or a put-back)."""
+        if run.reflex is not None:
+            run.reflex.tick(react=False)
         self._tick_time(run)
         if run.camera.due():
             self._take_frames(run, feed=False)
@@ -481,6 +508,8 @@ class BaxterRecoveryEnv(gym.Env):
             "damage": self._damage(run),
             "evidence": outcome.evidence,
         }
+        if run.reflex is not None:
+            run.summary["reflex"] = _reflex_events(run, from_s=0.0)
         if run.microphone is not None:
             run.microphone.close()
         return self.config.success_reward / len(self._plan) if run.success else 0.0
@@ -501,6 +530,8 @@ class BaxterRecoveryEnv(gym.Env):
             "retries": run.retries,
             "can_retry": int(can_retry(run, self.config.max_retries)),
         }
+        if run.reflex is not None:
+            obs["reflex"] = int(run.reflex.triggered)
         if self.config.obs_mode == "sensors":
             obs["rgb"] = run.frame.rgb.copy()
             obs["depth"] = run.frame.depth.astype(np.uint16, copy=True)
@@ -530,6 +561,10 @@ class BaxterRecoveryEnv(gym.Env):
             "stopped": any(r.stopped for r in self.runs),
             "damage": self._episode_damage(),
         }
+        if self.reflex is not None:
+            info["reflex"] = [
+                event for r in self.runs if r.reflex is not None for event in _reflex_events(r, r.start_s)
+            ]
         if over:
             info["success"] = len(self.runs) == len(self._plan) and all(r.success for r in self.runs)
             info["episode"] = [r.summary for r in self.runs]
@@ -558,6 +593,11 @@ class BaxterRecoveryEnv(gym.Env):
             w, h, view, projection, renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK
         )
         return np.asarray(rgba, np.uint8).reshape(h, w, 4)[..., :3].copy()
+
+
+def _reflex_events(run: ActionRun, from_s: float) -> list[dict]:
+    """The reflex's triggers in this action, timed from its start plus `from_s` (the episode's clock: start_s)."""
+    return [event.to_dict() | {"t": round(from_s + event.t - run.execution.start_s, 4)} for event in run.reflex.events]
 
 
 def _no_verdict() -> np.ndarray:

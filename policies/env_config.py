@@ -21,6 +21,8 @@ OBS_MODES = ("state", "sensors")
 SENSORS = ("rgbd", "rgbda")
 DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
 """The shipped monitor checkpoint (trained on twin data; see the README for the command that makes it)."""
+DEFAULT_REFLEX = Path(__file__).resolve().parent / "assets" / "reflex.json"
+"""The shipped reflex thresholds (`fino-twin calibrate-reflex`; policies/assets/README.md)."""
 DEFAULT_LEARNED = Path(__file__).resolve().parent / "assets" / "learned.json"
 """The shipped learned policy (`fino-twin train-policy` with the shipped monitor; policies/assets/README.md)."""
 
@@ -37,6 +39,15 @@ class EnvConfig:
     monitor: str | None = None
     """FINO-Net checkpoint (monitor.checkpoint) that watches the execution; None: no monitor (`probs` then stays
     at the no-verdict value, success 1)."""
+    reflex: bool = False
+    """The reflex beneath the policy (`twin.reflex`): the arm's torque residual and the microphone, checked every
+    physics tick against thresholds calibrated on nominal runs; a trigger stops the arm on the emergency limits
+    and backs it off. The observation then carries `reflex` (1 once it triggered in the attempt), `info` its
+    events."""
+    reflex_calibration: str | None = None
+    """The reflex's thresholds (`fino-twin calibrate-reflex`); None: the shipped ones (`DEFAULT_REFLEX`)."""
+    reflex_signals: tuple[str, ...] | None = None
+    """What may trigger the reflex ("torque", "audio"); None: what its calibration watched."""
     decision_interval_s: float = 0.5
     """Simulated time between two decisions."""
     obs_mode: str = "state"

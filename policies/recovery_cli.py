@@ -104,6 +104,20 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="what the robot senses: rgbda (camera and microphone) or rgbd (no microphone: faster, for a "
         "monitor without audio)",
     )
+    p.add_argument(
+        "--reflex",
+        choices=("off", "on"),
+        default="off",
+        help="on: the reflex beneath the policy (joint torques and the microphone against thresholds calibrated "
+        "on nominal runs; a trigger stops the arm on the emergency limits and backs it off)",
+    )
+    p.add_argument(
+        "--reflex-calibration",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the reflex's thresholds (fino-twin calibrate-reflex; default: the shipped ones)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -252,7 +266,9 @@ def _rule_fields(pairs: list[str]) -> dict:
 
 
 def _env_overrides(args) -> dict:
-    env = {"sensors": args.sensors}
+    env = {"sensors": args.sensors, "reflex": args.reflex == "on"}
+    if args.reflex_calibration is not None:
+        env["reflex_calibration"] = str(args.reflex_calibration)
     if args.fault_persist is not None:
         env["fault_persist_prob"] = args.fault_persist
     if args.interval is not None:

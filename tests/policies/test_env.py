@@ -232,3 +232,31 @@ def test_damage_is_priced_by_the_reward_weights():
     config = EnvConfig(spill_cost=2.0, displaced_cost=0.5, tipped_cost=0.3, collision_cost=0.25)
     damage = {"spilled_fraction": 0.25, "displaced": 2.0, "tipped": 1.0, "collisions": 3.0}
     assert config.damage_cost(damage) == pytest.approx(2.0 * 0.25 + 0.5 * 2 + 0.3 + 0.25 * 3)
+
+
+def test_reflex_stops_the_arm_and_shows_in_obs_and_info(tmp_path, fast) -> None:
+    from twin.labels import ACTIONS
+    from twin.reflex import ReflexConfig, Thresholds
+
+    table = {f"{p}/*/torque": 0.0 for p in ("approach", "manipulate")}  # every tick is over: it triggers at once
+    path = tmp_path / "reflex.json"
+    Thresholds(ReflexConfig(signals=("torque",)), {a: dict(table) for a in ACTIONS}).save(path)
+    env = BaxterRecoveryEnv(reflex=True, reflex_calibration=str(path), **fast)
+    assert env.observation_space["reflex"].n == 2
+    obs, info = env.reset(seed=1)
+    assert obs["reflex"] == 0 and info["reflex"] == []
+    obs, _, _, _, info = env.step(CONTINUE)
+    assert obs["reflex"] == 1
+    (event,) = info["reflex"]
+    assert event["signal"] == "torque" and event["phase"] == "approach" and event["t"] < 0.1
+    assert env.runs[-1].execution.primitive.stopped  # the reflex, not the policy, stopped it
+    obs, _, _, _, info = env.step(RETRY)  # a retry re-arms it, and it triggers again in the new attempt
+    assert obs["retries"] == 1 and obs["reflex"] == 0
+    obs, _, _, _, info = env.step(CONTINUE)
+    assert obs["reflex"] == 1 and len(info["reflex"]) == 2
+    env.close()
+
+
+def test_reflex_that_listens_needs_the_microphone(tmp_path, fast) -> None:
+    with pytest.raises(ValueError, match="the reflex listens .* EnvConfig.sensors is 'rgbd'"):
+        BaxterRecoveryEnv(reflex=True, sensors="rgbd", **fast)
