@@ -119,6 +119,18 @@ class EnvConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"EnvConfig.{name} must be positive, got {getattr(self, name)}")
+        step = self.execution.world.timestep_s
+        ticks = self.decision_interval_s / step
+        if abs(ticks - round(ticks)) > 1e-6:
+            raise ValueError(
+                f"EnvConfig.decision_interval_s {self.decision_interval_s:g} is not a multiple of the physics step "
+                f"({step:.6g} s)"
+            )
+        if self.decision_interval_s < 1.0 / self.camera_rate_hz - 1e-9:
+            raise ValueError(
+                f"EnvConfig.decision_interval_s {self.decision_interval_s:g} is shorter than the camera's period "
+                f"({1.0 / self.camera_rate_hz:g} s at camera_rate_hz {self.camera_rate_hz:g}): a decision would see no new frame"
+            )
         for name in ("detect_threshold", "fault_persist_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"EnvConfig.{name} must be in [0, 1], got {getattr(self, name)}")

@@ -216,6 +216,10 @@ def test_bad_input_is_named(tiny_monitor, make_checkpoint, tmp_path):
         BaxterRecoveryEnv(taks="push")
     with pytest.raises(ValueError, match="EnvConfig.task 'poke'"):
         BaxterRecoveryEnv(task="poke")
+    with pytest.raises(ValueError, match=r"decision_interval_s 0.101 is not a multiple of the physics step"):
+        BaxterRecoveryEnv(decision_interval_s=0.101)
+    with pytest.raises(ValueError, match=r"decision_interval_s 0.05 is shorter than the camera's period \(0.1 s"):
+        BaxterRecoveryEnv(decision_interval_s=0.05)
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         BaxterRecoveryEnv(monitor=str(tmp_path / "missing.pt"))
     env = BaxterRecoveryEnv(sensors="rgbd", task="push", camera_size=16)
