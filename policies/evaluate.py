@@ -201,6 +201,7 @@ def episode_record(job: Job, info: dict, total: float, decisions: list, truncate
         "time_s": round(info["time_s"], 4),
         "retries": int(info["retries"]),
         "intervened": bool(info["stopped"] or info["retries"]),
+        "reflex_triggers": len(info["reflex"]) if "reflex" in info else None,
         "failure_onset": any(o is not None for o in onsets),
         "detected": any(o is not None and a is not None for o, a in zip(onsets, alarms)),
         "time_to_detection_s": float(np.mean(detection)) if detection else None,

@@ -24,30 +24,32 @@ POLICY_COLOURS = {
 
 
 def summary_table(result: dict) -> str:
-    """The Markdown table of the figures, one row per policy."""
+    """The Markdown table of the figures, one row per policy (with the reflex on, its triggers too)."""
+    reflex = any("reflex_triggers" in s for s in result["summary"].values())
     rows = [
         "| policy | episodes | task success | damage | time to detection (s) | failures detected | "
-        "false stops (nominal) | false stops (open-loop successes) | retries | reward |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "false stops (nominal) | false stops (open-loop successes) | retries | reward |"
+        + (" reflex triggers | reflex on nominal |" if reflex else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if reflex else ""),
     ]
     for policy, s in result["summary"].items():
         paired = s.get("false_stops_on_successes")
-        rows.append(
-            " | ".join(
-                [
-                    f"| {policy}",
-                    f"{s['episodes']}" + (f" ({s['errors']} errors)" if s["errors"] else ""),
-                    fmt(s["success"], percent=True),
-                    fmt(s["damage"]),
-                    fmt(s["time_to_detection_s"]),
-                    fmt(s["detected"], percent=True),
-                    fmt(s["false_stops"], percent=True),
-                    fmt(paired, percent=True) if paired else "-",
-                    fmt(s["retries"]),
-                    fmt(s["reward"]) + " |",
-                ]
-            )
-        )
+        cells = [
+            policy,
+            f"{s['episodes']}" + (f" ({s['errors']} errors)" if s["errors"] else ""),
+            fmt(s["success"], percent=True),
+            fmt(s["damage"]),
+            fmt(s["time_to_detection_s"]),
+            fmt(s["detected"], percent=True),
+            fmt(s["false_stops"], percent=True),
+            fmt(paired, percent=True) if paired else "-",
+            fmt(s["retries"]),
+            fmt(s["reward"]),
+        ]
+        if reflex:
+            on = "reflex_triggers" in s
+            cells += [fmt(s["reflex_triggers"]), fmt(s["reflex_on_nominal"], percent=True)] if on else ["-", "-"]
+        rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
 

@@ -56,6 +56,12 @@ def summarise(records: list[dict], seed: int = 0) -> dict:
     failures = [r for r in ok if r["failure_onset"]]
     nominal = [r for r in ok if r["nominal"]]
     terms = {k: bootstrap_mean([r["damage"][k] for r in ok], seed) for k in DAMAGE_TERMS}
+    reflex = {}
+    if any(r.get("reflex_triggers") is not None for r in ok):  # the reflex was on
+        reflex = {
+            "reflex_triggers": bootstrap_mean([r["reflex_triggers"] for r in ok], seed),
+            "reflex_on_nominal": wilson(sum(r["reflex_triggers"] > 0 for r in nominal), len(nominal)),
+        }
     return {
         "episodes": len(ok),
         "errors": len(records) - len(ok),
@@ -69,7 +75,7 @@ def summarise(records: list[dict], seed: int = 0) -> dict:
         "reward": bootstrap_mean([r["reward"] for r in ok], seed),
         "sim_s": bootstrap_mean([r["time_s"] for r in ok], seed),
         "truncated": sum(r["truncated"] for r in ok),
-    }
+    } | reflex
 
 
 def by_fault(records: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
@@ -104,8 +110,9 @@ def headline(result: dict) -> dict:
         }
 
     keys = ("success", "damage", "time_to_detection_s", "detected", "false_stops", "retries", "reward")
+    keys += ("reflex_triggers", "reflex_on_nominal")  # with the reflex on
     out = {
-        p: {k: brief(s[k]) for k in keys} | {"episodes": s["episodes"], "errors": s["errors"]}
+        p: {k: brief(s[k]) for k in keys if k in s} | {"episodes": s["episodes"], "errors": s["errors"]}
         for p, s in result["summary"].items()
     }
     return {"policies": out, "by_fault": result["by_fault"], "seconds": result["seconds"], "config": result["config"]}

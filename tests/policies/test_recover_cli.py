@@ -196,3 +196,19 @@ def test_recover_refuses_an_unreachable_ray_address_before_anything_runs(tmp_pat
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"RAY_ADDRESS '{address}' is unreachable" in err[0]
     assert not (tmp_path / "report").exists()
+
+
+def test_recover_with_the_reflex_reports_its_triggers(tiny_monitor, tmp_path, capsys):
+    from twin.labels import ACTIONS
+    from twin.reflex import ReflexConfig, Thresholds
+
+    table = {f"{p}/*/torque": 0.0 for p in ("approach", "manipulate")}  # every tick is over: it triggers at once
+    calibration = tmp_path / "reflex.json"
+    Thresholds(ReflexConfig(signals=("torque",)), {a: dict(table) for a in ACTIONS}).save(calibration)
+    args = ["recover", "--policy", "rule", "--monitor", str(tiny_monitor), "--task", "push", "--episodes", "1"]
+    args += ["--workers", "1", "--reflex", "on", "--reflex-calibration", str(calibration), "--no-progress", "--json"]
+    assert main(args) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])["policies"]["rule"]
+    assert figures["reflex_triggers"]["value"] >= 1 and figures["retries"]["value"] >= 1  # the rule retried after it
+    assert lines[0].endswith("| reflex triggers | reflex on nominal |")
