@@ -154,8 +154,8 @@ def _add_data_commands(sub: argparse._SubParsersAction) -> None:
         help="calibrate the reflex's thresholds on nominal runs",
         description="Run nominal executions of the five actions in turn (the domain randomised as in the recovery "
         "env, the microphone listening) with the reflex watching only, and write its thresholds: per action "
-        "and (phase, motion, signal), the largest torque residual and microphone onset any run reached, times "
-        "the margin. The recovery env's reflex (EnvConfig.reflex, recover --reflex on) reads the file.",
+        "and (phase, motion, signal), the largest torque residual and microphone onset reached by a run that "
+        "went as planned (the oracle's judgement), times the margin. The recovery env's reflex (EnvConfig.reflex, recover --reflex on) reads the file.",
     )
     reflex.add_argument("--out", type=Path, required=True, help="thresholds file to write (JSON)")
     reflex.add_argument("--episodes", type=int, default=300, help="nominal runs, shared by the actions (default 300)")
@@ -229,7 +229,7 @@ def _calibrate_reflex(args: argparse.Namespace) -> int:
     config = CalibrationConfig(args.episodes, args.seed, args.workers, reflex, progress=not args.no_progress)
     thresholds = calibrate(config)
     thresholds.save(args.out)
-    print(json.dumps({"out": str(args.out), "runs": thresholds.runs}))
+    print(json.dumps({"out": str(args.out), "runs": thresholds.runs, "discarded": thresholds.discarded}))
     return 0
 
 

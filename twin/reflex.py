@@ -9,7 +9,9 @@ ratio).
 Never the contact list or the objects' poses: those are the oracle's.
 
 Calibration (`calibrate`) runs nominal executions with the reflex watching only, and keeps per action and
-(phase, motion, signal) the largest value any of them reached; a threshold is that times `margin`.
+(phase, motion, signal) the largest value reached by any that the oracle judged a success (a nominal request
+can still fail: one such run's contact would set a threshold no collision reaches); a threshold is that times
+`margin`.
 """
 
 from __future__ import annotations
@@ -95,6 +97,8 @@ class Thresholds:
     config: ReflexConfig = field(default_factory=ReflexConfig)
     values: dict[str, dict[str, float]] = field(default_factory=dict)
     runs: dict[str, int] = field(default_factory=dict)
+    discarded: dict[str, int] = field(default_factory=dict)
+    """Per action, nominal requests left out: the oracle judged them a failure (a label, never a reflex input)."""
 
     def get(self, action: str, phase: str, motion: str, signal: str) -> float | None:
         table = self.values.get(action, {})
@@ -103,7 +107,13 @@ class Thresholds:
 
     def save(self, path: str | Path) -> None:
         config = asdict(self.config) | {k: list(getattr(self.config, k)) for k in ("signals", "phases")}
-        document = {"format": FORMAT, "config": config, "runs": self.runs, "thresholds": self.values}
+        document = {
+            "format": FORMAT,
+            "config": config,
+            "runs": self.runs,
+            "discarded": self.discarded,
+            "thresholds": self.values,
+        }
         atomic_write_json(path, document)
 
     @classmethod
@@ -116,7 +126,7 @@ class Thresholds:
         if not isinstance(document, dict) or document.get("format") != FORMAT:
             raise ValueError(f"{path}: not a reflex calibration file (format {FORMAT!r} expected)")
         config = document["config"] | {k: tuple(document["config"][k]) for k in ("signals", "phases")}
-        return cls(ReflexConfig(**config), document["thresholds"], document["runs"])
+        return cls(ReflexConfig(**config), document["thresholds"], document["runs"], document.get("discarded", {}))
 
 
 def thresholds_from_peaks(peaks: list[tuple[str, dict[str, float]]], config: ReflexConfig) -> Thresholds:

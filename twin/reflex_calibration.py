@@ -51,15 +51,15 @@ def sensed_execution(action: str, seed: int, failure=None, audio: AudioConfig | 
     return execution, microphone
 
 
-def nominal_peaks(action: str, seed: int, config: ReflexConfig) -> tuple[str, dict[str, float]] | None:
-    """One nominal run with the reflex watching: (action, its peak per "phase/motion/signal"); None where the
-    arm's planner found no way (a scene at the edge of the reach: the env aborts such a run)."""
+def nominal_peaks(action: str, seed: int, config: ReflexConfig) -> tuple[str, str, dict[str, float]] | None:
+    """One nominal run with the reflex watching: (action, the oracle's label, its peak per "phase/motion/signal");
+    None where the arm's planner found no way (a scene at the edge of the reach: the env aborts such a run)."""
     execution, microphone = sensed_execution(action, seed)
     try:
         reflex = Reflex(execution, microphone, None, np.random.default_rng([seed, 4]), config)
         while execution.step():
             reflex.tick()
-        return action, reflex.peaks
+        return action, execution.outcome().label, reflex.peaks
     except IKError:
         return None
     finally:
@@ -68,11 +68,12 @@ def nominal_peaks(action: str, seed: int, config: ReflexConfig) -> tuple[str, di
 
 
 def calibrate(config: CalibrationConfig) -> Thresholds:
-    """Thresholds from `config.episodes` nominal runs (action k of run i: ACTIONS[i % 5], seed from `seed`, i)."""
+    """Thresholds from `config.episodes` nominal runs (run i: ACTIONS[i % 5], its seed from `seed` and i), those
+    the oracle judged a success."""
     from tqdm import tqdm
 
     jobs = [(ACTIONS[i % len(ACTIONS)], config.seed * 1_000_003 + i) for i in range(config.episodes)]
-    peaks = []
+    peaks, discarded = [], {}
     backend = "inline" if config.workers == 1 else "process"
     with pool.Pool(lambda: pool.make_backend(backend, config.workers, nominal_peaks)) as runs:
         bar = tqdm(total=len(jobs), desc="reflex calibration", unit="run", disable=not config.progress)
@@ -80,10 +81,16 @@ def calibrate(config: CalibrationConfig) -> Thresholds:
             if done.error is not None:
                 raise done.error
             if done.result is not None:
-                peaks.append(done.result)
+                action, label, run = done.result
+                if label == "success":
+                    peaks.append((action, run))
+                else:
+                    discarded[action] = discarded.get(action, 0) + 1
             bar.update()
         bar.close()
         if runs.interrupted:
             raise KeyboardInterrupt
     peaks.sort(key=lambda item: (item[0], sorted(item[1].items())))  # in any finishing order, the same file
-    return thresholds_from_peaks(peaks, config.reflex)
+    thresholds = thresholds_from_peaks(peaks, config.reflex)
+    thresholds.discarded = dict(sorted(discarded.items()))
+    return thresholds

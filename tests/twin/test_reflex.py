@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from twin import reflex_calibration
 from twin.execution import Execution
 from twin.labels import ACTIONS
 from twin.reflex import Reflex, ReflexConfig, Thresholds, check_thresholds, thresholds_from_peaks
@@ -58,9 +59,24 @@ def test_calibration_needs_a_run_of_every_action() -> None:
         CalibrationConfig(episodes=3)
 
 
+def test_calibration_leaves_out_nominal_requests_that_failed(monkeypatch) -> None:
+    def fake_run(action, seed, config):  # seed 7: a nominal request the oracle judged a collision
+        return (
+            action,
+            "collision" if seed == 7 else "success",
+            {"manipulate/move_line/torque": 99.0 if seed == 7 else 4.0},
+        )
+
+    monkeypatch.setattr(reflex_calibration, "nominal_peaks", fake_run)
+    config = CalibrationConfig(episodes=15, workers=1, reflex=ReflexConfig(min_runs=2, margin=1.5), progress=False)
+    thresholds = reflex_calibration.calibrate(config)
+    assert thresholds.discarded == {"pour": 1} and thresholds.runs["pour"] == 2
+    assert thresholds.get("pour", "manipulate", "move_line", "torque") == pytest.approx(6.0)
+
+
 def test_nominal_run_records_peaks_per_phase_motion_and_signal() -> None:
-    action, peaks = nominal_peaks("push", 3, ReflexConfig())
-    assert action == "push"
+    action, label, peaks = nominal_peaks("push", 3, ReflexConfig())
+    assert action == "push" and label == "success"
     phases = {key.split("/")[0] for key in peaks}
     signals = {key.split("/")[2] for key in peaks}
     assert phases == {"approach", "manipulate", "retreat"} and signals == {"torque", "audio"}
