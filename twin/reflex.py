@@ -183,6 +183,8 @@ class Reflex:
         self.model = execution.kinematics.model
         self.data = self.model.createData()
         self.peaks: dict[str, float] = {}
+        self.ratios: dict[str, float] = {}
+        """Per signal, its largest value over its threshold in the last tick (where armed): how near it came."""
         self.event: ReflexEvent | None = None
         self.events: list[ReflexEvent] = []
         self._window: deque[np.ndarray] = deque(maxlen=max(1, round(cfg.smooth_s / self.dt)))
@@ -215,7 +217,7 @@ class Reflex:
         q = np.array([s[0] for s in states])
         dq = np.array([s[1] for s in states])
         torque = np.array([s[3] for s in states]) + self.rng.normal(0.0, self.config.torque_noise_nm, len(states))
-        fired = None
+        fired, self.ratios = None, {}
         if self.event is not None and self.event.rest_ms is None and np.abs(dq).max() < self.config.rest_speed_rad_s:
             self.event.rest_ms = round(1000.0 * (self.execution.world.time_s - self.event.t), 1)
         if self._previous_dq is not None and "torque" in self.config.signals:
@@ -247,10 +249,12 @@ class Reflex:
         key = f"{phase}/{motion}/{signal}"
         if value > self.peaks.get(key, -math.inf):
             self.peaks[key] = value
-        if self.thresholds is None or self.event is not None or not react or phase not in self.config.phases:
+        if self.thresholds is None or phase not in self.config.phases:
             return None
         threshold = self.thresholds.get(self.execution.action, phase, motion, signal)
-        if threshold is None or value <= threshold:
+        if threshold is not None and threshold > 0:
+            self.ratios[signal] = max(self.ratios.get(signal, 0.0), value / threshold)
+        if threshold is None or value <= threshold or self.event is not None or not react:
             return None
         self.event = ReflexEvent(self.execution.world.time_s, signal, phase, motion, round(value, 4), threshold)
         self.events.append(self.event)

@@ -124,3 +124,18 @@ def test_reflex_stop_brakes_on_the_emergency_limits_and_backs_off() -> None:
         assert execution.primitive.phase == "retreat" and reflex.tick() is None  # the retreat it only watches
     finally:
         execution.close()
+
+
+def test_reflex_reports_how_near_each_signal_came_without_reacting() -> None:
+    execution = Execution("push", 3)
+    table = {"approach/*/torque": 1e-3}
+    reflex = Reflex(
+        execution, None, Thresholds(ReflexConfig(signals=("torque",)), {"push": table}), np.random.default_rng(0)
+    )
+    try:
+        for _ in range(30):
+            execution.step()
+            assert reflex.tick(react=False) is None
+        assert reflex.ratios["torque"] > 1.0 and not reflex.triggered  # over its threshold, but only watching
+    finally:
+        execution.close()
