@@ -158,9 +158,9 @@ def goal_checks(result: dict) -> list[tuple[str, str, bool]]:
     stops = s["rule"].get("false_stops_on_successes") or s["rule"]["false_stops"]
     checks = [
         (
-            "rule success >= open_loop + 30 points",
+            "rule success >= open_loop + 35 points",
             f"{100 * (rate['rule'] - rate['open_loop']):+.0f} points",
-            rate["rule"] - rate["open_loop"] >= 0.30,
+            rate["rule"] - rate["open_loop"] >= 0.35,
         ),
         (
             "rule success within 5 points of oracle",
@@ -168,15 +168,16 @@ def goal_checks(result: dict) -> list[tuple[str, str, bool]]:
             rate["rule"] >= rate["oracle"] - 0.05,
         ),
         (
-            "rule damage <= 30% of open_loop's",
+            "rule damage <= 50% of open_loop's",
             "n/a (no open-loop damage)" if reduction is None else f"{100 * reduction:.0f}% less",
-            reduction is not None and reduction >= 0.70,
+            reduction is not None and reduction >= 0.50,
         ),
         (
             "rule false stops on successful executions <= 5%",
             fmt(stops, percent=True),
             stops["value"] is not None and stops["value"] <= 0.05,
         ),
+        ("moonshot: rule success >= 90%", fmt(s["rule"]["success"], percent=True), rate["rule"] >= 0.90),
     ]
     if "learned" in s:
         checks.append(

@@ -254,3 +254,22 @@ def test_the_ppo_goal_is_the_rule_within_3_points_at_no_more_false_stops(ppo, pa
     summary = {"open_loop": _summary(46, 0), "rule": _summary(70, 0), "oracle": _summary(73, 0), "ppo": _summary(*ppo)}
     (name, _, met), *_ = [c for c in goal_checks({"summary": summary}) if c[0].startswith("ppo")]
     assert met is passes
+
+
+def test_the_closed_loop_goals_are_judged_at_their_stated_bounds():
+    from policies.report import goal_checks
+
+    def met(rule: int, damage: float) -> dict[str, bool]:  # open loop: 46% success, damage 0.3
+        summary = {"open_loop": _summary(46, 0), "rule": _summary(rule, 2, damage), "oracle": _summary(84, 0)}
+        return {name: ok for name, _, ok in goal_checks({"summary": summary})}
+
+    assert met(81, 0.15) == {
+        "rule success >= open_loop + 35 points": True,
+        "rule success within 5 points of oracle": True,
+        "rule damage <= 50% of open_loop's": True,
+        "rule false stops on successful executions <= 5%": True,
+        "moonshot: rule success >= 90%": False,
+    }
+    assert not any(
+        met(80, 0.16)[name] for name in ("rule success >= open_loop + 35 points", "rule damage <= 50% of open_loop's")
+    )
