@@ -84,10 +84,11 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--interval",
-        type=float,
+        type=_floats,
         default=None,
-        metavar="S",
-        help="decision interval, s of simulated time (default: EnvConfig's)",
+        metavar="S[,S...]",
+        help="decision interval, s of simulated time (default: EnvConfig's); several (0.1,0.25,0.5) sweep them "
+        "on the same episodes, a report for each setting and damage against interval drawn (sweep.md)",
     )
     p.add_argument(
         "--detect-threshold",
@@ -106,10 +107,12 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--reflex",
-        choices=("off", "on"),
-        default="off",
+        type=_reflex_settings,
+        default=("off",),
+        metavar="off|on|off,on",
         help="on: the reflex beneath the policy (joint torques and the microphone against thresholds calibrated "
-        "on nominal runs; a trigger stops the arm on the emergency limits and backs it off)",
+        "on nominal runs; a trigger stops the arm on the emergency limits and backs it off); off,on: both, swept "
+        "as --interval is",
     )
     p.add_argument(
         "--reflex-calibration",
@@ -265,14 +268,45 @@ def _rule_fields(pairs: list[str]) -> dict:
     return out
 
 
-def _env_overrides(args) -> dict:
-    env = {"sensors": args.sensors, "reflex": args.reflex == "on"}
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of seconds") from None
+    return values
+
+
+def _reflex_settings(text: str) -> tuple[str, ...]:
+    values = tuple(text.split(","))
+    if not values or any(v not in ("off", "on") for v in values) or len(set(values)) < len(values):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected off, on or off,on")
+    return values
+
+
+def _settings(args) -> list[dict]:
+    """Every (interval, reflex) setting asked for: one, or the grid of a sweep."""
+    intervals = args.interval or (None,)
+    return [{"interval": i, "reflex": r} for r in args.reflex for i in intervals]
+
+
+def _one_setting(args) -> dict:
+    """The one (interval, reflex) setting a training runs at; a sweep is refused."""
+    settings = _settings(args)
+    if len(settings) > 1:
+        raise ValueError(
+            "train-policy learns at one setting: give one --interval and one --reflex (a sweep is for recover)"
+        )
+    return settings[0]
+
+
+def _env_overrides(args, setting: dict) -> dict:
+    env = {"sensors": args.sensors, "reflex": setting["reflex"] == "on"}
     if args.reflex_calibration is not None:
         env["reflex_calibration"] = str(args.reflex_calibration)
     if args.fault_persist is not None:
         env["fault_persist_prob"] = args.fault_persist
-    if args.interval is not None:
-        env["decision_interval_s"] = args.interval
+    if setting["interval"] is not None:
+        env["decision_interval_s"] = setting["interval"]
     if args.detect_threshold is not None:
         env["detect_threshold"] = args.detect_threshold
     return env
@@ -291,33 +325,56 @@ def _recover(args) -> int:
         if not DEFAULT_LEARNED.is_file():
             raise FileNotFoundError(f"the shipped learned policy {DEFAULT_LEARNED} is missing; pass --learned FILE")
         learned = DEFAULT_LEARNED
-    cfg = EvalConfig(
-        policies=policies,
-        monitor=monitor,
-        episodes=args.episodes,
-        mix=args.mix,
-        task=args.task,
-        seed=args.seed,
-        workers=args.workers,
-        env_id=args.env,
-        env=_env_overrides(args),
-        learned=learned,
-        ppo=ppo,
-        rule=_rule_fields(args.rule),
-        gifs=args.gifs if args.out is not None else 0,
-        out=args.out,
-        progress=not args.no_progress,
-        backend=args.backend,
-    )
-    result = evaluate(cfg)
-    from policies.report import summary_table, write_report
+    from policies.env_config import env_config
+    from policies.report import summary_table, write_report, write_sweep
 
-    print(summary_table(result))
-    if args.out is not None:
-        print(f"report: {write_report(args.out, result)}")
+    settings = _settings(args)
+    for setting in settings:  # a bad interval is refused before any episode runs
+        env_config(**_env_overrides(args, setting))
+    sweep = len(settings) > 1
+    results = []
+    for setting in settings:
+        out = args.out
+        if sweep and out is not None:
+            out = Path(out) / _setting_name(setting)
+        cfg = EvalConfig(
+            policies=policies,
+            monitor=monitor,
+            episodes=args.episodes,
+            mix=args.mix,
+            task=args.task,
+            seed=args.seed,
+            workers=args.workers,
+            env_id=args.env,
+            env=_env_overrides(args, setting),
+            learned=learned,
+            ppo=ppo,
+            rule=_rule_fields(args.rule),
+            gifs=args.gifs if out is not None else 0,
+            out=out,
+            progress=not args.no_progress,
+            backend=args.backend,
+        )
+        result = evaluate(cfg)
+        results.append((setting, result))
+        if sweep:
+            print(f"\n{_setting_name(setting)}:")
+        print(summary_table(result))
+        if out is not None:
+            print(f"report: {write_report(out, result)}")
+    if sweep and args.out is not None:
+        print(f"sweep: {write_sweep(args.out, results)}")
     if args.json:
-        print(json.dumps(headline(result)))
+        if sweep:
+            print(json.dumps({"sweep": [{**setting, **headline(result)} for setting, result in results]}))
+        else:
+            print(json.dumps(headline(results[0][1])))
     return 0
+
+
+def _setting_name(setting: dict) -> str:
+    interval = "default" if setting["interval"] is None else f"{setting['interval']:g}s"
+    return f"interval-{interval}-reflex-{setting['reflex']}"
 
 
 def _train_policy(args) -> int:
@@ -334,7 +391,7 @@ def _train_policy(args) -> int:
         task=args.task,
         seed=args.seed,
         workers=args.workers,
-        env=_env_overrides(args),
+        env=_env_overrides(args, _one_setting(args)),
         base=args.base,
         min_visits=args.min_visits,
         confidence=args.confidence,
@@ -361,7 +418,7 @@ def _train_ppo(args, monitor: Path) -> int:
         seed=args.seed,
         mix=args.mix,
         task=args.task,
-        env=_env_overrides(args),
+        env=_env_overrides(args, _one_setting(args)),
         bc_episodes=args.bc_episodes,
         checkpoint_every=args.checkpoint_every,
         n_steps=args.n_steps,

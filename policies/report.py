@@ -228,6 +228,61 @@ def _bars(ax, names: list[str], stats: list[dict], scale: float, ylabel: str) ->
     ax.grid(axis="y", alpha=0.3)
 
 
+def write_sweep(out: Path, results: list[tuple[dict, dict]]) -> Path:
+    """The report of a sweep over decision intervals and the reflex (each setting's own report lies in its
+    folder): sweep.md, one row per setting and policy, and damage against interval (damage_interval.png)."""
+    from policies.env_config import EnvConfig
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    default = EnvConfig().decision_interval_s
+    rows = [
+        "| interval (s) | reflex | policy | task success | damage | false stops (nominal) | displacement (cm) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    series: dict[str, list[tuple[float, dict]]] = {}
+    for setting, result in results:
+        interval = setting["interval"] if setting["interval"] is not None else default
+        for policy, s in result["summary"].items():
+            rows.append(
+                f"| {interval:g} | {setting['reflex']} | {policy} | {fmt(s['success'], percent=True)} | "
+                f"{fmt(s['damage'])} | {fmt(s['false_stops'], percent=True)} | "
+                f"{fmt(s['damage_terms']['displacement_cm'], digits=1)} |"
+            )
+            series.setdefault(f"{policy}, reflex {setting['reflex']}", []).append((interval, s["damage"]))
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for name, points in series.items():
+        points.sort(key=lambda p: p[0])
+        x = [p[0] for p in points]
+        y = np.array([p[1]["value"] for p in points], dtype=float)
+        low = np.array([p[1]["low"] for p in points], dtype=float)
+        high = np.array([p[1]["high"] for p in points], dtype=float)
+        ax.errorbar(x, y, yerr=[y - low, high - y], marker="o", capsize=3, label=name)
+    ax.set_xlabel("decision interval (s)")
+    ax.set_ylabel("damage cost per episode")
+    ax.set_title("Damage against decision interval (95% intervals)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    with atomic_path(out / "damage_interval.png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    first = results[0][1]["config"]
+    lines = [
+        "# Closed-loop recovery: a sweep",
+        "",
+        f"{first['episodes']} episodes per policy and setting, the same in every setting (task `{first['task']}`, "
+        f"mix `{first['mix']}`, seed {first['seed']}); each setting's report lies in its folder.",
+        "",
+        *rows,
+        "",
+        "![damage_interval](damage_interval.png)",
+    ]
+    path = out / "sweep.md"
+    atomic_write(path, "\n".join(lines) + "\n")
+    return path
+
+
 def plot_success_damage(path: Path, result: dict) -> Path:
     plt = _pyplot()
     names = list(result["summary"])

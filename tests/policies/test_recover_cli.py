@@ -143,6 +143,24 @@ def test_recover_refuses_bad_input(tiny_monitor, tmp_path, capsys):
         ["recover", "--policy", "learned", "--monitor", str(tiny_monitor), "--learned", str(tmp_path / "missing.json")],
         "learned policy .*missing.json does not exist",
     )
+    refused(  # the sweep's second interval is off the physics step: refused before the first setting runs
+        [
+            "recover",
+            "--policy",
+            "rule",
+            "--monitor",
+            str(tiny_monitor),
+            "--interval",
+            "0.5,0.101",
+            "--out",
+            str(tmp_path / "s"),
+        ],
+        "decision_interval_s 0.101 is not a multiple of the physics step",
+    )
+    assert not (tmp_path / "s").exists()
+    with pytest.raises(SystemExit):
+        main(["recover", "--policy", "rule", "--reflex", "on,maybe"])
+    assert "expected off, on or off,on" in capsys.readouterr().err
 
 
 def test_every_command_names_bad_input_in_one_line(tmp_path, capsys, monkeypatch):
@@ -212,3 +230,21 @@ def test_recover_with_the_reflex_reports_its_triggers(tiny_monitor, tmp_path, ca
     figures = json.loads(lines[-1])["policies"]["rule"]
     assert figures["reflex_triggers"]["value"] >= 1 and figures["retries"]["value"] >= 1  # the rule retried after it
     assert lines[0].endswith("| reflex triggers | reflex on nominal |")
+
+
+def test_recover_sweeps_intervals_and_the_reflex_on_the_same_episodes(tiny_monitor, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    args = ["recover", "--policy", "open_loop", "--monitor", str(tiny_monitor), "--task", "push", "--episodes", "1"]
+    args += ["--workers", "1", "--interval", "0.25,0.5", "--reflex", "off,on", "--out", str(out), "--no-progress"]
+    assert main(args + ["--json"]) == 0
+    sweep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["sweep"]
+    assert [(s["interval"], s["reflex"]) for s in sweep] == [(0.25, "off"), (0.5, "off"), (0.25, "on"), (0.5, "on")]
+    assert all(s["config"]["env"]["decision_interval_s"] == s["interval"] for s in sweep)
+    assert ["reflex_triggers" in s["policies"]["open_loop"] for s in sweep] == [False, False, True, True]
+    # the open loop never acts, so the interval changes only when it is asked: the same episode, the same outcome
+    assert len({s["policies"]["open_loop"]["success"]["value"] for s in sweep[:2]}) == 1
+    for name in ("interval-0.25s-reflex-off", "interval-0.5s-reflex-on"):
+        assert (out / name / "summary.md").is_file()
+    table = (out / "sweep.md").read_text()
+    assert "| 0.25 | off | open_loop |" in table and "| 0.5 | on | open_loop |" in table
+    assert (out / "damage_interval.png").stat().st_size > 0
