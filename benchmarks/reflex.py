@@ -83,14 +83,13 @@ def run(action: str, seed: int, intended: str, stop: bool, calibration: str) -> 
             name: float(np.linalg.norm((np.array(client.getBasePositionAndOrientation(b)[0]) - start[name])[:2]))
             for name, b in neighbours.items()
         }
-        event = reflex.event
         return {
             "action": action,
             "seed": seed,
             "label": execution.outcome().label,
             "touch_s": touch_s,
             "displacement_m": max((moved[name] for name in touched), default=None),
-            "trigger": None if event is None else event.to_dict() | {"t": round(event.t - execution.start_s, 4)},
+            "trigger": next(iter(reflex.timed_events()), None),  # one attempt: its one trigger
             "peak_ratio": peak,
             "touch_ratio": near if touch_s is not None else None,
         }

@@ -166,10 +166,7 @@ class BaxterRecoveryEnv(gym.Env):
     def _reflex_thresholds(self) -> Thresholds:
         """The reflex's calibration, with the signals asked for; refused where the env lacks the sense."""
         cfg = self.config
-        thresholds = Thresholds.load(cfg.reflex_calibration or DEFAULT_REFLEX)
-        check_thresholds(thresholds)
-        if cfg.reflex_signals is not None:
-            thresholds.config = dataclasses.replace(thresholds.config, signals=tuple(cfg.reflex_signals))
+        thresholds = check_thresholds(Thresholds.load(cfg.reflex_calibration or DEFAULT_REFLEX, cfg.reflex_signals))
         if "audio" in thresholds.config.signals and cfg.sensors != "rgbda":
             raise ValueError(
                 f"the reflex listens (signals {', '.join(thresholds.config.signals)}) but EnvConfig.sensors is "
@@ -509,7 +506,7 @@ class BaxterRecoveryEnv(gym.Env):
             "evidence": outcome.evidence,
         }
         if run.reflex is not None:
-            run.summary["reflex"] = _reflex_events(run, from_s=0.0)
+            run.summary["reflex"] = run.reflex.timed_events()
         if run.microphone is not None:
             run.microphone.close()
         return self.config.success_reward / len(self._plan) if run.success else 0.0
@@ -562,9 +559,7 @@ class BaxterRecoveryEnv(gym.Env):
             "damage": self._episode_damage(),
         }
         if self.reflex is not None:
-            info["reflex"] = [
-                event for r in self.runs if r.reflex is not None for event in _reflex_events(r, r.start_s)
-            ]
+            info["reflex"] = [e for r in self.runs if r.reflex is not None for e in r.reflex.timed_events(r.start_s)]
         if over:
             info["success"] = len(self.runs) == len(self._plan) and all(r.success for r in self.runs)
             info["episode"] = [r.summary for r in self.runs]
@@ -593,11 +588,6 @@ class BaxterRecoveryEnv(gym.Env):
             w, h, view, projection, renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK
         )
         return np.asarray(rgba, np.uint8).reshape(h, w, 4)[..., :3].copy()
-
-
-def _reflex_events(run: ActionRun, from_s: float) -> list[dict]:
-    """The reflex's triggers in this action, timed from its start plus `from_s` (the episode's clock: start_s)."""
-    return [event.to_dict() | {"t": round(from_s + event.t - run.execution.start_s, 4)} for event in run.reflex.events]
 
 
 def _no_verdict() -> np.ndarray:

@@ -117,7 +117,8 @@ class Thresholds:
         atomic_write_json(path, document)
 
     @classmethod
-    def load(cls, path: str | Path) -> "Thresholds":
+    def load(cls, path: str | Path, signals: tuple[str, ...] | None = None) -> "Thresholds":
+        """A calibration file; `signals`: watch only these (None: what it was calibrated with)."""
         path = Path(path)
         try:
             document = json.loads(path.read_text())
@@ -126,6 +127,8 @@ class Thresholds:
         if not isinstance(document, dict) or document.get("format") != FORMAT:
             raise ValueError(f"{path}: not a reflex calibration file (format {FORMAT!r} expected)")
         config = document["config"] | {k: tuple(document["config"][k]) for k in ("signals", "phases")}
+        if signals is not None:
+            config["signals"] = tuple(signals)
         return cls(ReflexConfig(**config), document["thresholds"], document["runs"], document.get("discarded", {}))
 
 
@@ -196,6 +199,11 @@ class Reflex:
             self._floor: deque[float] = deque(maxlen=max(3, round(cfg.audio_floor_s / cfg.audio_block_s)))
             self._audio_t = world.time_s
 
+    def timed_events(self, offset_s: float = 0.0) -> list[dict]:
+        """The triggers so far, each timed from the execution's start plus `offset_s` (another clock's origin)."""
+        start = self.execution.start_s
+        return [event.to_dict() | {"t": round(offset_s + event.t - start, 4)} for event in self.events]
+
     def rearm(self) -> None:
         """A new attempt: the reflex may trigger again."""
         self.event = None
@@ -261,8 +269,9 @@ class Reflex:
         return self.event
 
 
-def check_thresholds(thresholds: Thresholds) -> None:
-    """Refuse a calibration that does not cover the paper's actions."""
+def check_thresholds(thresholds: Thresholds) -> Thresholds:
+    """Refuse a calibration that does not cover the paper's actions; else hand it back."""
     missing = [a for a in ACTIONS if a not in thresholds.values]
     if missing:
         raise ValueError(f"the reflex calibration has no thresholds for {', '.join(missing)}")
+    return thresholds
