@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from twin.camera.config import FINO_CROP, CameraConfig, DepthNoiseConfig
 from twin.camera.culling import boxes_outside_view
-from twin.camera.head import Frame, HandView, HeadCamera, SensorClock, frustum_matrix, linearise_depth
+from twin.camera.head import Frame, HeadCamera, SensorClock, View, frustum_matrix, linearise_depth
 from twin.camera.noise import axial_sigma, pixel_normal, sense_depth, sense_rgb
 
 __all__ = [
@@ -13,7 +13,7 @@ __all__ = [
     "CameraConfig",
     "DepthNoiseConfig",
     "Frame",
-    "HandView",
+    "View",
     "HeadCamera",
     "SensorClock",
     "axial_sigma",

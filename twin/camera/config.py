@@ -62,6 +62,13 @@ class CameraConfig:
     the image upright for someone facing the robot across the table: the robot side is at the top, so
     the gripper, which descends into the workspace from above, enters from the bottom of the image
     (as in the FAILURE frames); with roll 0 the robot side is at the bottom and the gripper enters from the top."""
+    calibration_residual_mm: float = 1.0
+    """What the robot's extrinsic calibration gets wrong of the mount's position, per axis (sigma, mm): a careful
+    hand-eye calibration's residual (a perception step reads the pose through it; the domain's mount jitter is
+    what the calibration found)."""
+    calibration_residual_deg: float = 0.1
+    """... and of its orientation, per axis (sigma, deg); each 0.1 deg moves what it sees by ~3 mm at the table
+    (`benchmarks/perception.py`)."""
     region: tuple[int, int, int, int] = FINO_CROP
     """Part of the full image that is rendered and stored: (x0, y0, x1, y1) px, x1/y1 exclusive."""
     size: tuple[int, int] = (224, 224)

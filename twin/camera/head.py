@@ -43,16 +43,17 @@ class Frame:
     """(H, W) uint16 depth along the optical axis, mm; 0 = no reading."""
     segmentation: np.ndarray | None = None
     """(H, W) int32 PyBullet segmentation (body unique id per pixel, -1 = background), when asked for."""
-    hand: HandView | None = None
+    hand: View | None = None
     """The hand-centred window, when the camera renders one (`CameraConfig.hand_window_px`)."""
 
 
 @dataclass
-class HandView:
-    """The head camera's window around the gripper, rendered beside the crop at the same instant."""
+class View:
+    """A window of the head camera's image: the one around the gripper, rendered beside the crop at the same
+    instant, or a perception step's full-resolution still."""
 
     region: tuple[int, int, int, int]
-    """(x0, y0, x1, y1) of the 640x480 image it covers, placed by forward kinematics."""
+    """(x0, y0, x1, y1) of the 640x480 image it covers (the hand's: placed by forward kinematics)."""
     rgb: np.ndarray
     """(h, h, 3) uint8 colour."""
     depth: np.ndarray
@@ -136,6 +137,7 @@ class HeadCamera:
         # Optical axes in a frame with x forward, z up: image right = -y, image down = -z, forward = x.
         optical = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
         self._mount_rotation = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix() @ optical
+        self._calibration: tuple[np.ndarray, np.ndarray] | None = None
         cfg = self.config
         self._culler = ShapeCuller(world, robot.name) if cfg.cull_robot_links and not cfg.shadows else None
         if cfg.hand_window_px:
@@ -147,6 +149,20 @@ class HeadCamera:
         link_pos, link_orn = self.world.link_pose(self.robot.name, self.config.mount_link)
         link_rot = Rotation.from_quat(link_orn).as_matrix()
         return link_pos + link_rot @ self._mount_xyz, link_rot @ self._mount_rotation
+
+    def believed_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """`pose()` as the robot's extrinsic calibration has it: the mount as it is, off by the calibration's
+        residual (`CameraConfig.calibration_residual_*`, drawn once per camera, apart from the noise stream)."""
+        if self._calibration is None:
+            rng = self.rng.spawn(1)[0]  # spawning leaves the frames' noise stream as it was
+            cfg = self.config
+            offset = rng.normal(0.0, cfg.calibration_residual_mm / 1000.0, 3)
+            turn = Rotation.from_rotvec(np.radians(rng.normal(0.0, cfg.calibration_residual_deg, 3))).as_matrix()
+            self._calibration = offset, turn
+        offset, turn = self._calibration
+        link_pos, link_orn = self.world.link_pose(self.robot.name, self.config.mount_link)
+        link_rot = Rotation.from_quat(link_orn).as_matrix()
+        return link_pos + link_rot @ (self._mount_xyz + offset), link_rot @ turn @ self._mount_rotation
 
     def project(
         self, points: np.ndarray, pose: tuple[np.ndarray, np.ndarray] | None = None
@@ -196,10 +212,24 @@ class HeadCamera:
         pose = self.pose()  # once a frame: the window's place and its render share it
         region = self.hand_region(pose)
         side = self.config.hand_size
-        window = dataclasses.replace(self.config, region=region, size=(side, side), full_frame=False)
-        hidden = self._culler.outside(*pose, window) if self._culler else []
-        rgb, depth, _ = self._draw(pose, hidden, window)
+        rgb, depth = self._render_window(pose, region, (side, side))
         return region, rgb, depth
+
+    def _render_window(
+        self, pose: tuple[np.ndarray, np.ndarray], region: tuple[int, int, int, int], size: tuple[int, int]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        window = dataclasses.replace(self.config, region=region, size=size, full_frame=False)
+        hidden = self._culler.outside(*pose, window) if self._culler else []
+        return self._draw(pose, hidden, window)[:2]
+
+    def still(self) -> View:
+        """A noisy frame of the stored region at the sensor's own resolution (one full-image pixel per pixel),
+        for a perception step between frames; it leaves the frame clock and the stored stream alone."""
+        region = self.config.render_region
+        rgb, depth = self._render_window(self.pose(), region, (region[2] - region[0], region[3] - region[1]))
+        return View(
+            region, sense_rgb(rgb, self.config.rgb_noise_std, self.rng), sense_depth(depth, self.config, self.rng)
+        )
 
     def _draw(
         self, pose: tuple[np.ndarray, np.ndarray], hidden: list[int], view: CameraConfig | None = None
@@ -238,7 +268,7 @@ class HeadCamera:
         )
         if self.config.hand_window_px:
             region, rgb, depth = self.render_hand()
-            frame.hand = HandView(
+            frame.hand = View(
                 region, sense_rgb(rgb, self.config.rgb_noise_std, self.rng), sense_depth(depth, self.config, self.rng)
             )
         self.clock.tick(frame.t)
