@@ -100,6 +100,24 @@ def carry_heights(spec, grasp_depth_m: float, clearance_m: float = 0.03) -> dict
     return {"safe_height": round(safe, 6), "transit_height": round(max(ActionContext.transit_height, safe + 0.04), 6)}
 
 
+def corrected_plan(action: str, targets: Targets, params: ActionParams, correction) -> tuple[Targets, ActionParams]:
+    """A plan (copies) moved by `correction` (dx, dy, dz), m: the object is aimed at (dx, dy) from where the plan
+    had it; dz raises a push's contact, or the grasp (the object's top as the plan has it; its bottom stays)."""
+    dx, dy, dz = (float(c) for c in correction)
+    targets, params = copy.deepcopy(targets), copy.deepcopy(params)
+    position = np.asarray(targets.object_position, float) + [dx, dy, 0.0]
+    if action == "push":
+        params.push_contact_height_m = max(0.0, params.push_contact_height_m + dz)
+    else:
+        size = np.asarray(targets.object_size, float).copy()
+        dz = max(dz, 0.005 - size[2])  # an object of 5 mm at least
+        size[2] += dz
+        position[2] += dz / 2
+        targets.object_size = size
+    targets.object_position = position
+    return targets, params
+
+
 class Execution:
     """A seeded action, advanced with `step()`; judge it with `result()` once `done`."""
 
@@ -142,10 +160,11 @@ class Execution:
         )
         self.true_targets = perceive(self.world, self.scene)
         self.targets = targets if targets is not None else copy.deepcopy(self.true_targets)
-        params = copy.deepcopy(params or cfg.params)
-        self.failure.perturb(action, self.targets, params, self.robot.gripper_gap_m(1.0))
+        self.params = copy.deepcopy(params or cfg.params)
+        """How the current attempt executes (the failure's perturbation included)."""
+        self.failure.perturb(action, self.targets, self.params, self.robot.gripper_gap_m(1.0))
         self.oracle = OutcomeOracle(action, self.world, self.scene, self.robot)
-        self.primitive: Primitive = make_primitive(action, self.context, self.targets, params)
+        self.primitive: Primitive = make_primitive(action, self.context, self.targets, self.params)
         self.start_s = self.world.time_s
         self._health_every = max(1, round(cfg.health_check_period_s / cfg.world.timestep_s))
         self._settle_ticks = round(cfg.settle_after_s / cfg.world.timestep_s)
@@ -171,23 +190,29 @@ class Execution:
                 )
         return True
 
-    def retry(self, failure: FailureSpec | None = None) -> None:
+    def retry(self, failure: FailureSpec | None = None, correction=None) -> None:
         """Execute the action again on the same world once the current primitive has ended (e.g. its safe
-        retreat after `primitive.request_stop()`): perceive the targets again (the true ones, perturbed by
-        `failure` once more when the fault persists; None: the nominal perception and parameters) and start a
-        new primitive of the same action, with its own phases. The oracle is kept, so what earlier attempts
-        did (a displaced neighbour, spilled content) still counts in `outcome()`."""
+        retreat after `primitive.request_stop()`), as a new primitive with its own phases. The oracle is kept,
+        so what earlier attempts did (a displaced neighbour, spilled content) still counts in `outcome()`.
+
+        Without `correction`: perceive the targets again (the true ones, perturbed by `failure` once more when
+        the fault persists; None: the nominal perception and parameters). With a `correction` (dx, dy, dz), m:
+        repeat the last attempt's plan (its targets and parameters as the robot acted on them), corrected
+        (`corrected_plan`)."""
         if not self.primitive.done:
             raise RuntimeError(
                 f"{self.action} seed {self.seed}: retry() while the primitive is still running; "
                 "request_stop() it and step until primitive.done first"
             )
         self.true_targets = perceive(self.world, self.scene)
-        self.targets = copy.deepcopy(self.true_targets)
-        params = copy.deepcopy(self.config.params)
-        if failure is not None:
-            failure.perturb(self.action, self.targets, params, self.robot.gripper_gap_m(1.0))
-        self.primitive = make_primitive(self.action, self.context, self.targets, params)
+        if correction is not None:
+            self.targets, self.params = corrected_plan(self.action, self.targets, self.params, correction)
+        else:
+            self.targets = copy.deepcopy(self.true_targets)
+            self.params = copy.deepcopy(self.config.params)
+            if failure is not None:
+                failure.perturb(self.action, self.targets, self.params, self.robot.gripper_gap_m(1.0))
+        self.primitive = make_primitive(self.action, self.context, self.targets, self.params)
         self._settle_ticks = round(self.config.settle_after_s / self.config.world.timestep_s)
         self.done = False
 

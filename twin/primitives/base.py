@@ -96,6 +96,9 @@ class Primitive(abc.ABC):
         self.done = False
         self._stop_requested = False
         self._backoff_m: float | None = None
+        self.grip_position: np.ndarray | None = None
+        """Where the gripper was (forward kinematics) when the manipulation began: the fingers closing, a push
+        stroke starting; None before. What a corrective retry compares with where the object is seen."""
         self._gen: Iterator = self._run()
 
     # --- the stepwise interface -----------------------------------------------------
@@ -195,6 +198,8 @@ class Primitive(abc.ABC):
             self.phases[self.phase][1] = now
         if phase is not None:
             self.phases[phase] = [now, now]
+        if phase == "manipulate":
+            self.grip_position = self.ctx.kinematics_fk()[0].copy()
         self.phase = phase
 
     # --- building blocks ---------------------------------------------------------------
