@@ -15,6 +15,7 @@ from twin.execution import Execution
 from twin.failures import FailureSpec
 from twin.labels import possible_labels
 from twin.oracle import OutcomeOracle, tilt_deg
+from twin.perception import Seen
 from twin.reflex import Reflex
 
 NOMINAL_DURATION_S = {"push": 8.5, "pick_place": 12.0, "pour": 19.6, "put_in_container": 11.3, "stack_tower": 20.6}
@@ -60,6 +61,10 @@ class ActionRun:
     """The reflex beneath the policy (EnvConfig.reflex), watching this action's arm and microphone."""
     touched: dict[str, float] = field(default_factory=dict)
     """Secondaries the robot or a manipulated object touched during the current attempt -> first world time."""
+    seen: Seen | None = None
+    """The object as the head camera saw it before the current attempt (corrective env; None: not found)."""
+    corrections: list[dict] = field(default_factory=list)
+    """Every correction a retry of this action was given: asked, applied (clipped), whether it was clipped."""
 
 
 def oracle_view(run: ActionRun, max_retries: int) -> dict:

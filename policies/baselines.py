@@ -3,7 +3,9 @@
 - `OpenLoop`: always continue (the robot of today);
 - `Oracle`: acts on the oracle's live evidence (`BaxterRecoveryEnv.peek`), the upper bound of what a
   monitor could achieve with these three actions;
-- `Rule`: maps the monitor's verdict to an action per failure type, with thresholds.
+- `Rule`: maps the monitor's verdict to an action per failure type, with thresholds;
+- `CorrectiveRule`, `CorrectiveOracle`: the same decisions in the corrective env, whose retries correct the
+  last plan by what the robot saw (`correction_for`).
 The learned policy lives in `policies.learned`; `policies.factory.make_policy` builds any of them by name.
 """
 
@@ -16,8 +18,9 @@ from typing import Callable
 
 import numpy as np
 
-from policies.env_config import ACTION_NAMES, CONTINUE, PHASES, RETRY, STOP
+from policies.env_config import ACTION_NAMES, CONTINUE, PHASES, RETRY, STOP, env_action
 from twin.labels import ACTIONS, LABELS, possible_labels
+from twin.primitives import ActionParams
 
 POUR_FAILURES = ("overflow", "spill")
 
@@ -33,8 +36,9 @@ class Policy(abc.ABC):
         np.random.seed(None if seed is None else seed % 2**32)
 
     @abc.abstractmethod
-    def act(self, obs: dict) -> int:
-        """One of CONTINUE, STOP, RETRY for this observation (each policy decides its own way)."""
+    def act(self, obs: dict):
+        """One of CONTINUE, STOP, RETRY for this observation (each policy decides its own way); a corrective
+        policy returns the corrective env's action (`env_action`)."""
 
 
 class OpenLoop(Policy):
@@ -153,4 +157,77 @@ class Rule(Policy):
         return no_stop_after_manipulation(choice, PHASES[int(obs["phase"])])
 
 
-__all__ = ["ACTION_NAMES", "OpenLoop", "Oracle", "Policy", "Rule", "RuleConfig"]
+HEIGHT_CORRECTION_MIN_M = 0.015
+"""A grasp's height is corrected only when the object's top is seen this far from the plan's (the still's top
+reads a few mm high: docs/experiments.md)."""
+CONTACT_SLACK_M = 0.005
+"""A push that tipped its object is lowered to the nominal contact height when its plan pushed this much higher."""
+
+
+def correction_for(action: str, failure: str, offset, plan: dict) -> np.ndarray | None:
+    """The correction of a retry after `failure` (the verdict), or None for a plain retry (a fresh perception):
+    after a miss, the plan moved onto the object (`offset`: `BaxterRecoveryEnv.look`'s, or the oracle's true
+    one), its grasp height too where the top is seen that far off; after a push tipped its object, the contact
+    lowered to the nominal height. A collision's retry is a plain one (a fresh route)."""
+    offset = np.asarray(offset, dtype=np.float32)
+    if failure == "miss" and np.any(offset):
+        if action == "push" or abs(offset[2]) < HEIGHT_CORRECTION_MIN_M:
+            offset[2] = 0.0
+        return offset
+    if failure == "overturn" and action == "push":
+        lower = ActionParams().push_contact_height_m - plan["push_contact_height_m"]
+        if lower < -CONTACT_SLACK_M:
+            return np.array([0.0, 0.0, lower], np.float32)
+    return None
+
+
+class CorrectiveRule(Rule):
+    """The rule's decisions; a retry corrected by what the robot saw (`correction_for`, on the monitor's most
+    likely failure; a retry after the reflex stopped the arm, a collision, is a plain one). `look`:
+    `BaxterRecoveryEnv.look`."""
+
+    def __init__(self, look: Callable[[], dict], config: RuleConfig | None = None) -> None:
+        super().__init__(config)
+        self.look = look
+
+    def act(self, obs: dict):
+        decision = super().act(obs)
+        correction = None
+        if decision == RETRY and not obs.get("reflex"):
+            action = ACTIONS[int(obs["action_id"])]
+            kinds = [label for label in possible_labels(action) if label != "success"]
+            probs = np.asarray(obs["probs"], dtype=float)
+            failure = max(kinds, key=lambda label: probs[LABELS.index(label)])
+            view = self.look()
+            correction = correction_for(action, failure, view["offset"], view["plan"])
+        return env_action(decision, correction, corrective=True)
+
+
+class CorrectiveOracle(Oracle):
+    """The oracle's decisions; a retry corrected by where the object really stood (`true_offset`)."""
+
+    def __init__(self, peek: Callable[[], dict], look: Callable[[], dict]) -> None:
+        super().__init__(peek)
+        self.look = look
+
+    def act(self, obs: dict):
+        decision = super().act(obs)
+        correction = None
+        if decision == RETRY and not obs.get("reflex"):
+            evidence = self.peek()
+            failure = "miss" if evidence["missed"] else "overturn" if evidence["tilting"] else "collision"
+            correction = correction_for(evidence["action"], failure, evidence["true_offset"], self.look()["plan"])
+        return env_action(decision, correction, corrective=True)
+
+
+__all__ = [
+    "ACTION_NAMES",
+    "CorrectiveOracle",
+    "CorrectiveRule",
+    "OpenLoop",
+    "Oracle",
+    "Policy",
+    "Rule",
+    "RuleConfig",
+    "correction_for",
+]

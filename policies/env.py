@@ -13,6 +13,10 @@ Actions (Discrete(3))
     the action again (the injected fault persists with probability `fault_persist_prob`, else the nominal
     perception and parameters are used). A retry the scene does not allow (`can_retry` 0: a pour with the
     cup in the gripper, a tipped object, no retries left) acts as a stop.
+    In the corrective env (`corrective=True`) the action is {"decision": Discrete(3), "correction": Box(3)}: a
+    retry with a correction repeats the last attempt's plan moved by it (dx, dy the aim, dz a grasp's height or
+    a push's contact), following the object where the failed attempt moved it (the head camera's perception
+    step before and after); `seen_offset` in the observation and `look()` say what the camera saw.
 Randomisations
     From the env's seed (`reset(seed=)`): the action and the outcome asked for (the generator's mix: paper
     or balanced), the injected cause and its parameters, the scene, the domain (colours, light, sizes,
@@ -50,6 +54,15 @@ from policies.action_run import (
     oracle_view,
     phase,
     progress,
+)
+from policies.correction import (
+    followed_by_camera,
+    parse_action,
+    record_correction,
+    robot_view,
+    see,
+    seen_offset,
+    true_offset,
 )
 from policies.env_config import (
     ACTION_NAMES,
@@ -151,7 +164,7 @@ class BaxterRecoveryEnv(gym.Env):
             )
         self.reflex: Thresholds | None = self._reflex_thresholds() if cfg.reflex else None
         self.audio_samples = round(cfg.decision_interval_s * cfg.audio.sample_rate)
-        self.action_space = spaces.Discrete(len(ACTION_NAMES))
+        self.action_space = self._action_space()
         self.observation_space = self._observation_space()
         self.runs: list[ActionRun] = []
         self.recording: list[tuple[float, np.ndarray, np.ndarray]] = []
@@ -175,6 +188,13 @@ class BaxterRecoveryEnv(gym.Env):
         return thresholds
 
     # --- spaces ------------------------------------------------------------------------------------------------
+    def _action_space(self) -> spaces.Space:
+        decision = spaces.Discrete(len(ACTION_NAMES))
+        if not self.config.corrective:
+            return decision
+        bound = np.asarray(self.config.correction_bound_m, np.float32)
+        return spaces.Dict({"decision": decision, "correction": spaces.Box(-bound, bound, (3,), np.float32)})
+
     def _observation_space(self) -> spaces.Dict:
         cfg = self.config
         obs = {
@@ -187,6 +207,8 @@ class BaxterRecoveryEnv(gym.Env):
         }
         if cfg.reflex:
             obs["reflex"] = spaces.Discrete(2)
+        if cfg.corrective:
+            obs["seen_offset"] = spaces.Box(-1.0, 1.0, (3,), np.float32)
         if cfg.obs_mode == "sensors":
             w, h = self.camera_config.size
             obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
@@ -209,14 +231,10 @@ class BaxterRecoveryEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
-        if not self.action_space.contains(action):
-            raise AssertionError(
-                f"{action!r} ({type(action).__name__}) invalid: the action space is {self.action_space}"
-            )
+        action, correction = parse_action(action, self.action_space, self.config.corrective)
         if not self.runs or self.runs[-1].ended:
             raise RuntimeError("step() after the episode ended; call reset()")
         run = self.runs[-1]
-        action = int(action)
         reward = 0.0
         before = self._time_s
         if action == RETRY and not can_retry(run, self.config.max_retries):
@@ -228,7 +246,7 @@ class BaxterRecoveryEnv(gym.Env):
             run.stopped = True
             run.execution.primitive.request_stop()
             self._advance(run, np.inf, feed=False)
-        elif self._retry(run):
+        elif self._retry(run, record_correction(run, correction, self.config.correction_bound_m, self._time_s)):
             reward -= self.config.retry_cost
         else:  # the retry could not be set up: the action ends as stopped, where the arm is
             run.stopped = run.retry_refused = True
@@ -262,8 +280,24 @@ class BaxterRecoveryEnv(gym.Env):
 
     # --- the oracle's view (for the oracle policy, never for the reward's sake) --------------------------------
     def peek(self) -> dict:
-        """The live evidence of the current attempt (`policies.action_run.oracle_view`), for the oracle policy."""
-        return oracle_view(self.runs[-1], self.config.max_retries)
+        """The live evidence of the current attempt (`policies.action_run.oracle_view`), for the oracle policy;
+        in the corrective env also `true_offset`, the correction that would move the last plan onto the object
+        where it really stood when the attempt began (a retry follows it from there)."""
+        run = self.runs[-1]
+        evidence = oracle_view(run, self.config.max_retries)
+        if self.config.corrective:
+            evidence["true_offset"] = true_offset(run).tolist()
+        return evidence
+
+    # --- the robot's own view (for hand-written policies: no simulator state) ----------------------------------
+    def look(self) -> dict:
+        """What the robot knows of the current attempt beyond the observation: its plan (where it put the object,
+        the object's top, a push's contact height), where the gripper was when the manipulation began (forward
+        kinematics; None before), and the object as the head camera saw it before the attempt (`twin.perception`;
+        None: not found). `offset`: the correction that would move the plan onto what was seen (zeros unseen)."""
+        if not self.config.corrective:
+            raise RuntimeError("look() is the corrective env's (EnvConfig.corrective)")
+        return robot_view(self.runs[-1])
 
     def _note_contacts(self, run: ActionRun) -> None:
         """Remember the secondaries the robot, or an object it handles, touches now (the attempt's collisions)."""
@@ -355,6 +389,8 @@ class BaxterRecoveryEnv(gym.Env):
         run.last_frame_t = run.attempt_start
         if run.reflex is not None:
             run.reflex.rearm()
+        if self.config.corrective:
+            run.seen = see(run)
         if self.monitor is not None:
             self.monitor.stream.reset()
         self._probs = _no_verdict()
@@ -438,9 +474,10 @@ class BaxterRecoveryEnv(gym.Env):
             return False
         return True
 
-    def _retry(self, run: ActionRun) -> bool:
-        """Stop, retreat, put a held object back, perceive again and start the action over; False where the
-        retreat or the put-back could not be planned (the action then ends as stopped)."""
+    def _retry(self, run: ActionRun, correction: np.ndarray | None = None) -> bool:
+        """Stop, retreat, put a held object back, perceive again (or, with a `correction`, take the last plan
+        corrected) and start the action over; False where the retreat or the put-back could not be planned (the
+        action then ends as stopped)."""
         execution = run.execution
         primitive = execution.primitive
         if not primitive.done:
@@ -463,8 +500,12 @@ class BaxterRecoveryEnv(gym.Env):
             )
             if not self._run_primitive(run, put_back) or held_object(run) is not None:
                 return False
+        if correction is not None:  # the plan follows the object where the failed attempt moved it
+            followed = followed_by_camera(run)
+            run.corrections[-1]["followed"] = np.round(followed[:2], 5).tolist()
+            correction = correction + followed
         persists = not run.failure.nominal and self.np_random.random() < self.config.fault_persist_prob
-        execution.retry(run.failure if persists else None)
+        execution.retry(run.failure if persists else None, correction)  # drawn either way: episodes stay paired
         run.retries += 1
         run.attempt_oracle = self._attempt_oracle(execution)
         run.touched = {}
@@ -507,6 +548,8 @@ class BaxterRecoveryEnv(gym.Env):
         }
         if run.reflex is not None:
             run.summary["reflex"] = run.reflex.timed_events()
+        if self.config.corrective:
+            run.summary["corrections"] = run.corrections
         if run.microphone is not None:
             run.microphone.close()
         return self.config.success_reward / len(self._plan) if run.success else 0.0
@@ -529,6 +572,8 @@ class BaxterRecoveryEnv(gym.Env):
         }
         if run.reflex is not None:
             obs["reflex"] = int(run.reflex.triggered)
+        if self.config.corrective:
+            obs["seen_offset"] = np.clip(seen_offset(run), -1.0, 1.0).astype(np.float32)
         if self.config.obs_mode == "sensors":
             obs["rgb"] = run.frame.rgb.copy()
             obs["depth"] = run.frame.depth.astype(np.uint16, copy=True)
@@ -560,6 +605,8 @@ class BaxterRecoveryEnv(gym.Env):
         }
         if self.reflex is not None:
             info["reflex"] = [e for r in self.runs if r.reflex is not None for e in r.reflex.timed_events(r.start_s)]
+        if self.config.corrective:
+            info["corrections"] = [c for r in self.runs for c in r.corrections]
         if over:
             info["success"] = len(self.runs) == len(self._plan) and all(r.success for r in self.runs)
             info["episode"] = [r.summary for r in self.runs]

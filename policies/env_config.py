@@ -8,6 +8,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from policies import TASKS, reward
 from twin.audio import AudioConfig
 from twin.domain import DomainConfig
@@ -15,6 +17,23 @@ from twin.execution import ExecutionConfig
 from twin.generate import MIXES
 
 CONTINUE, STOP, RETRY = 0, 1, 2
+CORRECTION_MIN_M = 0.002
+"""A corrective retry's correction below this on every axis asks for a plain retry (a fresh perception)."""
+
+
+def env_action(decision: int, correction=None, corrective: bool = False):
+    """The env's action for a decision: the decision itself, or in the corrective env {"decision", "correction"}
+    (no correction: zeros, a plain retry)."""
+    if not corrective:
+        return int(decision)
+    return {"decision": int(decision), "correction": np.zeros(3, np.float32) if correction is None else correction}
+
+
+def decision_of(action) -> int:
+    """The continue/stop/retry decision of an env action (either form)."""
+    return int(action["decision"]) if isinstance(action, dict) else int(action)
+
+
 ACTION_NAMES = ("continue", "stop", "retry")
 PHASES = ("approach", "manipulate", "retreat", "idle")
 OBS_MODES = ("state", "sensors")
@@ -48,6 +67,16 @@ class EnvConfig:
     """The reflex's thresholds (`fino-twin calibrate-reflex`); None: the shipped ones (`DEFAULT_REFLEX`)."""
     reflex_signals: tuple[str, ...] | None = None
     """What may trigger the reflex ("torque", "audio"); None: what its calibration watched."""
+    corrective: bool = False
+    """The corrective retry: the action becomes {"decision": continue/stop/retry, "correction": (dx, dy, dz) m},
+    the correction clipped to `correction_bound_m` (and reported in `info`). A retry with a correction of at
+    least `CORRECTION_MIN_M` on some axis repeats the last attempt's plan, corrected
+    (`twin.execution.corrected_plan`); a smaller one is a plain retry. The observation then carries
+    `seen_offset`: the correction that would move the last plan onto the object as the head camera saw it
+    before the attempt (`BaxterRecoveryEnv.look`)."""
+    correction_bound_m: tuple[float, float, float] = (0.15, 0.15, 0.1)
+    """The largest correction on each axis (dx, dy, dz), m: beyond the largest miss a fault makes (a grasp
+    misaligned by half the object, half the open gripper and 3 cm; a height overestimated by 9 cm)."""
     decision_interval_s: float = 0.5
     """Simulated time between two decisions."""
     obs_mode: str = "state"
@@ -136,6 +165,10 @@ class EnvConfig:
                 raise ValueError(f"EnvConfig.{name} must be in [0, 1], got {getattr(self, name)}")
         if self.max_retries < 0:
             raise ValueError(f"EnvConfig.max_retries must be >= 0, got {self.max_retries}")
+        if len(self.correction_bound_m) != 3 or not all(b > 0 for b in self.correction_bound_m):
+            raise ValueError(
+                f"EnvConfig.correction_bound_m is three positive bounds (dx, dy, dz), m, got {self.correction_bound_m}"
+            )
         if self.camera_size is not None and self.camera_size < 8:
             raise ValueError(f"EnvConfig.camera_size must be at least 8 px, got {self.camera_size}")
 

@@ -22,7 +22,7 @@ from monitor.train import seed_everything
 from policies import ENV_IDS
 from policies import POLICIES as POLICY_NAMES
 from policies.baselines import RuleConfig
-from policies.env_config import env_config
+from policies.env_config import decision_of, env_action, env_config
 from policies.factory import make_policy
 from policies.gifs import write_episode_gif
 from policies.learned import QPolicy, learned_with
@@ -155,9 +155,13 @@ def run_episode(job: Job) -> dict:
         policy.reset(job.seed)
         obs, info = env.reset(seed=job.seed, options=job.options or None)
         total, decisions = 0.0, []
+        corrective = env.unwrapped.config.corrective
         while True:
-            action = int(policy.act(obs))
-            decisions.append((round(info["time_s"], 3), action, round(1.0 - float(obs["probs"][0]), 4)))
+            action = policy.act(obs)
+            decision = decision_of(action)
+            decisions.append((round(info["time_s"], 3), decision, round(1.0 - float(obs["probs"][0]), 4)))
+            if not isinstance(action, dict):  # a policy without corrections, in the corrective env: plain retries
+                action = env_action(decision, corrective=corrective)
             obs, reward, terminated, truncated, info = env.step(action)
             total += reward
             if terminated or truncated:
@@ -202,6 +206,7 @@ def episode_record(job: Job, info: dict, total: float, decisions: list, truncate
         "retries": int(info["retries"]),
         "intervened": bool(info["stopped"] or info["retries"]),
         "reflex_triggers": len(info["reflex"]) if "reflex" in info else None,
+        "corrected_retries": sum(c["corrective"] for c in info["corrections"]) if "corrections" in info else None,
         "failure_onset": any(o is not None for o in onsets),
         "detected": any(o is not None and a is not None for o, a in zip(onsets, alarms)),
         "time_to_detection_s": float(np.mean(detection)) if detection else None,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from policies import POLICIES
-from policies.baselines import OpenLoop, Oracle, Policy, Rule, RuleConfig
+from policies.baselines import CorrectiveOracle, CorrectiveRule, OpenLoop, Oracle, Policy, Rule, RuleConfig
 from policies.learned import QPolicy
 
 
@@ -18,14 +18,18 @@ def make_policy(
     ppo_path: str | Path | None = None,
 ) -> Policy:
     """The policy called `name`; the oracle needs the (unwrapped) env it peeks into, `learned` and `ppo` their
-    files (and `ppo` the env, whose monitor and spaces its checkpoint must match)."""
+    files (and `ppo` the env, whose monitor and spaces its checkpoint must match). In the corrective env
+    (`EnvConfig.corrective`) the rule and the oracle are their corrective variants."""
+    corrective = env is not None and env.unwrapped.config.corrective
     if name == "open_loop":
         return OpenLoop()
     if name == "rule":
-        return Rule(rule)
+        return CorrectiveRule(env.unwrapped.look, rule) if corrective else Rule(rule)
     if name == "oracle":
         if env is None:
             raise ValueError("the oracle policy needs the env whose evidence it reads")
+        if corrective:
+            return CorrectiveOracle(env.unwrapped.peek, env.unwrapped.look)
         return Oracle(env.unwrapped.peek)
     if name == "learned":
         if learned_path is None:

@@ -107,7 +107,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--reflex",
-        type=_reflex_settings,
+        type=_switch_settings,
         default=("off",),
         metavar="off|on|off,on",
         help="on: the reflex beneath the policy (joint torques and the microphone against thresholds calibrated "
@@ -120,6 +120,15 @@ def _common(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="the reflex's thresholds (fino-twin calibrate-reflex; default: the shipped ones)",
+    )
+    p.add_argument(
+        "--corrective",
+        type=_switch_settings,
+        default=("off",),
+        metavar="off|on|off,on",
+        help="on: corrective retries (the action carries a correction of the last plan; the rule and the oracle "
+        "move a missed grasp or push onto the object as the head camera saw it, lower a push that tipped its "
+        "object); off,on: both, swept as --interval is",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -276,7 +285,7 @@ def _floats(text: str) -> tuple[float, ...]:
     return values
 
 
-def _reflex_settings(text: str) -> tuple[str, ...]:
+def _switch_settings(text: str) -> tuple[str, ...]:
     values = tuple(text.split(","))
     if not values or any(v not in ("off", "on") for v in values) or len(set(values)) < len(values):
         raise argparse.ArgumentTypeError(f"{text!r}: expected off, on or off,on")
@@ -284,23 +293,26 @@ def _reflex_settings(text: str) -> tuple[str, ...]:
 
 
 def _settings(args) -> list[dict]:
-    """Every (interval, reflex) setting asked for: one, or the grid of a sweep."""
+    """Every (interval, reflex, corrective) setting asked for: one, or the grid of a sweep."""
     intervals = args.interval or (None,)
-    return [{"interval": i, "reflex": r} for r in args.reflex for i in intervals]
+    return [
+        {"interval": i, "reflex": r, "corrective": c} for c in args.corrective for r in args.reflex for i in intervals
+    ]
 
 
 def _one_setting(args) -> dict:
-    """The one (interval, reflex) setting a training runs at; a sweep is refused."""
+    """The one (interval, reflex, corrective) setting a training runs at; a sweep is refused."""
     settings = _settings(args)
     if len(settings) > 1:
         raise ValueError(
-            "train-policy learns at one setting: give one --interval and one --reflex (a sweep is for recover)"
+            "train-policy learns at one setting: give one --interval, one --reflex and one --corrective "
+            "(a sweep is for recover)"
         )
     return settings[0]
 
 
 def _env_overrides(args, setting: dict) -> dict:
-    env = {"sensors": args.sensors, "reflex": setting["reflex"] == "on"}
+    env = {"sensors": args.sensors, "reflex": setting["reflex"] == "on", "corrective": setting["corrective"] == "on"}
     if args.reflex_calibration is not None:
         env["reflex_calibration"] = str(args.reflex_calibration)
     if args.fault_persist is not None:
@@ -374,7 +386,7 @@ def _recover(args) -> int:
 
 def _setting_name(setting: dict) -> str:
     interval = "default" if setting["interval"] is None else f"{setting['interval']:g}s"
-    return f"interval-{interval}-reflex-{setting['reflex']}"
+    return f"interval-{interval}-reflex-{setting['reflex']}-corrective-{setting['corrective']}"
 
 
 def _train_policy(args) -> int:

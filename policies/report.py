@@ -24,13 +24,16 @@ POLICY_COLOURS = {
 
 
 def summary_table(result: dict) -> str:
-    """The Markdown table of the figures, one row per policy (with the reflex on, its triggers too)."""
+    """The Markdown table of the figures, one row per policy (with the reflex on, its triggers too; with
+    corrective retries, how many a retry was corrected)."""
     reflex = any("reflex_triggers" in s for s in result["summary"].values())
+    corrective = any("corrected_retries" in s for s in result["summary"].values())
     rows = [
         "| policy | episodes | task success | damage | time to detection (s) | failures detected | "
         "false stops (nominal) | false stops (open-loop successes) | retries | reward |"
-        + (" reflex triggers | reflex on nominal |" if reflex else ""),
-        "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if reflex else ""),
+        + (" reflex triggers | reflex on nominal |" if reflex else "")
+        + (" corrected retries |" if corrective else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if reflex else "") + ("---|" if corrective else ""),
     ]
     for policy, s in result["summary"].items():
         paired = s.get("false_stops_on_successes")
@@ -49,6 +52,8 @@ def summary_table(result: dict) -> str:
         if reflex:
             on = "reflex_triggers" in s
             cells += [fmt(s["reflex_triggers"]), fmt(s["reflex_on_nominal"], percent=True)] if on else ["-", "-"]
+        if corrective:
+            cells.append(fmt(s["corrected_retries"]) if "corrected_retries" in s else "-")
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -229,27 +234,31 @@ def _bars(ax, names: list[str], stats: list[dict], scale: float, ylabel: str) ->
 
 
 def write_sweep(out: Path, results: list[tuple[dict, dict]]) -> Path:
-    """The report of a sweep over decision intervals and the reflex (each setting's own report lies in its
-    folder): sweep.md, one row per setting and policy, and damage against interval (damage_interval.png)."""
+    """The report of a sweep over decision intervals, the reflex and corrective retries (each setting's own report
+    lies in its folder): sweep.md, one row per setting and policy, and damage against interval
+    (damage_interval.png)."""
     from policies.env_config import EnvConfig
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     default = EnvConfig().decision_interval_s
     rows = [
-        "| interval (s) | reflex | policy | task success | damage | false stops (nominal) | displacement (cm) |",
-        "|---|---|---|---|---|---|---|",
+        "| interval (s) | reflex | corrective | policy | task success | damage | false stops (nominal) | "
+        "displacement (cm) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     series: dict[str, list[tuple[float, dict]]] = {}
     for setting, result in results:
         interval = setting["interval"] if setting["interval"] is not None else default
         for policy, s in result["summary"].items():
             rows.append(
-                f"| {interval:g} | {setting['reflex']} | {policy} | {fmt(s['success'], percent=True)} | "
+                f"| {interval:g} | {setting['reflex']} | {setting.get('corrective', 'off')} | {policy} | "
+                f"{fmt(s['success'], percent=True)} | "
                 f"{fmt(s['damage'])} | {fmt(s['false_stops'], percent=True)} | "
                 f"{fmt(s['damage_terms']['displacement_cm'], digits=1)} |"
             )
-            series.setdefault(f"{policy}, reflex {setting['reflex']}", []).append((interval, s["damage"]))
+            name = f"{policy}, reflex {setting['reflex']}, corrective {setting.get('corrective', 'off')}"
+            series.setdefault(name, []).append((interval, s["damage"]))
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.8))
     for name, points in series.items():

@@ -62,6 +62,8 @@ def summarise(records: list[dict], seed: int = 0) -> dict:
             "reflex_triggers": bootstrap_mean([r["reflex_triggers"] for r in ok], seed),
             "reflex_on_nominal": wilson(sum(r["reflex_triggers"] > 0 for r in nominal), len(nominal)),
         }
+    if any(r.get("corrected_retries") is not None for r in ok):  # corrective retries were on
+        reflex["corrected_retries"] = bootstrap_mean([r["corrected_retries"] for r in ok], seed)
     return {
         "episodes": len(ok),
         "errors": len(records) - len(ok),
@@ -110,7 +112,7 @@ def headline(result: dict) -> dict:
         }
 
     keys = ("success", "damage", "time_to_detection_s", "detected", "false_stops", "retries", "reward")
-    keys += ("reflex_triggers", "reflex_on_nominal")  # with the reflex on
+    keys += ("reflex_triggers", "reflex_on_nominal", "corrected_retries")  # with the reflex, corrective retries on
     out = {
         p: {k: brief(s[k]) for k in keys if k in s} | {"episodes": s["episodes"], "errors": s["errors"]}
         for p, s in result["summary"].items()

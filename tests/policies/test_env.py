@@ -264,3 +264,65 @@ def test_reflex_stops_the_arm_and_shows_in_obs_and_info(tmp_path, fast) -> None:
 def test_reflex_that_listens_needs_the_microphone(tmp_path, fast) -> None:
     with pytest.raises(ValueError, match="the reflex listens .* EnvConfig.sensors is 'rgbd'"):
         BaxterRecoveryEnv(reflex=True, sensors="rgbd", **fast)
+
+
+def corrective_retry_after_a_miss(seed: int, correct: bool):
+    """A pick-and-place whose miss persists on every retry, retried once the grasp has missed: with the
+    correction the robot's own look measured, or with none (a plain retry). The env and the last info."""
+    env = BaxterRecoveryEnv(
+        task="pick_place",
+        sensors="rgbd",
+        randomise_domain=False,
+        camera_size=16,
+        fault_persist_prob=1.0,
+        corrective=True,
+        max_retries=1,
+    )
+    env.reset(seed=seed, options={"intended": "miss"})
+    keep_going = {"decision": CONTINUE, "correction": np.zeros(3)}
+    while not env.peek()["missed"]:
+        env.step(keep_going)
+    look, truth = env.look(), env.peek()["true_offset"]
+    correction = np.array(look["offset"]) if correct else np.zeros(3)
+    obs, *_, info = env.step({"decision": RETRY, "correction": correction})
+    while not info.get("episode"):
+        obs, _, _, _, info = env.step(keep_going)
+    env.close()
+    return look, truth, info
+
+
+def test_a_corrective_retry_moves_a_persistent_miss_onto_the_object_the_camera_saw():
+    look, truth, plain = corrective_retry_after_a_miss(0, correct=False)
+    assert not plain["success"] and plain["corrections"][0]["corrective"] is False  # the same plan misses again
+    look, truth, corrected = corrective_retry_after_a_miss(0, correct=True)
+    assert look["seen"] is not None and look["grip"] is not None
+    assert np.hypot(*np.subtract(look["offset"][:2], truth[:2])) < 0.015  # the camera's measure, near the truth
+    assert np.hypot(*look["offset"][:2]) > 0.03  # a miss by more than the grasp tolerates
+    (record,) = corrected["corrections"]
+    assert (
+        record["corrective"] and not record["clipped"] and record["applied"] == pytest.approx(look["offset"], abs=1e-4)
+    )
+    assert corrected["success"] and corrected["episode"][0]["retries"] == 1
+
+
+def test_corrective_actions_are_checked_and_clipped(fast):
+    env = BaxterRecoveryEnv(corrective=True, **fast)
+    check_env(env, skip_render_check=True)  # gymnasium's contract holds for the Dict action too
+    assert set(env.action_space.spaces) == {"decision", "correction"}
+    assert env.observation_space["seen_offset"].shape == (3,)
+    env.reset(seed=0, options={"action": "push", "intended": "success"})
+    with pytest.raises(AssertionError, match="the corrective env takes"):
+        env.step(CONTINUE)
+    with pytest.raises(AssertionError, match="three finite numbers"):
+        env.step({"decision": RETRY, "correction": [0.0, np.nan, 0.0]})
+    bound = np.array(env.config.correction_bound_m)
+    obs, *_, info = env.step({"decision": RETRY, "correction": [1.0, -1.0, 0.0]})
+    record = info["corrections"][-1]
+    assert record["clipped"] and record["asked"] == [1.0, -1.0, 0.0]
+    assert record["applied"] == pytest.approx([bound[0], -bound[1], 0.0])  # clipped, and said so
+    assert obs["retries"] == 1
+    obs, *_, info = env.step({"decision": RETRY, "correction": [0.001, 0.0, -0.001]})
+    assert info["corrections"][-1]["corrective"] is False  # under the least correction: a plain retry
+    env.close()
+    with pytest.raises(ValueError, match="correction_bound_m"):
+        EnvConfig(corrective=True, correction_bound_m=(0.1, 0.0, 0.1)).check()

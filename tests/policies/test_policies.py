@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from policies.baselines import Oracle, Rule, RuleConfig
+from policies.baselines import Oracle, Rule, RuleConfig, correction_for
 from policies.env import CONTINUE, PHASES, RETRY, STOP, BaxterRecoveryEnv
 from policies.factory import make_policy
 from policies.learned import QPolicy, learned_with, state_key
@@ -273,3 +273,16 @@ def test_the_closed_loop_goals_are_judged_at_their_stated_bounds():
     assert not any(
         met(80, 0.16)[name] for name in ("rule success >= open_loop + 35 points", "rule damage <= 50% of open_loop's")
     )
+
+
+def test_a_corrective_retry_moves_a_miss_and_lowers_a_tipping_push():
+    plan = {"push_contact_height_m": 0.012}
+    moved = correction_for("pick_place", "miss", [0.03, -0.02, -0.004], plan)
+    np.testing.assert_allclose(moved, [0.03, -0.02, 0.0], atol=1e-7)  # a top seen 4 mm low is the still's bias
+    np.testing.assert_allclose(correction_for("pick_place", "miss", [0.0, 0.01, -0.07], plan), [0.0, 0.01, -0.07])
+    np.testing.assert_allclose(correction_for("push", "miss", [0.05, 0.0, 0.03], plan), [0.05, 0.0, 0.0])
+    lowered = correction_for("push", "overturn", [0.0, 0.0, 0.0], {"push_contact_height_m": 0.2})
+    np.testing.assert_allclose(lowered, [0.0, 0.0, 0.012 - 0.2], atol=1e-7)  # down to the nominal contact
+    assert correction_for("push", "overturn", [0.0, 0.0, 0.0], plan) is None  # already low: a plain retry
+    assert correction_for("stack_tower", "collision", [0.04, 0.0, 0.0], plan) is None  # a fresh route instead
+    assert correction_for("pick_place", "miss", [0.0, 0.0, 0.0], plan) is None  # nothing seen: a fresh look

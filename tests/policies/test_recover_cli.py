@@ -243,8 +243,8 @@ def test_recover_sweeps_intervals_and_the_reflex_on_the_same_episodes(tiny_monit
     assert ["reflex_triggers" in s["policies"]["open_loop"] for s in sweep] == [False, False, True, True]
     # the open loop never acts, so the interval changes only when it is asked: the same episode, the same outcome
     assert len({s["policies"]["open_loop"]["success"]["value"] for s in sweep[:2]}) == 1
-    for name in ("interval-0.25s-reflex-off", "interval-0.5s-reflex-on"):
+    for name in ("interval-0.25s-reflex-off-corrective-off", "interval-0.5s-reflex-on-corrective-off"):
         assert (out / name / "summary.md").is_file()
     table = (out / "sweep.md").read_text()
-    assert "| 0.25 | off | open_loop |" in table and "| 0.5 | on | open_loop |" in table
+    assert "| 0.25 | off | off | open_loop |" in table and "| 0.5 | on | off | open_loop |" in table
     assert (out / "damage_interval.png").stat().st_size > 0
