@@ -68,16 +68,24 @@ class ConvLSTM(nn.Module):
         # where each gate's chunk is one contiguous block (elementwise ops on strided chunks are much slower).
         gates_x = self.input_conv(_channels_last(x.flatten(0, 1))).contiguous()
         gates_x = gates_x.unflatten(0, (B, T))  # (B, T, 4*C_hid, H, W)
-        h = c = None
+        state = None
         outputs = []
         for t in range(T):
-            gates = gates_x[:, t] if h is None else gates_x[:, t] + self.hidden_conv(h)  # h_0 = 0: skip the conv
-            i, f, o, g = gates.chunk(4, dim=1)  # each (B, C_hid, H, W)
-            i, f, o, g = torch.sigmoid(i), torch.sigmoid(f), torch.sigmoid(o), torch.tanh(g)
-            c = i * g if c is None else f * c + i * g  # c_0 = 0
-            h = o * torch.tanh(c)
-            outputs.append(h)
+            state = self._cell(gates_x[:, t], state)
+            outputs.append(state[0])
         return torch.stack(outputs, dim=1)
+
+    def step(self, x: Tensor, state: tuple[Tensor, Tensor] | None) -> tuple[Tensor, Tensor]:
+        """One time step: x (B, C_in, H, W) from `state` (h, c) (None: the zero initial state) -> (h, c)."""
+        return self._cell(self.input_conv(x), state)
+
+    def _cell(self, gates_x: Tensor, state: tuple[Tensor, Tensor] | None) -> tuple[Tensor, Tensor]:
+        # h_0 = c_0 = 0: the recurrent conv and the forget term are skipped at the first step
+        gates = gates_x if state is None else gates_x + self.hidden_conv(state[0])
+        i, f, o, g = gates.chunk(4, dim=1)  # each (B, C_hid, H, W)
+        i, f, o, g = torch.sigmoid(i), torch.sigmoid(f), torch.sigmoid(o), torch.tanh(g)
+        c = i * g if state is None else f * state[1] + i * g
+        return o * torch.tanh(c), c
 
 
 class VisionBlock(nn.Module):
@@ -216,6 +224,33 @@ class FinoNet(nn.Module):
             self._refuse("stem", stem)
         return self._from_stem(stem, mfcc)
 
+    def recurrent_step(self, stem: Tensor, state: list | None) -> list[tuple[Tensor, Tensor]]:
+        """One frame's stem (*config.stem_shape) through the ConvLSTMs, from `state` (per block the (h, c) of the
+        views as a batch; None: the start) -> the new state: a verdict carried from frame to frame."""
+        x = stem.unflatten(0, (self.config.views, -1))  # (views, f1, s1, s1)
+        new = []
+        for k, block in enumerate(self.blocks):
+            if k:
+                x = block.convs(_channels_last(x))
+            new.append(block.lstm.step(x, None if state is None else state[k]))
+            x = new[-1][0]
+        return new
+
+    def forward_from_state(self, state: list, stem: Tensor, mfcc: Tensor | None) -> Tensor:
+        """Logits (1, num_classes) from a carried `state` (`recurrent_step`), the latest frame's `stem` (the
+        shortcut's) and the mfcc (1, W, n_mfcc): what `forward_from_stem` gives on the frames the state saw."""
+        cfg = self.config
+        if cfg.uses_audio:
+            mfcc = _expect("mfcc", mfcc, (1, cfg.audio_windows, cfg.n_mfcc), f"FinoNet-{cfg.modalities}")
+        else:
+            self._refuse("mfcc", mfcc)
+        last = state[-1][0]  # (views, f3, s3, s3)
+        features = last.mean(dim=(2, 3)) if cfg.pooled else last.flatten(1)
+        if cfg.stem_shortcut:
+            views = stem.unflatten(0, (cfg.views, -1))
+            features = torch.cat([features, views.mean(dim=(2, 3)), views.amax(dim=(2, 3))], dim=1)
+        return self._classify(features.flatten()[None], mfcc)
+
     # -- internals ----------------------------------------------------------------------------------------------
     def _refuse(self, name: str, x: Tensor | None) -> None:
         if x is not None:
@@ -238,9 +273,14 @@ class FinoNet(nn.Module):
                 raise ValueError(f"frames and mfcc disagree on the batch size: {stem.shape[0]} vs {mfcc.shape[0]}")
         else:
             self._refuse("mfcc", mfcc)
+        return self._classify(self._vision(stem) if cfg.uses_vision else None, mfcc)
+
+    def _classify(self, vision: Tensor | None, mfcc: Tensor | None) -> Tensor:
+        # vision (B, vision_features) and/or mfcc -> logits / temperature
+        cfg = self.config
         features = []  # (B, vision_features) and/or (B, audio_features)
-        if cfg.uses_vision:
-            features.append(self._vision(stem))
+        if vision is not None:
+            features.append(vision)
         if cfg.uses_audio:
             features.append(self._audio(mfcc))
         return self.head(torch.cat(features, dim=1) if len(features) > 1 else features[0]) / self.temperature
@@ -301,6 +341,17 @@ class FinoNetEnsemble(nn.Module):
         """stem (B, T, members * C, H, W) from `frame_stem` (None without vision), mfcc -> as `forward`."""
         stems = stem.chunk(len(self.members), dim=2) if stem is not None else [None] * len(self.members)
         return self._mean([member.forward_from_stem(s, mfcc) for member, s in zip(self.members, stems)])
+
+    def recurrent_step(self, stem: Tensor, state: list | None) -> list:
+        """As FinoNet.recurrent_step, every member's on its part of the stem: -> one state per member."""
+        stems = stem.chunk(len(self.members), dim=0)
+        states = state or [None] * len(self.members)
+        return [member.recurrent_step(s, st) for member, s, st in zip(self.members, stems, states)]
+
+    def forward_from_state(self, state: list, stem: Tensor, mfcc: Tensor | None) -> Tensor:
+        """As FinoNet.forward_from_state, from `recurrent_step`'s member states."""
+        stems = stem.chunk(len(self.members), dim=0)
+        return self._mean([member.forward_from_state(st, s, mfcc) for member, st, s in zip(self.members, state, stems)])
 
     def _mean(self, logits: list[Tensor]) -> Tensor:
         log_probs = torch.stack([torch.log_softmax(z, dim=1) for z in logits])  # (members, B, classes)

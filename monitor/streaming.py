@@ -6,7 +6,13 @@ beside its difference from the first visible frame, the first frame of every eva
 grows by the windows the new audio completes. `predict()` samples the cached stems exactly as the batch
 pipeline samples frames for the execution seen so far (evenly spaced, 4 approach + 4 retreat) and runs only
 the recurrent rest of the network (`forward_from_stem`), so its answer equals the batch model's on the same
-frames and audio.
+frames and audio: the paper's decision, for evaluation.
+
+`predict_incremental()` is the decision at camera rate: the ConvLSTMs' state is carried from frame to frame
+instead (`FinoNet.recurrent_step`), committing a frame every `stride_s` of the execution (the spacing the
+sampled frames had in training, where a whole execution gave 8), and a decision costs one step on the latest
+frame from that state, not the 8-frame recurrence. Its frames are not the sampled decision's, so its verdict
+differs from it (`benchmarks/incremental_verdict.py` measures both).
 
     monitor = StreamingMonitor("runs/detect-rgbda-compact-s0/best.pt")
     monitor.reset(phases=planned_phases)          # optional approach/retreat times of this execution
@@ -24,6 +30,9 @@ import torch
 
 from monitor import features
 from monitor.checkpoint import Checkpoint, load_checkpoint
+
+INCREMENTAL_STRIDE_S = 1.5
+"""The incremental verdict's default spacing of committed frames: 8 sampled frames over a 12 s execution."""
 
 
 class StreamingMonitor:
@@ -43,10 +52,18 @@ class StreamingMonitor:
         self.labels = self.ckpt.labels
         self.reset()
 
-    def reset(self, phases: dict | None = None) -> None:
+    def reset(self, phases: dict | None = None, stride_s: float = INCREMENTAL_STRIDE_S) -> None:
         """Forget everything seen; start a new execution, optionally with its approach/retreat times
-        ({"approach": [t0, t1], "retreat": [t0, t1]}, sim seconds) for the phase-based frame sampling."""
+        ({"approach": [t0, t1], "retreat": [t0, t1]}, sim seconds) for the phase-based frame sampling, and the
+        incremental verdict's spacing of committed frames (`stride_s`: e.g. the action's expected duration / 8)."""
+        if not stride_s > 0:
+            raise ValueError(f"stride_s must be positive, got {stride_s}")
         self.phases = phases
+        self.stride_s = float(stride_s)
+        self._state = None  # the incremental verdict's recurrent state, over the committed frames
+        self._committed: int | None = None  # the last frame it committed
+        self._next_commit_t = -np.inf
+        self._scanned = 0  # visible frames the incremental verdict has considered
         self._times: list[float] = []
         self._visible: list[bool] = []
         self._frames: dict[
@@ -123,7 +140,7 @@ class StreamingMonitor:
     @torch.no_grad()
     def predict(self) -> dict[str, float]:
         """Class probabilities from what has been seen so far."""
-        stem = mfcc = None
+        stem = None
         if self.mcfg.uses_vision:
             if not any(self._visible):
                 raise ValueError(f"no visible frame yet ({self.frames_seen} updates, all occluded or none)")
@@ -135,12 +152,37 @@ class StreamingMonitor:
                 until=self._times[-1],
             )
             stem = torch.stack([self._stem(int(i), int(idx[0])) for i in idx])[None]
-        if self.mcfg.uses_audio:
-            if not self._windows and self._pending.size == 0:
-                raise ValueError("no audio yet: an audio model needs the audio chunks in update()")
-            windows = (
-                np.concatenate(self._windows) if self._windows else np.zeros((0, self.features.n_mfcc), np.float32)
-            )
-            mfcc = torch.from_numpy(features.fit_windows(windows, self.features.audio_windows))[None]
-        probs = torch.softmax(self.model.forward_from_stem(stem, mfcc), dim=1)[0]
+        probs = torch.softmax(self.model.forward_from_stem(stem, self._mfcc()), dim=1)[0]
         return dict(zip(self.labels, probs.tolist()))
+
+    @torch.no_grad()
+    def predict_incremental(self) -> dict[str, float]:
+        """Class probabilities from the carried recurrent state and the latest visible frame (see the module)."""
+        if not self.mcfg.uses_vision:
+            return self.predict()  # audio alone: nothing recurrent to carry, the decision is cheap
+        visible = np.flatnonzero(self._visible)
+        if visible.size == 0:
+            raise ValueError(f"no visible frame yet ({self.frames_seen} updates, all occluded or none)")
+        reference = int(visible[0])
+        for i in visible[self._scanned :]:  # commit the first frame, then one at or past every stride mark
+            t = self._times[i]
+            if t >= self._next_commit_t - 1e-9:
+                self._state = self.model.recurrent_step(self._stem(int(i), reference), self._state)
+                self._committed = int(i)
+                t0 = self._times[reference]
+                self._next_commit_t = t0 + (np.floor((t - t0) / self.stride_s + 1e-9) + 1) * self.stride_s
+        self._scanned = visible.size
+        latest = int(visible[-1])
+        stem = self._stem(latest, reference)
+        state = self._state if latest == self._committed else self.model.recurrent_step(stem, self._state)
+        probs = torch.softmax(self.model.forward_from_state(state, stem, self._mfcc()), dim=1)[0]
+        return dict(zip(self.labels, probs.tolist()))
+
+    def _mfcc(self) -> torch.Tensor | None:
+        """(1, audio_windows, n_mfcc) of the audio so far, fitted as the batch pipeline fits it (None: no audio)."""
+        if not self.mcfg.uses_audio:
+            return None
+        if not self._windows and self._pending.size == 0:
+            raise ValueError("no audio yet: an audio model needs the audio chunks in update()")
+        windows = np.concatenate(self._windows) if self._windows else np.zeros((0, self.features.n_mfcc), np.float32)
+        return torch.from_numpy(features.fit_windows(windows, self.features.audio_windows))[None]

@@ -97,3 +97,39 @@ def test_streaming_rejects_bad_input(trained_run):
         monitor.update(ep["rgb"][1], np.full((24, 24), np.nan, np.float32), None, 0.1)
     with pytest.raises(ValueError, match="rgb must be"):
         monitor.update(ep["rgb"][1][..., :2], ep["depth"][1], None, 0.2)
+
+
+def feed(monitor, ep, frames) -> None:
+    """Update `monitor` with episode frames `frames` (indices, increasing), each with the audio since the last."""
+    heard = 0
+    for i in frames:
+        n = features.samples_until(ep["frame_t"][i], 0.0, SR)
+        monitor.update(ep["rgb"][i], ep["depth"][i], ep["audio"][heard:n], ep["frame_t"][i])
+        heard = n
+
+
+@pytest.mark.parametrize("ensemble", [False, True])
+def test_the_incremental_verdict_carries_the_recurrence_the_sampled_one_reruns(trained_run, ensemble):
+    ckpt = load_checkpoint(trained_run / "best.pt")
+    if ensemble:
+        torch.manual_seed(0)
+        ckpt.model = combine([ckpt, dataclasses.replace(ckpt, model=FinoNet(ckpt.config).eval())], ["a", "b"])
+    ep = synth_episode("spill", np.random.default_rng(5))
+    ep["depth"][:] = 1300  # every frame visible: 8 of them are exactly what the sampled decision takes
+    spacing = float(np.diff(ep["frame_t"])[0])
+    every = StreamingMonitor(ckpt)
+    every.reset(stride_s=0.999 * spacing)  # commits every frame
+    feed(every, ep, range(8))
+    np.testing.assert_allclose(list(every.predict_incremental().values()), list(every.predict().values()), atol=1e-5)
+    # a longer stride commits frames 0, 2, 4, 6 and steps once on the latest, 7, without committing it:
+    # the same as committing all five of them
+    strided, subset = StreamingMonitor(ckpt), StreamingMonitor(ckpt)
+    strided.reset(stride_s=1.999 * spacing)
+    subset.reset(stride_s=1e-6)
+    for monitor, frames in ((strided, range(8)), (subset, (0, 2, 4, 6, 7))):
+        feed(monitor, ep, frames)
+    first = list(strided.predict_incremental().values())
+    np.testing.assert_allclose(first, list(subset.predict_incremental().values()), atol=1e-5)
+    np.testing.assert_allclose(first, list(strided.predict_incremental().values()), atol=1e-6)  # no double commit
+    with pytest.raises(ValueError, match="stride_s must be positive"):
+        strided.reset(stride_s=0.0)
