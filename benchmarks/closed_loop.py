@@ -5,12 +5,14 @@ monitor in the loop, per action.
                                      [--camera-rate 10]
 
 Each episode runs the recovery env with the open-loop policy (the execution is the nominal one, so every
-setting times the same work) in three settings: the twin with the camera only (rgbd, no monitor), with the
-microphone too (rgbda, no monitor), and with the monitor in the loop. One process, one torch thread, one
+setting times the same work) in four settings: the twin with the camera only (rgbd, no monitor), with the
+microphone too (rgbda, no monitor), and with the monitor in the loop, deciding the paper's way (8 sampled
+frames) or incrementally (`EnvConfig.monitor_verdict`). One process, one torch thread, one
 BLAS thread: the figure is per core. CPU time is this process's, so other load on the machine does not
 count against it. Without --monitor the shipped checkpoint is used, or, if it is missing, an untrained
 compact RGB-D-A classifier (its cost is the architecture's, not the weights'). Prints one JSON object.
-Goal of the closed loop: >= 3x real time per core with the monitor in the loop.
+Goals of the closed loop, per core with the monitor in the loop: >= 3x real time at the 0.5 s interval, >= 2x
+at 0.1 s (decisions at camera rate).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import torch  # noqa: E402
 from policies.env import CONTINUE, DEFAULT_MONITOR, BaxterRecoveryEnv  # noqa: E402
 from twin.labels import ACTIONS  # noqa: E402
 
-GOAL = 3.0
+GOALS = {0.1: 2.0, 0.5: 3.0}  # decision interval (s) -> real-time factor
 
 
 def compact_checkpoint(folder: Path) -> Path:
@@ -102,6 +104,9 @@ def main() -> None:
             "camera": BaxterRecoveryEnv(sensors="rgbd", **common),
             "camera+microphone": BaxterRecoveryEnv(sensors="rgbda", **common),
             "camera+microphone+monitor": BaxterRecoveryEnv(monitor=str(monitor), **common),
+            "camera+microphone+monitor (incremental)": BaxterRecoveryEnv(
+                monitor=str(monitor), monitor_verdict="incremental", **common
+            ),
         }
         for (
             env
@@ -112,12 +117,17 @@ def main() -> None:
         results = {name: {a: measure(env, a, seeds) for a in args.actions} for name, env in settings.items()}
         for env in settings.values():
             env.close()
-    with_monitor = results["camera+microphone+monitor"]
-    total_sim = sum(r["sim_s_per_episode"] for r in with_monitor.values())
-    overall = {
-        key: round(total_sim / sum(r["sim_s_per_episode"] / r[key] for r in with_monitor.values()), 2)
-        for key in ("sim_per_wall", "sim_per_cpu")
-    }
+    overall = {}
+    for verdict, name in (
+        (v, "camera+microphone+monitor" + s) for v, s in (("sampled", ""), ("incremental", " (incremental)"))
+    ):
+        runs = results[name]
+        total_sim = sum(r["sim_s_per_episode"] for r in runs.values())
+        overall[verdict] = {
+            key: round(total_sim / sum(r["sim_s_per_episode"] / r[key] for r in runs.values()), 2)
+            for key in ("sim_per_wall", "sim_per_cpu")
+        }
+    goal = GOALS.get(args.interval)
     print(
         json.dumps(
             {
@@ -128,8 +138,8 @@ def main() -> None:
                 "seeds": args.seeds,
                 "per_setting": results,
                 "with_monitor_overall": overall,
-                "goal_real_time_factor": GOAL,
-                "goal_met_cpu": overall["sim_per_cpu"] >= GOAL,
+                "goal_real_time_factor": goal,
+                "goal_met_cpu": None if goal is None else {v: o["sim_per_cpu"] >= goal for v, o in overall.items()},
                 "load_average_1min": round(os.getloadavg()[0], 2),
             },
             indent=2,

@@ -44,10 +44,11 @@ class MonitorLink:
         self.task, self.labels = ckpt.task, tuple(ckpt.labels)
         self.stream = StreamingMonitor(ckpt, region=render_region)
 
-    def probs(self, failure_types: Sequence[str]) -> np.ndarray:
+    def probs(self, failure_types: Sequence[str], incremental: bool = False) -> np.ndarray:
         """(6,) float32 probabilities over CLASSES from what was seen since the last reset; `failure_types`: the
-        failures the running action can show (a detector's failure probability is spread over them)."""
-        p = self.stream.predict()
+        failures the running action can show (a detector's failure probability is spread over them);
+        `incremental`: the verdict carried from frame to frame (`StreamingMonitor.predict_incremental`)."""
+        p = self.stream.predict_incremental() if incremental else self.stream.predict()
         out = np.zeros(len(CLASSES), np.float32)
         if self.task == "classify":
             for label, value in p.items():

@@ -48,6 +48,7 @@ from monitor.features import FeatureConfig
 from monitor.link import MonitorLink
 from policies import ENV_IDS, register_envs
 from policies.action_run import (
+    NOMINAL_DURATION_S,
     ActionRun,
     can_retry,
     held_object,
@@ -391,8 +392,9 @@ class BaxterRecoveryEnv(gym.Env):
             run.reflex.rearm()
         if self.config.corrective:
             run.seen = see(run)
-        if self.monitor is not None:
-            self.monitor.stream.reset()
+        if self.monitor is not None:  # the incremental verdict commits a frame every nominal duration / 8
+            stream = self.monitor.stream
+            stream.reset(stride_s=NOMINAL_DURATION_S[run.action] / stream.features.n_frames)
         self._probs = _no_verdict()
         self._take_frames(run, feed=True)
 
@@ -437,7 +439,10 @@ class BaxterRecoveryEnv(gym.Env):
         if self.monitor is None:
             return
         try:
-            self._probs = self.monitor.probs([label for label in possible_labels(run.action) if label != "success"])
+            self._probs = self.monitor.probs(
+                [label for label in possible_labels(run.action) if label != "success"],
+                incremental=self.config.monitor_verdict == "incremental",
+            )
         except ValueError:  # no visible frame yet (the arm in front of the camera): no verdict
             self._probs = _no_verdict()
         if run.first_alarm_s is None and 1.0 - self._probs[0] >= self.config.detect_threshold:

@@ -38,6 +38,7 @@ ACTION_NAMES = ("continue", "stop", "retry")
 PHASES = ("approach", "manipulate", "retreat", "idle")
 OBS_MODES = ("state", "sensors")
 SENSORS = ("rgbd", "rgbda")
+VERDICTS = ("sampled", "incremental")
 DEFAULT_MONITOR = Path(__file__).resolve().parent / "assets" / "monitor.pt"
 """The shipped monitor checkpoint (trained on twin data; see the README for the command that makes it)."""
 DEFAULT_REFLEX = Path(__file__).resolve().parent / "assets" / "reflex.json"
@@ -109,6 +110,11 @@ class EnvConfig:
     """The twin's execution settings (physics, scene, nominal action parameters)."""
     audio: AudioConfig = field(default_factory=AudioConfig)
     """The microphone."""
+    monitor_verdict: str = "sampled"
+    """How the monitor decides: "sampled", the paper's decision (8 frames sampled over the execution so far,
+    the recurrence run over them: ~40 ms on one thread); "incremental", its recurrent state carried from frame
+    to frame, a frame committed every nominal duration / 8 and one step on the latest (~5x cheaper: the
+    decision at camera rate; `monitor.streaming`)."""
     monitor_threads: int | None = 1
     """torch CPU threads of the monitor (one per env: vector envs and evaluation workers fill the cores)."""
     record: bool = False
@@ -141,6 +147,7 @@ class EnvConfig:
             ("mix", self.mix, MIXES),
             ("obs_mode", self.obs_mode, OBS_MODES),
             ("sensors", self.sensors, SENSORS),
+            ("monitor_verdict", self.monitor_verdict, VERDICTS),
         ):
             if value not in allowed:
                 raise ValueError(f"EnvConfig.{name} {value!r} is not one of {', '.join(allowed)}")

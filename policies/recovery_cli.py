@@ -106,6 +106,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         "monitor without audio)",
     )
     p.add_argument(
+        "--verdict",
+        choices=("sampled", "incremental"),
+        default="sampled",
+        help="how the monitor decides: sampled, the paper's decision (8 frames sampled over the execution, "
+        "~40 ms); incremental, its recurrent state carried frame to frame (~5x cheaper: decisions at camera rate)",
+    )
+    p.add_argument(
         "--reflex",
         type=_switch_settings,
         default=("off",),
@@ -313,6 +320,8 @@ def _one_setting(args) -> dict:
 
 def _env_overrides(args, setting: dict) -> dict:
     env = {"sensors": args.sensors, "reflex": setting["reflex"] == "on", "corrective": setting["corrective"] == "on"}
+    if args.verdict != "sampled":
+        env["monitor_verdict"] = args.verdict
     if args.reflex_calibration is not None:
         env["reflex_calibration"] = str(args.reflex_calibration)
     if args.fault_persist is not None:
