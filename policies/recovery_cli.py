@@ -315,6 +315,10 @@ def _one_setting(args) -> dict:
             "train-policy learns at one setting: give one --interval, one --reflex and one --corrective "
             "(a sweep is for recover)"
         )
+    if settings[0]["corrective"] == "on":
+        raise ValueError(
+            "train-policy's learners choose continue, stop or retry, not a correction: train without --corrective"
+        )
     return settings[0]
 
 

@@ -326,3 +326,20 @@ def test_corrective_actions_are_checked_and_clipped(fast):
     env.close()
     with pytest.raises(ValueError, match="correction_bound_m"):
         EnvConfig(corrective=True, correction_bound_m=(0.1, 0.0, 0.1)).check()
+
+
+def test_the_incremental_verdict_decides_in_the_loop(tiny_monitor, fast):
+    sampled, incremental = (
+        BaxterRecoveryEnv(monitor=str(tiny_monitor), decision_interval_s=0.1, monitor_verdict=v, **fast)
+        for v in ("sampled", "incremental")
+    )
+    verdicts = []
+    for env in (sampled, incremental):
+        env.reset(seed=0)
+        probs = [env.step(CONTINUE)[0]["probs"] for _ in range(40)]
+        assert all(np.isclose(p.sum(), 1.0, atol=1e-5) for p in probs)
+        verdicts.append(np.array(probs))
+        env.close()
+    assert not np.allclose(verdicts[0], verdicts[1], atol=1e-4)  # the same execution, other frames decide
+    with pytest.raises(ValueError, match="monitor_verdict 'streamed' is not one of sampled, incremental"):
+        EnvConfig(monitor_verdict="streamed").check()

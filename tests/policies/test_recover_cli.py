@@ -161,6 +161,12 @@ def test_recover_refuses_bad_input(tiny_monitor, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["recover", "--policy", "rule", "--reflex", "on,maybe"])
     assert "expected off, on or off,on" in capsys.readouterr().err
+    assert (
+        main(["train-policy", "--out", str(tmp_path / "t.json"), "--monitor", str(tiny_monitor), "--corrective", "on"])
+        == 2
+    )
+    assert "not a correction: train without --corrective" in capsys.readouterr().err
+    assert not (tmp_path / "t.json").exists()
 
 
 def test_every_command_names_bad_input_in_one_line(tmp_path, capsys, monkeypatch):
@@ -248,3 +254,16 @@ def test_recover_sweeps_intervals_and_the_reflex_on_the_same_episodes(tiny_monit
     table = (out / "sweep.md").read_text()
     assert "| 0.25 | off | off | open_loop |" in table and "| 0.5 | on | off | open_loop |" in table
     assert (out / "damage_interval.png").stat().st_size > 0
+
+
+def test_recover_with_corrective_retries_counts_them(tmp_path, capsys):
+    from policies.rollout import episode_options
+
+    seed = next(s for s in range(100) if episode_options(1, "balanced", "pick_place", s)[0][1]["intended"] == "miss")
+    args = ["recover", "--policy", "oracle", "--monitor", "none", "--task", "pick_place", "--mix", "balanced"]
+    args += ["--episodes", "1", "--seed", str(seed), "--fault-persist", "1", "--corrective", "on", "--workers", "1"]
+    assert main([*args, "--no-progress", "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])["policies"]["oracle"]
+    assert figures["corrected_retries"]["value"] == 1  # the miss persisted, and the retry was corrected
+    assert lines[0].endswith("| corrected retries |")
