@@ -181,26 +181,33 @@ def correction_for(action: str, failure: str, offset, plan: dict) -> np.ndarray 
     return None
 
 
+def corrected(decision: int, obs: dict, diagnose: Callable[[], tuple]):
+    """The corrective env's action for `decision`: a retry corrected by `correction_for(*diagnose())` (the
+    action, the failure, the offset, the plan); a retry after the reflex stopped the arm, a collision, is a plain
+    one."""
+    correction = None
+    if decision == RETRY and not obs.get("reflex"):
+        correction = correction_for(*diagnose())
+    return env_action(decision, correction, corrective=True)
+
+
 class CorrectiveRule(Rule):
-    """The rule's decisions; a retry corrected by what the robot saw (`correction_for`, on the monitor's most
-    likely failure; a retry after the reflex stopped the arm, a collision, is a plain one). `look`:
-    `BaxterRecoveryEnv.look`."""
+    """The rule's decisions; a retry corrected by what the robot saw, for the monitor's most likely failure
+    (`corrected`). `look`: `BaxterRecoveryEnv.look`."""
 
     def __init__(self, look: Callable[[], dict], config: RuleConfig | None = None) -> None:
         super().__init__(config)
         self.look = look
 
     def act(self, obs: dict):
-        decision = super().act(obs)
-        correction = None
-        if decision == RETRY and not obs.get("reflex"):
-            action = ACTIONS[int(obs["action_id"])]
-            kinds = [label for label in possible_labels(action) if label != "success"]
-            probs = np.asarray(obs["probs"], dtype=float)
-            failure = max(kinds, key=lambda label: probs[LABELS.index(label)])
-            view = self.look()
-            correction = correction_for(action, failure, view["offset"], view["plan"])
-        return env_action(decision, correction, corrective=True)
+        return corrected(super().act(obs), obs, lambda: self._diagnose(obs))
+
+    def _diagnose(self, obs: dict) -> tuple:
+        action = ACTIONS[int(obs["action_id"])]
+        probs = np.asarray(obs["probs"], dtype=float)
+        kinds = [label for label in possible_labels(action) if label != "success"]
+        view = self.look()
+        return action, max(kinds, key=lambda label: probs[LABELS.index(label)]), view["offset"], view["plan"]
 
 
 class CorrectiveOracle(Oracle):
@@ -211,13 +218,12 @@ class CorrectiveOracle(Oracle):
         self.look = look
 
     def act(self, obs: dict):
-        decision = super().act(obs)
-        correction = None
-        if decision == RETRY and not obs.get("reflex"):
-            evidence = self.peek()
-            failure = "miss" if evidence["missed"] else "overturn" if evidence["tilting"] else "collision"
-            correction = correction_for(evidence["action"], failure, evidence["true_offset"], self.look()["plan"])
-        return env_action(decision, correction, corrective=True)
+        return corrected(super().act(obs), obs, self._diagnose)
+
+    def _diagnose(self) -> tuple:
+        evidence = self.peek()
+        failure = "miss" if evidence["missed"] else "overturn" if evidence["tilting"] else "collision"
+        return evidence["action"], failure, evidence["true_offset"], self.look()["plan"]
 
 
 __all__ = [
