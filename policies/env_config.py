@@ -112,9 +112,9 @@ class EnvConfig:
     """The microphone."""
     monitor_verdict: str = "sampled"
     """How the monitor decides: "sampled", the paper's decision (8 frames sampled over the execution so far,
-    the recurrence run over them: ~40 ms on one thread); "incremental", its recurrent state carried from frame
-    to frame, a frame committed every nominal duration / 8 and one step on the latest (~5x cheaper: the
-    decision at camera rate; `monitor.streaming`)."""
+    the recurrence run over them); "incremental", its recurrent state carried from frame to frame, a frame
+    committed every nominal duration / 8 and one step on the latest (the decision at camera rate, for a
+    fraction of the cost: docs/experiments.md; `monitor.streaming`)."""
     monitor_threads: int | None = 1
     """torch CPU threads of the monitor (one per env: vector envs and evaluation workers fill the cores)."""
     record: bool = False

@@ -109,17 +109,14 @@ def _common(p: argparse.ArgumentParser) -> None:
         "--verdict",
         choices=("sampled", "incremental"),
         default="sampled",
-        help="how the monitor decides: sampled, the paper's decision (8 frames sampled over the execution, "
-        "~40 ms); incremental, its recurrent state carried frame to frame (~5x cheaper: decisions at camera rate)",
+        help="how the monitor decides: sampled, the paper's decision (8 frames sampled over the execution); "
+        "incremental, its recurrent state carried frame to frame (a fraction of the cost: decisions at camera rate)",
     )
-    p.add_argument(
+    _add_switch(
+        p,
         "--reflex",
-        type=_switch_settings,
-        default=("off",),
-        metavar="off|on|off,on",
-        help="on: the reflex beneath the policy (joint torques and the microphone against thresholds calibrated "
-        "on nominal runs; a trigger stops the arm on the emergency limits and backs it off); off,on: both, swept "
-        "as --interval is",
+        "on: the reflex beneath the policy (joint torques and the microphone against thresholds calibrated on "
+        "nominal runs; a trigger stops the arm on the emergency limits and backs it off)",
     )
     p.add_argument(
         "--reflex-calibration",
@@ -128,14 +125,11 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="the reflex's thresholds (fino-twin calibrate-reflex; default: the shipped ones)",
     )
-    p.add_argument(
+    _add_switch(
+        p,
         "--corrective",
-        type=_switch_settings,
-        default=("off",),
-        metavar="off|on|off,on",
-        help="on: corrective retries (the action carries a correction of the last plan; the rule and the oracle "
-        "move a missed grasp or push onto the object as the head camera saw it, lower a push that tipped its "
-        "object); off,on: both, swept as --interval is",
+        "on: corrective retries (the action carries a correction of the last plan; the rule and the oracle move a "
+        "missed grasp or push onto the object as the head camera saw it, lower a push that tipped its object)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -290,6 +284,17 @@ def _floats(text: str) -> tuple[float, ...]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of seconds") from None
     return values
+
+
+def _add_switch(p, flag: str, on: str) -> None:
+    """An off|on|off,on option: `on` says what on does; off,on sweeps both as --interval does."""
+    p.add_argument(
+        flag,
+        type=_switch_settings,
+        default=("off",),
+        metavar="off|on|off,on",
+        help=f"{on}; off,on: both, swept as --interval is",
+    )
 
 
 def _switch_settings(text: str) -> tuple[str, ...]:
